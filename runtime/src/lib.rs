@@ -1,0 +1,3 @@
+#![no_std]
+#![doc = "lavl-runtime (work in progress)"]
+pub mod names;
