@@ -1,3 +1,36 @@
 #![no_std]
-#![doc = "lavl-runtime (work in progress)"]
+#![doc = include_str!("../README.md")]
+#![forbid(unsafe_code)]
+#![warn(missing_docs)]
+
+#[cfg(feature = "std")]
+extern crate std;
+
+pub mod blob;
+pub mod error;
+pub mod kernels;
+mod model;
 pub mod names;
+mod policy;
+#[cfg(feature = "std")]
+pub mod random;
+
+pub use error::{Input, LoadError, StepError};
+pub use model::{Meta, Model, PolicyKind};
+pub use policy::{LAN_EPS, Policy};
+
+/// Embeds a model blob with the 64-byte alignment that [`Model::from_bytes`] reads in place.
+///
+/// ```ignore
+/// static BLOB: &[u8] = lavl_runtime::include_model!("antmaze.bin");
+/// let model = lavl_runtime::Model::from_bytes(BLOB)?;
+/// ```
+#[macro_export]
+macro_rules! include_model {
+    ($path:expr) => {{
+        #[repr(C, align(64))]
+        struct Aligned<T: ?Sized>(T);
+        static ALIGNED: &Aligned<[u8]> = &Aligned(*include_bytes!($path));
+        &ALIGNED.0
+    }};
+}

@@ -1,0 +1,469 @@
+//! A validated model: the blob's header plus typed views of every weight tensor.
+
+use heapless::Vec;
+
+use crate::blob::{self, DType, Header, LayerSpec, MAX_DIM, MAX_LAYERS, MAX_WIDTH, TensorRef};
+use crate::error::LoadError;
+use crate::kernels;
+use crate::names::{Net, Param};
+
+/// One dense layer, ready for the kernels.
+#[derive(Clone, Copy, Debug)]
+pub(crate) struct Layer<'a> {
+    pub(crate) in_dim: usize,
+    pub(crate) out_dim: usize,
+    /// Row-major `[out][in]`.
+    pub(crate) weight: &'a [f32],
+    pub(crate) bias: &'a [f32],
+    pub(crate) layer_norm: Option<(&'a [f32], &'a [f32])>,
+}
+
+/// One network's layers.
+#[derive(Clone, Debug)]
+pub(crate) struct Network<'a> {
+    pub(crate) input_dim: usize,
+    pub(crate) layers: Vec<Layer<'a>, MAX_LAYERS>,
+}
+
+impl Network<'_> {
+    pub(crate) fn output_dim(&self) -> usize {
+        self.layers.last().map_or(0, |l| l.out_dim)
+    }
+}
+
+/// What the policy networks of a model are.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum PolicyKind {
+    /// `high_actor` picks a subgoal, `low_actor` acts towards it (LAVL, HIQL).
+    Hierarchical,
+    /// One `actor` acts towards the goal (GCIVL).
+    Flat,
+}
+
+/// A loaded, validated model. Borrows its weights from the blob (zero-copy) or from
+/// caller-provided storage; holds no heap memory.
+#[derive(Clone, Debug)]
+pub struct Model<'a> {
+    header: Header,
+    kind: PolicyKind,
+    nets: [Option<Network<'a>>; 6],
+    crc: u32,
+}
+
+fn net_slot(net: Net) -> usize {
+    match net {
+        Net::HighActor => 0,
+        Net::LowActor => 1,
+        Net::Actor => 2,
+        Net::Rep => 3,
+        Net::ValueState => 4,
+        Net::ValueGoal => 5,
+    }
+}
+
+fn check_dim(field: &'static str, v: u16, allow_zero: bool) -> Result<usize, LoadError> {
+    let v = v as usize;
+    if v > MAX_DIM {
+        return Err(LoadError::Capacity {
+            field,
+            max: MAX_DIM,
+            found: v,
+        });
+    }
+    if v == 0 && !allow_zero {
+        return Err(LoadError::BadField {
+            field,
+            expected: "a dimension of at least 1",
+        });
+    }
+    Ok(v)
+}
+
+impl<'a> Model<'a> {
+    /// Loads a blob without copying: the weights are read in place.
+    ///
+    /// The weight section must be 4-byte aligned in memory, which [`crate::include_model!`] and
+    /// any allocation of `u32`/`f32` guarantee. Otherwise use [`Model::load_into`].
+    #[cfg(target_endian = "little")]
+    pub fn from_bytes(blob: &'a [u8]) -> Result<Model<'a>, LoadError> {
+        let raw = blob::parse(blob)?;
+        let required = core::mem::align_of::<f32>();
+        let data: &'a [f32] = match bytemuck::try_cast_slice(&raw.data[..raw.data.len() / 4 * 4]) {
+            Ok(d) => d,
+            Err(_) => {
+                return Err(LoadError::UnalignedBuffer {
+                    required,
+                    found: raw.data.as_ptr() as usize % required,
+                });
+            }
+        };
+        Self::build(raw.header, raw.crc, raw.data.len(), data)
+    }
+
+    /// The number of f32 slots that [`Model::load_into`] needs for this blob.
+    pub fn weights_len(blob: &[u8]) -> Result<usize, LoadError> {
+        let raw = blob::parse(blob)?;
+        Ok(raw.data.len().div_ceil(4))
+    }
+
+    /// Loads a blob by copying its weights into `storage` (any alignment of `blob` works; on
+    /// big-endian targets this converts from the little-endian blob).
+    pub fn load_into(blob: &[u8], storage: &'a mut [f32]) -> Result<Model<'a>, LoadError> {
+        let raw = blob::parse(blob)?;
+        let need = raw.data.len().div_ceil(4);
+        if storage.len() < need {
+            return Err(LoadError::StorageTooSmall {
+                expected: need,
+                found: storage.len(),
+            });
+        }
+        let (words, tail) = raw.data.as_chunks::<4>();
+        for (s, w) in storage.iter_mut().zip(words) {
+            *s = f32::from_le_bytes(*w);
+        }
+        if !tail.is_empty() {
+            let mut w = [0u8; 4];
+            w[..tail.len()].copy_from_slice(tail);
+            storage[words.len()] = f32::from_le_bytes(w);
+        }
+        let data: &'a [f32] = &storage[..need];
+        Self::build(raw.header, raw.crc, raw.data.len(), data)
+    }
+
+    fn build(
+        header: Header,
+        crc: u32,
+        data_len: usize,
+        data: &'a [f32],
+    ) -> Result<Model<'a>, LoadError> {
+        let obs = check_dim("obs_dim", header.obs_dim, false)?;
+        let goal = check_dim("goal_dim", header.goal_dim, false)?;
+        let act = check_dim("action_dim", header.action_dim, false)?;
+        let sub = check_dim("subgoal_dim", header.subgoal_dim, true)?;
+        let lat = check_dim("latent_dim", header.latent_dim, true)?;
+        if !(header.discount > 0.0 && header.discount <= 1.0) {
+            return Err(LoadError::BadField {
+                field: "discount",
+                expected: "a number in (0, 1]",
+            });
+        }
+        if header.subgoal_steps == 0 {
+            return Err(LoadError::BadField {
+                field: "subgoal_steps",
+                expected: "at least 1",
+            });
+        }
+        for (field, list) in [
+            ("action_low", &header.action_low),
+            ("action_high", &header.action_high),
+        ] {
+            if list.len() != act {
+                return Err(LoadError::DimMismatch {
+                    net: Net::Actor,
+                    layer: u8::MAX,
+                    field,
+                    expected: act as u32,
+                    found: list.len() as u32,
+                });
+            }
+        }
+        for (i, (lo, hi)) in header
+            .action_low
+            .iter()
+            .zip(header.action_high.iter())
+            .enumerate()
+        {
+            if !(lo.is_finite() && hi.is_finite() && lo <= hi) {
+                return Err(LoadError::BadActionBounds { index: i as u8 });
+            }
+        }
+
+        let mut nets: [Option<Network<'a>>; 6] = Default::default();
+        for spec in header.nets.iter() {
+            let slot = net_slot(spec.net);
+            if nets[slot].is_some() {
+                return Err(LoadError::DuplicateNetwork { net: spec.net });
+            }
+            let (want_in, want_out) = match spec.net {
+                Net::HighActor => (obs + goal, sub),
+                Net::LowActor => (obs + sub, act),
+                Net::Actor => (obs + goal, act),
+                Net::Rep => (goal, sub),
+                Net::ValueState => (obs, lat),
+                Net::ValueGoal => (sub, lat),
+            };
+            let net = Self::network(spec.net, spec.input_dim, &spec.layers, data, data_len)?;
+            for (field, expected, found) in [
+                ("input_dim", want_in, net.input_dim),
+                ("output_dim", want_out, net.output_dim()),
+            ] {
+                if expected != found {
+                    return Err(LoadError::DimMismatch {
+                        net: spec.net,
+                        layer: u8::MAX,
+                        field,
+                        expected: expected as u32,
+                        found: found as u32,
+                    });
+                }
+            }
+            nets[slot] = Some(net);
+        }
+
+        let has = |n: Net| nets[net_slot(n)].is_some();
+        let kind = match (has(Net::HighActor), has(Net::LowActor), has(Net::Actor)) {
+            (true, true, false) => PolicyKind::Hierarchical,
+            (false, false, true) => PolicyKind::Flat,
+            (false, true, _) => {
+                return Err(LoadError::MissingNetwork {
+                    net: Net::HighActor,
+                });
+            }
+            (true, false, _) => return Err(LoadError::MissingNetwork { net: Net::LowActor }),
+            (true, true, true) => return Err(LoadError::DuplicateNetwork { net: Net::Actor }),
+            (false, false, false) => return Err(LoadError::MissingNetwork { net: Net::Actor }),
+        };
+        if kind == PolicyKind::Hierarchical && sub == 0 {
+            return Err(LoadError::BadField {
+                field: "subgoal_dim",
+                expected: "at least 1 for a hierarchical policy",
+            });
+        }
+        // The LAN value needs all three of its networks.
+        let value_nets = [Net::Rep, Net::ValueState, Net::ValueGoal];
+        if has(Net::ValueState) || has(Net::ValueGoal) {
+            if let Some(&net) = value_nets.iter().find(|&&n| !has(n)) {
+                return Err(LoadError::MissingNetwork { net });
+            }
+        }
+        Ok(Model {
+            header,
+            kind,
+            nets,
+            crc,
+        })
+    }
+
+    fn tensor(
+        net: Net,
+        layer: usize,
+        param: Param,
+        t: &TensorRef,
+        expected_len: usize,
+        data: &'a [f32],
+        data_len: usize,
+    ) -> Result<&'a [f32], LoadError> {
+        let layer_u8 = layer as u8;
+        if t.dtype != DType::F32 {
+            return Err(LoadError::UnsupportedDtype {
+                net,
+                layer: layer_u8,
+                param,
+                found: t.dtype,
+            });
+        }
+        if t.len as usize != expected_len {
+            return Err(LoadError::TensorSize {
+                net,
+                layer: layer_u8,
+                param,
+                expected: expected_len as u32,
+                found: t.len,
+            });
+        }
+        if t.offset as usize % blob::TENSOR_ALIGN != 0 {
+            return Err(LoadError::MisalignedTensor {
+                net,
+                layer: layer_u8,
+                param,
+                offset: t.offset,
+            });
+        }
+        let start = t.offset as usize;
+        let end = start + expected_len * 4;
+        if end > data_len {
+            return Err(LoadError::TensorOutOfBounds {
+                net,
+                layer: layer_u8,
+                param,
+                end,
+                data_len,
+            });
+        }
+        let values = &data[start / 4..end / 4];
+        if let Some(index) = kernels::first_non_finite(values) {
+            return Err(LoadError::NonFiniteWeight {
+                net,
+                layer: layer_u8,
+                param,
+                index: index as u32,
+            });
+        }
+        Ok(values)
+    }
+
+    fn network(
+        net: Net,
+        input_dim: u16,
+        specs: &[LayerSpec],
+        data: &'a [f32],
+        data_len: usize,
+    ) -> Result<Network<'a>, LoadError> {
+        let input_dim = input_dim as usize;
+        if input_dim == 0 || input_dim > MAX_WIDTH {
+            return Err(LoadError::Capacity {
+                field: "network input width",
+                max: MAX_WIDTH,
+                found: input_dim,
+            });
+        }
+        if specs.is_empty() {
+            return Err(LoadError::DimMismatch {
+                net,
+                layer: u8::MAX,
+                field: "layer count",
+                expected: 1,
+                found: 0,
+            });
+        }
+        let mut layers = Vec::new();
+        let mut in_dim = input_dim;
+        for (i, s) in specs.iter().enumerate() {
+            let out = s.out_dim as usize;
+            if out == 0 || out > MAX_WIDTH {
+                return Err(LoadError::Capacity {
+                    field: "layer width",
+                    max: MAX_WIDTH,
+                    found: out,
+                });
+            }
+            let last = i + 1 == specs.len();
+            let weight = Self::tensor(
+                net,
+                i,
+                Param::Weight,
+                &s.weight,
+                out * in_dim,
+                data,
+                data_len,
+            )?;
+            let bias = Self::tensor(net, i, Param::Bias, &s.bias, out, data, data_len)?;
+            let layer_norm = match &s.layer_norm {
+                Some(_) if last => {
+                    return Err(LoadError::BadField {
+                        field: "layer_norm",
+                        expected: "none on a network's output layer",
+                    });
+                }
+                Some(ln) => Some((
+                    Self::tensor(net, i, Param::LnGamma, &ln.gamma, out, data, data_len)?,
+                    Self::tensor(net, i, Param::LnBeta, &ln.beta, out, data, data_len)?,
+                )),
+                None => None,
+            };
+            // Capacity is MAX_LAYERS, the same as the header list, so this cannot overflow.
+            let _ = layers.push(Layer {
+                in_dim,
+                out_dim: out,
+                weight,
+                bias,
+                layer_norm,
+            });
+            in_dim = out;
+        }
+        Ok(Network { input_dim, layers })
+    }
+
+    /// The blob header: dimensions, bounds, provenance, architecture.
+    pub fn header(&self) -> &Header {
+        &self.header
+    }
+
+    /// Shorthand for the dimensions a controller needs.
+    pub fn meta(&self) -> Meta<'_> {
+        let h = &self.header;
+        Meta {
+            env_id: h.env_id.as_str(),
+            obs_dim: h.obs_dim as usize,
+            goal_dim: h.goal_dim as usize,
+            action_dim: h.action_dim as usize,
+            subgoal_dim: h.subgoal_dim as usize,
+            subgoal_steps: h.subgoal_steps,
+            has_value: self.net(Net::ValueState).is_some(),
+            kind: self.kind,
+        }
+    }
+
+    /// Hierarchical or flat.
+    pub fn kind(&self) -> PolicyKind {
+        self.kind
+    }
+
+    /// The CRC-32 of the payload (identifies the blob in logs).
+    pub fn crc(&self) -> u32 {
+        self.crc
+    }
+
+    /// Whether the blob holds this network.
+    pub fn has(&self, net: Net) -> bool {
+        self.net(net).is_some()
+    }
+
+    /// Parameter count of the networks that `step` runs.
+    pub fn step_params(&self) -> usize {
+        let count = |n: Net| {
+            self.net(n).map_or(0, |net| {
+                net.layers
+                    .iter()
+                    .map(|l| {
+                        l.weight.len()
+                            + l.bias.len()
+                            + l.layer_norm.map_or(0, |(g, b)| g.len() + b.len())
+                    })
+                    .sum()
+            })
+        };
+        match self.kind {
+            PolicyKind::Hierarchical => count(Net::HighActor) + count(Net::LowActor),
+            PolicyKind::Flat => count(Net::Actor),
+        }
+    }
+
+    pub(crate) fn net(&self, net: Net) -> Option<&Network<'a>> {
+        self.nets[net_slot(net)].as_ref()
+    }
+
+    /// Hidden widths of a network (for `inspect`-style reporting).
+    pub fn layer_widths(&self, net: Net) -> Option<Vec<usize, MAX_LAYERS>> {
+        self.net(net)
+            .map(|n| n.layers.iter().map(|l| l.out_dim).collect())
+    }
+}
+
+/// The dimensions and kind of a model.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Meta<'m> {
+    /// OGBench environment id.
+    pub env_id: &'m str,
+    /// Observation dimension.
+    pub obs_dim: usize,
+    /// Goal dimension.
+    pub goal_dim: usize,
+    /// Action dimension.
+    pub action_dim: usize,
+    /// Subgoal dimension (0 for a flat policy without `rep`).
+    pub subgoal_dim: usize,
+    /// Subgoal steps k.
+    pub subgoal_steps: u32,
+    /// Whether [`crate::Policy::value`] is available.
+    pub has_value: bool,
+    /// Hierarchical or flat.
+    pub kind: PolicyKind,
+}
+
+impl Meta<'_> {
+    /// Returns the env id (same as the field; for call sites that prefer a method).
+    pub fn env_id(&self) -> &str {
+        self.env_id
+    }
+}

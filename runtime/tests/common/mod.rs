@@ -1,0 +1,145 @@
+//! Shared test helpers: an independent f64 forward pass and model builders.
+#![allow(dead_code)]
+
+use lavl_runtime::blob::write::{BlobWriter, LayerF32};
+use lavl_runtime::blob::{Activation, Header, Provenance};
+use lavl_runtime::names::Net;
+use lavl_runtime::random::{RandomLayer, SplitMix64, random_mlp};
+
+/// Naive f64 MLP: Dense -> exact tanh-GELU -> LayerNorm(1e-6) on hidden layers, linear output.
+pub fn mlp_f64(layers: &[RandomLayer], x: &[f64]) -> Vec<f64> {
+    let mut h: Vec<f64> = x.to_vec();
+    for (i, (w, b, ln)) in layers.iter().enumerate() {
+        let out = b.len();
+        let inp = h.len();
+        assert_eq!(w.len(), out * inp);
+        let mut y: Vec<f64> = (0..out)
+            .map(|o| b[o] as f64 + (0..inp).map(|j| w[o * inp + j] as f64 * h[j]).sum::<f64>())
+            .collect();
+        if i + 1 < layers.len() {
+            for v in y.iter_mut() {
+                let c = (2.0 / std::f64::consts::PI).sqrt();
+                *v = 0.5 * *v * (1.0 + (c * (*v + 0.044715 * v.powi(3))).tanh());
+            }
+            if let Some((g, beta)) = ln {
+                let n = y.len() as f64;
+                let mean = y.iter().sum::<f64>() / n;
+                let var = y.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / n;
+                for (k, v) in y.iter_mut().enumerate() {
+                    *v = (*v - mean) / (var + 1e-6).sqrt() * g[k] as f64 + beta[k] as f64;
+                }
+            }
+        }
+        h = y;
+    }
+    h
+}
+
+pub fn normalise_f64(x: &mut [f64]) {
+    let n = x.iter().map(|v| v * v).sum::<f64>().sqrt();
+    let s = (x.len() as f64).sqrt() / n;
+    for v in x.iter_mut() {
+        *v *= s;
+    }
+}
+
+/// A hierarchical LAVL-shaped model with its parameters kept for the reference.
+pub struct TestModel {
+    pub blob: Vec<u8>,
+    pub obs: usize,
+    pub act: usize,
+    pub sub: usize,
+    pub nets: Vec<(Net, Vec<RandomLayer>)>,
+}
+
+impl TestModel {
+    pub fn params(&self, net: Net) -> &[RandomLayer] {
+        &self.nets.iter().find(|(n, _)| *n == net).unwrap().1
+    }
+}
+
+pub fn header(obs: usize, act: usize, sub: usize, lat: usize) -> Header {
+    Header {
+        env_id: "pointmaze-medium-navigate-v0".try_into().unwrap(),
+        obs_dim: obs as u16,
+        goal_dim: obs as u16,
+        action_dim: act as u16,
+        subgoal_dim: sub as u16,
+        latent_dim: lat as u16,
+        subgoal_steps: 25,
+        discount: 0.999,
+        activation: Activation::GeluTanh,
+        action_low: (0..act).map(|_| -1.0).collect(),
+        action_high: (0..act).map(|_| 1.0).collect(),
+        provenance: Provenance::default(),
+        nets: heapless::Vec::new(),
+    }
+}
+
+pub fn build(
+    seed: u64,
+    obs: usize,
+    act: usize,
+    hidden: &[usize],
+    flat: bool,
+    value: bool,
+) -> TestModel {
+    let (sub, lat) = (10, 16);
+    let mut rng = SplitMix64(seed);
+    let mut nets = vec![];
+    let mut spec = vec![];
+    if flat {
+        spec.push((Net::Actor, 2 * obs, act, false));
+    } else {
+        spec.push((Net::HighActor, 2 * obs, sub, false));
+        spec.push((Net::LowActor, obs + sub, act, false));
+    }
+    if value {
+        spec.push((Net::Rep, obs, sub, true));
+        spec.push((Net::ValueState, obs, lat, true));
+        spec.push((Net::ValueGoal, sub, lat, true));
+    }
+    let mut w = BlobWriter::new(header(
+        obs,
+        act,
+        if flat && !value { 0 } else { sub },
+        if value { lat } else { 0 },
+    ));
+    for (net, input, output, ln) in spec {
+        // Scale the output layer up so that action clipping is exercised.
+        let mut layers = random_mlp(&mut rng, input, hidden, output, ln);
+        if matches!(net, Net::LowActor | Net::Actor) {
+            for v in layers.last_mut().unwrap().0.iter_mut() {
+                *v *= 4.0;
+            }
+        }
+        let views: Vec<LayerF32<'_>> = layers
+            .iter()
+            .map(|p| LayerF32 {
+                weight: &p.0,
+                bias: &p.1,
+                layer_norm: p.2.as_ref().map(|(g, b)| (g.as_slice(), b.as_slice())),
+            })
+            .collect();
+        w.add_net(net, input, &views).unwrap();
+        nets.push((net, layers));
+    }
+    TestModel {
+        blob: w.finish().unwrap(),
+        obs,
+        act,
+        sub,
+        nets,
+    }
+}
+
+/// Copies a blob into u32-aligned memory so that zero-copy loading works.
+pub fn aligned(blob: &[u8]) -> Vec<u32> {
+    let mut v = vec![0u32; blob.len().div_ceil(4)];
+    bytemuck::cast_slice_mut::<u32, u8>(&mut v)[..blob.len()].copy_from_slice(blob);
+    v
+}
+
+pub fn as_bytes(words: &[u32], len: usize) -> &[u8] {
+    &bytemuck::cast_slice::<u32, u8>(words)[..len]
+}

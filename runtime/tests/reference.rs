@@ -1,0 +1,265 @@
+//! The runtime against an independent f64 forward pass.
+
+mod common;
+
+use common::{aligned, as_bytes, build, mlp_f64, normalise_f64};
+use lavl_runtime::names::Net;
+use lavl_runtime::random::SplitMix64;
+use lavl_runtime::{Input, Model, Policy, StepError};
+
+/// Max abs error allowed between the f32 runtime and the f64 reference.
+const TOL: f64 = 1e-5;
+
+fn random_vec(rng: &mut SplitMix64, n: usize, scale: f32) -> Vec<f32> {
+    (0..n).map(|_| rng.uniform(-scale, scale)).collect()
+}
+
+fn concat(a: &[f32], b: &[f32]) -> Vec<f64> {
+    a.iter().chain(b).map(|&v| v as f64).collect()
+}
+
+fn assert_close(what: &str, got: &[f32], want: &[f64]) {
+    assert_eq!(got.len(), want.len(), "{what}: length");
+    for (i, (g, w)) in got.iter().zip(want).enumerate() {
+        assert!(
+            (*g as f64 - w).abs() <= TOL,
+            "{what}[{i}]: runtime {g}, reference {w}"
+        );
+    }
+}
+
+#[test]
+fn hierarchical_step_matches_reference() {
+    let m = build(7, 29, 8, &[64, 48, 32], false, true);
+    let words = aligned(&m.blob);
+    let model = Model::from_bytes(as_bytes(&words, m.blob.len())).unwrap();
+    let mut policy = Policy::new(&model);
+    let mut rng = SplitMix64(99);
+    for _ in 0..50 {
+        let obs = random_vec(&mut rng, m.obs, 3.0);
+        let goal = random_vec(&mut rng, m.obs, 3.0);
+        let mut sub_ref = mlp_f64(m.params(Net::HighActor), &concat(&obs, &goal));
+        normalise_f64(&mut sub_ref);
+        let mut sub = vec![0.0; m.sub];
+        policy.subgoal(&obs, &goal, &mut sub).unwrap();
+        assert_close("subgoal", &sub, &sub_ref);
+
+        let sub_f32: Vec<f32> = sub_ref.iter().map(|&v| v as f32).collect();
+        let act_ref: Vec<f64> = mlp_f64(m.params(Net::LowActor), &concat(&obs, &sub_f32))
+            .into_iter()
+            .map(|v| v.clamp(-1.0, 1.0))
+            .collect();
+        let mut act = vec![0.0; m.act];
+        policy.action(&obs, &sub_f32, &mut act).unwrap();
+        assert_close("action", &act, &act_ref);
+
+        let mut stepped = vec![0.0; m.act];
+        policy.step(&obs, &goal, &mut stepped).unwrap();
+        assert_close("step", &stepped, &act_ref);
+        assert!(act_ref.iter().any(|v| v.abs() == 1.0), "clipping exercised");
+
+        let mut w_ref = mlp_f64(m.params(Net::Rep), &concat(&goal, &[]));
+        normalise_f64(&mut w_ref);
+        let mut w = vec![0.0; m.sub];
+        policy.encode_goal(&goal, &mut w).unwrap();
+        assert_close("encode_goal", &w, &w_ref);
+
+        let zs = mlp_f64(m.params(Net::ValueState), &concat(&obs, &[]));
+        let zg = mlp_f64(m.params(Net::ValueGoal), &w_ref);
+        let v_ref = -(zs
+            .iter()
+            .zip(&zg)
+            .map(|(a, b)| (a - b).powi(2))
+            .sum::<f64>()
+            + 1e-6)
+            .sqrt();
+        let v = policy.value(&obs, &goal).unwrap();
+        assert!(
+            (v as f64 - v_ref).abs() <= 1e-4 * v_ref.abs().max(1.0),
+            "value {v} vs {v_ref}"
+        );
+    }
+}
+
+#[test]
+fn flat_policy_matches_reference() {
+    let m = build(3, 5, 3, &[32, 32], true, false);
+    let mut storage = vec![0.0f32; Model::weights_len(&m.blob).unwrap()];
+    let model = Model::load_into(&m.blob, &mut storage).unwrap();
+    let mut policy = Policy::new(&model);
+    let mut rng = SplitMix64(1);
+    for _ in 0..20 {
+        let obs = random_vec(&mut rng, 5, 2.0);
+        let goal = random_vec(&mut rng, 5, 2.0);
+        let want: Vec<f64> = mlp_f64(m.params(Net::Actor), &concat(&obs, &goal))
+            .into_iter()
+            .map(|v| v.clamp(-1.0, 1.0))
+            .collect();
+        let mut act = vec![0.0; 3];
+        policy.step(&obs, &goal, &mut act).unwrap();
+        assert_close("flat action", &act, &want);
+    }
+    let mut sub = vec![0.0; 0];
+    assert_eq!(
+        policy.subgoal(&[0.0; 5], &[0.0; 5], &mut sub),
+        Err(StepError::MissingNetwork {
+            net: Net::HighActor
+        })
+    );
+}
+
+#[test]
+fn value_without_value_nets_is_an_error() {
+    let m = build(5, 4, 2, &[16], false, false);
+    let words = aligned(&m.blob);
+    let model = Model::from_bytes(as_bytes(&words, m.blob.len())).unwrap();
+    assert!(!model.meta().has_value);
+    let mut policy = Policy::new(&model);
+    assert_eq!(
+        policy.value(&[0.0; 4], &[0.0; 4]),
+        Err(StepError::MissingNetwork {
+            net: Net::ValueState
+        })
+    );
+    let mut w = [0.0; 10];
+    assert_eq!(
+        policy.encode_goal(&[0.0; 4], &mut w),
+        Err(StepError::MissingNetwork { net: Net::Rep })
+    );
+}
+
+#[test]
+fn non_finite_inputs_never_reach_the_action() {
+    let m = build(11, 4, 2, &[16, 16], false, true);
+    let words = aligned(&m.blob);
+    let model = Model::from_bytes(as_bytes(&words, m.blob.len())).unwrap();
+    let mut policy = Policy::new(&model);
+    let sentinel = [7.0f32, 7.0];
+    for bad in [f32::NAN, f32::INFINITY, f32::NEG_INFINITY] {
+        let mut act = sentinel;
+        let obs = [0.1, bad, 0.3, 0.4];
+        assert_eq!(
+            policy.step(&obs, &[0.0; 4], &mut act),
+            Err(StepError::NonFinite {
+                input: Input::Observation,
+                index: 1
+            })
+        );
+        assert_eq!(act, sentinel, "action untouched on error");
+        let goal = [0.0, 0.0, 0.0, bad];
+        assert_eq!(
+            policy.step(&[0.0; 4], &goal, &mut act),
+            Err(StepError::NonFinite {
+                input: Input::Goal,
+                index: 3
+            })
+        );
+        assert_eq!(
+            policy.value(&obs, &[0.0; 4]).unwrap_err(),
+            StepError::NonFinite {
+                input: Input::Observation,
+                index: 1
+            }
+        );
+    }
+    // Huge but finite inputs: the output is finite (LayerNorm-free actors saturate the clip)
+    // or refused, never NaN.
+    let mut act = sentinel;
+    match policy.step(&[3e38; 4], &[-3e38; 4], &mut act) {
+        Ok(()) => assert!(act.iter().all(|v| v.is_finite() && v.abs() <= 1.0)),
+        Err(e) => {
+            assert!(matches!(e, StepError::NonFiniteOutput { .. }), "{e}");
+            assert_eq!(act, sentinel);
+        }
+    }
+}
+
+#[test]
+fn wrong_lengths_are_named() {
+    let m = build(12, 4, 2, &[8], false, false);
+    let words = aligned(&m.blob);
+    let model = Model::from_bytes(as_bytes(&words, m.blob.len())).unwrap();
+    let mut policy = Policy::new(&model);
+    let mut act = [0.0; 2];
+    let e = policy.step(&[0.0; 3], &[0.0; 4], &mut act).unwrap_err();
+    assert_eq!(
+        e,
+        StepError::WrongLength {
+            input: Input::Observation,
+            expected: 4,
+            found: 3
+        }
+    );
+    assert_eq!(e.to_string(), "observation: expected length 4, found 3");
+    let e = policy
+        .step(&[0.0; 4], &[0.0; 4], &mut [0.0; 3])
+        .unwrap_err();
+    assert_eq!(
+        e,
+        StepError::WrongLength {
+            input: Input::Output,
+            expected: 2,
+            found: 3
+        }
+    );
+}
+
+#[test]
+fn replanning_every_k_steps_holds_the_subgoal() {
+    let m = build(13, 4, 2, &[16], false, false);
+    let words = aligned(&m.blob);
+    let model = Model::from_bytes(as_bytes(&words, m.blob.len())).unwrap();
+    let mut every = Policy::new(&model);
+    let mut held = Policy::new(&model).with_replan_every(3);
+    let mut rng = SplitMix64(5);
+    let goal = random_vec(&mut rng, 4, 1.0);
+    let mut planned = vec![];
+    for t in 0..7 {
+        let obs = random_vec(&mut rng, 4, 1.0);
+        let (mut a, mut b) = ([0.0; 2], [0.0; 2]);
+        every.step(&obs, &goal, &mut a).unwrap();
+        held.step(&obs, &goal, &mut b).unwrap();
+        if t % 3 == 0 {
+            assert_eq!(a, b, "planning step {t} equals re-planning every step");
+            planned = held.current_subgoal().to_vec();
+        } else {
+            assert_eq!(
+                held.current_subgoal(),
+                planned.as_slice(),
+                "subgoal held at step {t}"
+            );
+            let mut want = [0.0; 2];
+            let mut fresh = Policy::new(&model);
+            fresh.action(&obs, &planned, &mut want).unwrap();
+            assert_eq!(b, want);
+        }
+    }
+    held.reset();
+    let obs = random_vec(&mut rng, 4, 1.0);
+    let (mut a, mut b) = ([0.0; 2], [0.0; 2]);
+    every.step(&obs, &goal, &mut a).unwrap();
+    held.step(&obs, &goal, &mut b).unwrap();
+    assert_eq!(a, b, "reset plans afresh");
+}
+
+#[test]
+fn paper_sized_random_models_load() {
+    for arch in [
+        lavl_runtime::random::RandomArch::antmaze(),
+        lavl_runtime::random::RandomArch::humanoid(),
+    ] {
+        let blob = arch.blob(1).unwrap();
+        let mut storage = vec![0.0f32; Model::weights_len(&blob).unwrap()];
+        let model = Model::load_into(&blob, &mut storage).unwrap();
+        assert_eq!(
+            model.layer_widths(Net::HighActor).unwrap().as_slice(),
+            &[512, 512, 512, arch.subgoal_dim]
+        );
+        let mut policy = Policy::new(&model);
+        let mut act = vec![0.0; arch.action_dim];
+        policy
+            .step(&vec![0.1; arch.obs_dim], &vec![0.2; arch.obs_dim], &mut act)
+            .unwrap();
+        assert!(act.iter().all(|v| v.abs() <= 1.0));
+    }
+}

@@ -1,0 +1,117 @@
+//! Adapter from a `lavl_runtime` policy to the evaluation [`Controller`].
+
+use rand_chacha::ChaCha8Rng;
+
+use crate::env::{Env, EnvSpec};
+use crate::eval::Controller;
+
+/// Why a model cannot drive an env.
+#[derive(Debug, thiserror::Error)]
+pub enum MismatchError {
+    /// The model's env id cannot be parsed.
+    #[error("model env id '{found}' is not a locomaze env id (the env is {env})")]
+    BadModelId {
+        /// Model's id.
+        found: String,
+        /// Env id.
+        env: String,
+    },
+    /// Different env.
+    #[error("model was trained for '{model}' but the env is '{env}'")]
+    Env {
+        /// Model's id.
+        model: String,
+        /// Env id.
+        env: String,
+    },
+    /// A dimension differs.
+    #[error("model {field} is {found}, but {env} needs {expected}")]
+    Dim {
+        /// Field.
+        field: &'static str,
+        /// Env needs.
+        expected: usize,
+        /// Model has.
+        found: usize,
+        /// Env id.
+        env: String,
+    },
+}
+
+/// Checks that a model with `meta` can drive `env`: same agent and maze (and dataset kind when
+/// both name one), and obs/goal/action dimensions equal to the env's.
+pub fn check_model(
+    env_id: &str,
+    obs_dim: usize,
+    goal_dim: usize,
+    action_dim: usize,
+    env: &EnvSpec,
+    explicit_kind: bool,
+) -> Result<(), MismatchError> {
+    let m = EnvSpec::parse(env_id).map_err(|_| MismatchError::BadModelId {
+        found: env_id.to_string(),
+        env: env.id(),
+    })?;
+    let kind_clash = explicit_kind && m.kind.is_some() && m.kind != env.kind;
+    if m.agent != env.agent || m.maze != env.maze || kind_clash {
+        return Err(MismatchError::Env { model: env_id.to_string(), env: env.id() });
+    }
+    for (field, expected, found) in [
+        ("obs_dim", env.agent.obs_dim(), obs_dim),
+        ("goal_dim", env.agent.obs_dim(), goal_dim),
+        ("action_dim", env.agent.action_dim(), action_dim),
+    ] {
+        if expected != found {
+            return Err(MismatchError::Dim { field, expected, found, env: env.id() });
+        }
+    }
+    Ok(())
+}
+
+/// A loaded LAVL policy acting through the runtime (f32 in, f32 out).
+pub struct RuntimeController<'m, 'a> {
+    policy: lavl_runtime::Policy<'m, 'a>,
+    obs: Vec<f32>,
+    goal: Vec<f32>,
+    action: Vec<f32>,
+}
+
+impl<'m, 'a> RuntimeController<'m, 'a> {
+    /// Wraps a model.
+    pub fn new(model: &'m lavl_runtime::Model<'a>) -> Self {
+        let m = model.meta();
+        RuntimeController {
+            policy: lavl_runtime::Policy::new(model),
+            obs: vec![0.0; m.obs_dim],
+            goal: vec![0.0; m.goal_dim],
+            action: vec![0.0; m.action_dim],
+        }
+    }
+}
+
+impl Controller for RuntimeController<'_, '_> {
+    fn reset(&mut self, _rng: &mut ChaCha8Rng) {
+        self.policy.reset();
+    }
+
+    fn act(
+        &mut self,
+        _env: &Env,
+        obs: &[f64],
+        goal: &[f64],
+        _rng: &mut ChaCha8Rng,
+        out: &mut [f64],
+    ) -> Result<(), String> {
+        for (d, s) in self.obs.iter_mut().zip(obs) {
+            *d = *s as f32;
+        }
+        for (d, s) in self.goal.iter_mut().zip(goal) {
+            *d = *s as f32;
+        }
+        self.policy.step(&self.obs, &self.goal, &mut self.action).map_err(|e| e.to_string())?;
+        for (d, s) in out.iter_mut().zip(&self.action) {
+            *d = *s as f64;
+        }
+        Ok(())
+    }
+}

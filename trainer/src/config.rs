@@ -1,0 +1,348 @@
+//! Training configuration and the per-dataset presets (ogbench.md 4.8 and 5.3, lavl.md).
+
+use serde::{Deserialize, Serialize};
+
+use crate::error::{Result, TrainerError};
+use crate::sampler::GoalMix;
+
+/// Which agent to train.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
+#[serde(rename_all = "lowercase")]
+pub enum AgentKind {
+    /// LAVL (LAN value, goal-only representation, hierarchical AWR).
+    Lavl,
+    /// HIQL as OGBench implements it.
+    Hiql,
+    /// GCIVL as OGBench implements it.
+    Gcivl,
+}
+
+impl AgentKind {
+    /// The name stored in checkpoint metadata.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            AgentKind::Lavl => "lavl",
+            AgentKind::Hiql => "hiql",
+            AgentKind::Gcivl => "gcivl",
+        }
+    }
+}
+
+/// Form of LAVL's continuity regulariser.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
+#[serde(rename_all = "lowercase")]
+pub enum Continuity {
+    /// Official code: `0.1 softplus(10 (D^2 - delta^2))`, delta from an EMA of mean V.
+    Official,
+    /// Paper: `relu(D^2 - delta^2)`, delta from the batch mean of V.
+    Paper,
+}
+
+/// Value architecture inside LAVL (ablations). Only `lan` is implemented so far.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
+#[serde(rename_all = "lowercase")]
+pub enum ValueArch {
+    /// `V = -||phi_S(s) - phi_G(phi(g))||`.
+    Lan,
+}
+
+/// Every hyperparameter of a run. Serialised as the effective config (run folder and checkpoint).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Config {
+    /// Agent.
+    pub agent: AgentKind,
+    /// Environment id, e.g. `antmaze-medium-navigate-v0`.
+    pub env_id: String,
+    /// Seed of init and sampling.
+    pub seed: u64,
+    /// Gradient steps to train to.
+    pub steps: u64,
+    /// Batch size.
+    pub batch_size: usize,
+    /// Adam learning rate.
+    pub lr: f64,
+    /// Discount gamma.
+    pub discount: f64,
+    /// Polyak rate of the targets (and of LAVL's EMA of V).
+    pub tau: f64,
+    /// Expectile kappa.
+    pub expectile: f64,
+    /// Hidden widths of value and representation MLPs.
+    pub value_hidden: Vec<usize>,
+    /// Hidden widths of actor trunks.
+    pub actor_hidden: Vec<usize>,
+    /// LayerNorm in value/representation MLPs.
+    pub layer_norm: bool,
+    /// LAN latent dimension.
+    pub latent_dim: usize,
+    /// Subgoal (phi) dimension.
+    pub subgoal_dim: usize,
+    /// Subgoal steps k.
+    pub subgoal_steps: usize,
+    /// High-actor AWR temperature (LAVL/HIQL).
+    pub high_alpha: f64,
+    /// Low-actor AWR temperature (LAVL/HIQL).
+    pub low_alpha: f64,
+    /// Flat-actor AWR temperature (GCIVL).
+    pub alpha: f64,
+    /// Continuity weight w_c (LAVL).
+    pub smoothness_weight: f64,
+    /// Continuity form (LAVL).
+    pub continuity: Continuity,
+    /// Normalise exp-advantages by their batch mean (LAVL).
+    pub normalize_adv: bool,
+    /// High-actor loss trains phi (LAVL).
+    pub high_actor_rep_grad: bool,
+    /// Low-actor loss trains phi (LAVL, HIQL).
+    pub low_actor_rep_grad: bool,
+    /// Value architecture (LAVL).
+    pub value_arch: ValueArch,
+    /// Value goal mixture.
+    pub value_goals: GoalMix,
+    /// Actor goal mixture.
+    pub actor_goals: GoalMix,
+    /// Rewards `success - 1`.
+    pub gc_negative: bool,
+    /// Global gradient-norm clip (LAVL: 1000; OGBench baselines: none).
+    pub grad_clip: Option<f64>,
+    /// Steps between metric lines.
+    pub log_interval: u64,
+    /// Steps between checkpoints.
+    pub checkpoint_interval: u64,
+    /// Rows of the validation batch (0 disables validation).
+    pub val_batch_size: usize,
+}
+
+/// The 22 datasets of the LAVL paper (without the `-v0` suffix).
+pub const DATASETS: [&str; 22] = [
+    "pointmaze-medium-navigate",
+    "pointmaze-large-navigate",
+    "pointmaze-giant-navigate",
+    "pointmaze-medium-stitch",
+    "pointmaze-large-stitch",
+    "pointmaze-giant-stitch",
+    "antmaze-medium-navigate",
+    "antmaze-large-navigate",
+    "antmaze-giant-navigate",
+    "antmaze-medium-stitch",
+    "antmaze-large-stitch",
+    "antmaze-giant-stitch",
+    "humanoidmaze-medium-navigate",
+    "humanoidmaze-large-navigate",
+    "humanoidmaze-giant-navigate",
+    "humanoidmaze-medium-stitch",
+    "humanoidmaze-large-stitch",
+    "humanoidmaze-giant-stitch",
+    "cube-single-play",
+    "cube-double-play",
+    "cube-triple-play",
+    "scene-play",
+];
+
+const fn mix(p_cur: f64, p_traj: f64, p_rand: f64, geom: bool) -> GoalMix {
+    GoalMix {
+        p_cur,
+        p_traj,
+        p_rand,
+        geom,
+    }
+}
+
+impl Config {
+    /// OGBench/LAVL defaults of an agent (`get_config`), before any dataset preset.
+    pub fn defaults(agent: AgentKind) -> Config {
+        let base = Config {
+            agent,
+            env_id: "antmaze-medium-navigate-v0".into(),
+            seed: 0,
+            steps: 1_000_000,
+            batch_size: 1024,
+            lr: 3e-4,
+            discount: 0.99,
+            tau: 0.005,
+            expectile: 0.9,
+            value_hidden: vec![512, 512, 512],
+            actor_hidden: vec![512, 512, 512],
+            layer_norm: true,
+            latent_dim: 64,
+            subgoal_dim: 10,
+            subgoal_steps: 25,
+            high_alpha: 3.0,
+            low_alpha: 3.0,
+            alpha: 10.0,
+            smoothness_weight: 0.0,
+            continuity: Continuity::Official,
+            normalize_adv: false,
+            high_actor_rep_grad: false,
+            low_actor_rep_grad: false,
+            value_arch: ValueArch::Lan,
+            value_goals: mix(0.2, 0.5, 0.3, true),
+            actor_goals: mix(0.0, 1.0, 0.0, false),
+            gc_negative: true,
+            grad_clip: None,
+            log_interval: 1000,
+            checkpoint_interval: 50_000,
+            val_batch_size: 1024,
+        };
+        match agent {
+            AgentKind::Lavl => Config {
+                discount: 0.999,
+                normalize_adv: true,
+                actor_goals: mix(0.0, 0.5, 0.5, false),
+                grad_clip: Some(1000.0),
+                ..base
+            },
+            AgentKind::Hiql => Config {
+                expectile: 0.7,
+                ..base
+            },
+            AgentKind::Gcivl => base,
+        }
+    }
+
+    /// The published settings for one of [`DATASETS`] (`-v0` optional). `minimal_tuning` applies
+    /// the paper's "minimal tuning" LAVL variant (beta_h 1, beta_l 3, kappa 0.7).
+    pub fn preset(agent: AgentKind, dataset: &str, minimal_tuning: bool) -> Result<Config> {
+        let name = dataset.strip_suffix("-v0").unwrap_or(dataset);
+        if !DATASETS.contains(&name) {
+            return Err(TrainerError::config(
+                "preset",
+                format!("one of {}", DATASETS.join(", ")),
+                dataset,
+            ));
+        }
+        let mut c = Config::defaults(agent);
+        c.env_id = format!("{name}-v0");
+        let stitch = name.contains("stitch");
+        let giant = name.contains("giant");
+        let family = name.split('-').next().unwrap_or_default();
+        match agent {
+            AgentKind::Lavl => {
+                c.discount = 0.999;
+                c.expectile = 0.9;
+                c.low_alpha = 3.0;
+                c.subgoal_steps = 25;
+                match family {
+                    "pointmaze" => {
+                        c.lr = 1e-4;
+                        c.smoothness_weight = 10.0;
+                        c.high_alpha = if stitch {
+                            0.5
+                        } else if name.contains("medium") {
+                            2.0
+                        } else {
+                            1.0
+                        };
+                        c.high_actor_rep_grad = true;
+                        c.low_actor_rep_grad = true;
+                    }
+                    "antmaze" => {
+                        c.smoothness_weight = 10.0;
+                        c.high_alpha = 1.0;
+                        c.high_actor_rep_grad = true;
+                        c.low_actor_rep_grad = true;
+                        if stitch {
+                            // The published flags are mis-prefixed; this is the intended mixture.
+                            c.value_goals = mix(0.2, 0.3, 0.5, false);
+                        }
+                    }
+                    "humanoidmaze" => {
+                        c.smoothness_weight = 0.0;
+                        c.high_alpha = if name.contains("medium") { 2.0 } else { 1.0 };
+                        c.subgoal_steps = 100;
+                        c.high_actor_rep_grad = true;
+                        c.low_actor_rep_grad = true;
+                        if stitch {
+                            c.value_goals = mix(0.2, 0.3, 0.5, false);
+                        }
+                    }
+                    "cube" => {
+                        c.discount = 0.99;
+                        c.expectile = 0.7;
+                        c.high_alpha = if name.contains("double") { 1.0 } else { 0.5 };
+                        c.low_alpha = 10.0;
+                        c.subgoal_steps = 10;
+                    }
+                    _ => {
+                        // scene
+                        c.discount = 0.998;
+                        c.expectile = 0.7;
+                        c.smoothness_weight = 10.0;
+                        c.high_alpha = 1.0;
+                        c.subgoal_steps = 10;
+                    }
+                }
+                if minimal_tuning {
+                    c.high_alpha = 1.0;
+                    c.low_alpha = 3.0;
+                    c.expectile = 0.7;
+                }
+            }
+            AgentKind::Hiql | AgentKind::Gcivl => {
+                c.discount = if giant || family == "humanoidmaze" {
+                    0.995
+                } else {
+                    0.99
+                };
+                c.subgoal_steps = match family {
+                    "humanoidmaze" => 100,
+                    "cube" | "scene" => 10,
+                    _ => 25,
+                };
+                if stitch {
+                    c.actor_goals = mix(0.0, 0.5, 0.5, false);
+                }
+            }
+        }
+        Ok(c)
+    }
+
+    /// Checks ranges; errors name the field.
+    pub fn validate(&self) -> Result<()> {
+        let prob = |field: &str, p: f64| {
+            if (0.0..=1.0).contains(&p) {
+                Ok(())
+            } else {
+                Err(TrainerError::config(field, "a probability in [0, 1]", p))
+            }
+        };
+        for (name, m) in [("value_goals", &self.value_goals), ("actor_goals", &self.actor_goals)] {
+            prob(&format!("{name}.p_cur"), m.p_cur)?;
+            prob(&format!("{name}.p_traj"), m.p_traj)?;
+            prob(&format!("{name}.p_rand"), m.p_rand)?;
+            let sum = m.p_cur + m.p_traj + m.p_rand;
+            if (sum - 1.0).abs() > 1e-6 {
+                return Err(TrainerError::config(
+                    format!("{name}.p_cur + p_traj + p_rand"),
+                    "1",
+                    sum,
+                ));
+            }
+        }
+        if !(self.discount > 0.0 && self.discount < 1.0) {
+            return Err(TrainerError::config("discount", "a value in (0, 1)", self.discount));
+        }
+        if self.batch_size == 0 {
+            return Err(TrainerError::config("batch_size", "> 0", self.batch_size));
+        }
+        if self.value_hidden.is_empty() || self.actor_hidden.is_empty() {
+            return Err(TrainerError::config(
+                "value_hidden/actor_hidden",
+                "at least one hidden layer",
+                "an empty list",
+            ));
+        }
+        if !(0.0..=1.0).contains(&self.expectile) {
+            return Err(TrainerError::config("expectile", "a value in [0, 1]", self.expectile));
+        }
+        if self.log_interval == 0 || self.checkpoint_interval == 0 {
+            return Err(TrainerError::config(
+                "log_interval/checkpoint_interval",
+                "> 0",
+                0,
+            ));
+        }
+        Ok(())
+    }
+}

@@ -1,0 +1,314 @@
+//! OGBench `.npz` datasets with compact-dataset semantics (ogbench.md 2.3).
+//!
+//! All rows are kept; a row is *valid* (may be a batch index) when its `terminals` flag is 0, i.e.
+//! every row except the last of each episode. Row `t + 1` is the next observation of row `t`.
+
+use std::path::{Path, PathBuf};
+
+use npyz::npz::NpzArchive;
+
+use crate::error::{Result, TrainerError};
+
+/// An offline dataset held in host memory.
+#[derive(Clone, Debug)]
+pub struct Dataset {
+    /// Row-major observations `(rows, obs_dim)`.
+    pub observations: Vec<f32>,
+    /// Row-major actions `(rows, action_dim)`.
+    pub actions: Vec<f32>,
+    /// Observation (= goal) dimension.
+    pub obs_dim: usize,
+    /// Action dimension.
+    pub action_dim: usize,
+    /// Rows that may be drawn as batch indices (`terminals == 0`).
+    pub valid_rows: Vec<u32>,
+    /// For each row, the last valid row of its episode (`F(idx)` in ogbench.md 4.2).
+    pub final_valid_row: Vec<u32>,
+    /// Where the data came from (file name or a synthetic label).
+    pub source: String,
+}
+
+fn dataset_err(
+    path: &Path,
+    field: &str,
+    expected: impl Into<String>,
+    found: impl std::fmt::Display,
+) -> TrainerError {
+    TrainerError::Dataset {
+        path: path.to_path_buf(),
+        field: field.to_string(),
+        expected: expected.into(),
+        found: found.to_string(),
+    }
+}
+
+impl Dataset {
+    /// Number of rows (including the invalid last row of each episode).
+    pub fn rows(&self) -> usize {
+        self.final_valid_row.len()
+    }
+
+    /// Observation of row `i`.
+    pub fn obs(&self, i: usize) -> &[f32] {
+        &self.observations[i * self.obs_dim..(i + 1) * self.obs_dim]
+    }
+
+    /// Action of row `i`.
+    pub fn action(&self, i: usize) -> &[f32] {
+        &self.actions[i * self.action_dim..(i + 1) * self.action_dim]
+    }
+
+    /// Builds a dataset from raw arrays, validating shapes and episode boundaries.
+    ///
+    /// `path` is used only in error messages.
+    pub fn from_arrays(
+        path: &Path,
+        observations: Vec<f32>,
+        obs_dim: usize,
+        actions: Vec<f32>,
+        action_dim: usize,
+        terminals: Vec<bool>,
+    ) -> Result<Dataset> {
+        let rows = terminals.len();
+        if rows < 2 {
+            return Err(dataset_err(
+                path,
+                "terminals",
+                "at least 2 rows",
+                format!("{rows} rows"),
+            ));
+        }
+        if obs_dim == 0 || observations.len() != rows * obs_dim {
+            return Err(dataset_err(
+                path,
+                "observations",
+                format!("shape ({rows}, obs_dim > 0)"),
+                format!("{} values with obs_dim {obs_dim}", observations.len()),
+            ));
+        }
+        if action_dim == 0 || actions.len() != rows * action_dim {
+            return Err(dataset_err(
+                path,
+                "actions",
+                format!("shape ({rows}, action_dim > 0)"),
+                format!("{} values with action_dim {action_dim}", actions.len()),
+            ));
+        }
+        if let Some(i) = observations.iter().position(|x| !x.is_finite()) {
+            return Err(dataset_err(
+                path,
+                "observations",
+                "finite values",
+                format!("{} at row {}", observations[i], i / obs_dim),
+            ));
+        }
+        if let Some(i) = actions.iter().position(|x| !x.is_finite()) {
+            return Err(dataset_err(
+                path,
+                "actions",
+                "finite values",
+                format!("{} at row {}", actions[i], i / action_dim),
+            ));
+        }
+        if !terminals[rows - 1] {
+            return Err(dataset_err(
+                path,
+                "terminals",
+                "the last row to end an episode (terminals[-1] = True)",
+                "False",
+            ));
+        }
+        // An episode needs at least one transition, so two terminal rows may not be adjacent
+        // and row 0 may not be terminal.
+        let mut start = 0usize;
+        for (i, &t) in terminals.iter().enumerate() {
+            if t {
+                if i == start {
+                    return Err(dataset_err(
+                        path,
+                        "terminals",
+                        "episodes of at least 2 rows",
+                        format!("an episode of 1 row at row {i}"),
+                    ));
+                }
+                start = i + 1;
+            }
+        }
+        // Compact terminals: 1 on the last valid row and on the invalid row of each episode.
+        let mut final_valid_row = vec![0u32; rows];
+        let mut next_final = (rows - 2) as u32;
+        for i in (0..rows).rev() {
+            if terminals[i] {
+                next_final = i as u32 - 1;
+                final_valid_row[i] = i as u32;
+            } else {
+                final_valid_row[i] = next_final;
+            }
+        }
+        let valid_rows = (0..rows as u32)
+            .filter(|&i| !terminals[i as usize])
+            .collect();
+        Ok(Dataset {
+            observations,
+            actions,
+            obs_dim,
+            action_dim,
+            valid_rows,
+            final_valid_row,
+            source: path
+                .file_name()
+                .map(|n| n.to_string_lossy().into_owned())
+                .unwrap_or_else(|| path.display().to_string()),
+        })
+    }
+
+    /// Loads an OGBench `np.savez_compressed` file. Extra arrays are ignored; `qpos`/`qvel`, when
+    /// present, must have one row per observation.
+    pub fn load_npz(path: &Path) -> Result<Dataset> {
+        let mut archive = NpzArchive::open(path).map_err(|e| TrainerError::io(path, e))?;
+        let names: Vec<String> = archive.array_names().map(str::to_string).collect();
+        let (observations, obs_shape) = read_f32(&mut archive, path, "observations", 2, &names)?;
+        let (actions, act_shape) = read_f32(&mut archive, path, "actions", 2, &names)?;
+        let (terminals, term_shape) = read_bool(&mut archive, path, "terminals", &names)?;
+        let rows = obs_shape[0];
+        if act_shape[0] != rows {
+            return Err(dataset_err(
+                path,
+                "actions",
+                format!("{rows} rows (as observations)"),
+                format!("{} rows", act_shape[0]),
+            ));
+        }
+        if term_shape[0] != rows {
+            return Err(dataset_err(
+                path,
+                "terminals",
+                format!("shape ({rows},) (as observations)"),
+                format!("shape ({},)", term_shape[0]),
+            ));
+        }
+        for optional in ["qpos", "qvel"] {
+            if names.iter().any(|n| n == optional) {
+                let npy = archive
+                    .by_name(optional)
+                    .map_err(|e| TrainerError::io(path, e))?
+                    .ok_or_else(|| dataset_err(path, optional, "readable array", "unreadable"))?;
+                let shape = npy.shape().to_vec();
+                if shape.len() != 2 || shape[0] as usize != rows {
+                    return Err(dataset_err(
+                        path,
+                        optional,
+                        format!("shape ({rows}, n)"),
+                        format!("shape {shape:?}"),
+                    ));
+                }
+            }
+        }
+        Dataset::from_arrays(
+            path,
+            observations,
+            obs_shape[1],
+            actions,
+            act_shape[1],
+            terminals,
+        )
+    }
+
+    /// The validation file beside a training file: `X.npz` -> `X-val.npz`.
+    pub fn val_path(train: &Path) -> PathBuf {
+        let stem = train
+            .file_stem()
+            .map(|s| s.to_string_lossy().into_owned())
+            .unwrap_or_default();
+        train.with_file_name(format!("{stem}-val.npz"))
+    }
+}
+
+fn check_present(path: &Path, field: &str, names: &[String]) -> Result<()> {
+    if names.iter().any(|n| n == field) {
+        Ok(())
+    } else {
+        Err(dataset_err(
+            path,
+            field,
+            "a required array",
+            format!("missing (arrays in file: {})", names.join(", ")),
+        ))
+    }
+}
+
+type Archive = NpzArchive<std::io::BufReader<std::fs::File>>;
+
+fn read_f32(
+    archive: &mut Archive,
+    path: &Path,
+    field: &str,
+    ndim: usize,
+    names: &[String],
+) -> Result<(Vec<f32>, Vec<usize>)> {
+    check_present(path, field, names)?;
+    let npy = archive
+        .by_name(field)
+        .map_err(|e| TrainerError::io(path, e))?
+        .ok_or_else(|| dataset_err(path, field, "a readable array", "unreadable entry"))?;
+    let shape: Vec<usize> = npy.shape().iter().map(|&d| d as usize).collect();
+    if shape.len() != ndim {
+        return Err(dataset_err(
+            path,
+            field,
+            format!("a {ndim}-D array"),
+            format!("shape {shape:?}"),
+        ));
+    }
+    let dtype = npy.dtype().descr();
+    if dtype != "'<f4'" {
+        return Err(dataset_err(
+            path,
+            field,
+            "dtype float32 ('<f4')",
+            format!("dtype {dtype}"),
+        ));
+    }
+    if npy.order() != npyz::Order::C {
+        return Err(dataset_err(path, field, "C order", "Fortran order"));
+    }
+    let data = npy
+        .into_vec::<f32>()
+        .map_err(|e| dataset_err(path, field, "readable float32 data", e))?;
+    Ok((data, shape))
+}
+
+fn read_bool(
+    archive: &mut Archive,
+    path: &Path,
+    field: &str,
+    names: &[String],
+) -> Result<(Vec<bool>, Vec<usize>)> {
+    check_present(path, field, names)?;
+    let npy = archive
+        .by_name(field)
+        .map_err(|e| TrainerError::io(path, e))?
+        .ok_or_else(|| dataset_err(path, field, "a readable array", "unreadable entry"))?;
+    let shape: Vec<usize> = npy.shape().iter().map(|&d| d as usize).collect();
+    if shape.len() != 1 {
+        return Err(dataset_err(
+            path,
+            field,
+            "a 1-D array",
+            format!("shape {shape:?}"),
+        ));
+    }
+    let dtype = npy.dtype().descr();
+    if dtype != "'|b1'" {
+        return Err(dataset_err(
+            path,
+            field,
+            "dtype bool ('|b1')",
+            format!("dtype {dtype}"),
+        ));
+    }
+    let data = npy
+        .into_vec::<bool>()
+        .map_err(|e| dataset_err(path, field, "readable bool data", e))?;
+    Ok((data, shape))
+}

@@ -1,0 +1,80 @@
+//! Library error types.
+
+use std::path::PathBuf;
+
+/// Errors of the trainer library.
+#[derive(Debug, thiserror::Error)]
+pub enum TrainerError {
+    /// The dataset file is malformed; names the field, what was expected and what was found.
+    #[error("dataset {path}: field `{field}`: expected {expected}, found {found}")]
+    Dataset {
+        /// The file.
+        path: PathBuf,
+        /// The array (or property) that is wrong.
+        field: String,
+        /// What was expected.
+        expected: String,
+        /// What was found.
+        found: String,
+    },
+    /// A checkpoint is malformed or inconsistent with the config.
+    #[error("checkpoint {path}: {message}")]
+    Checkpoint {
+        /// The file.
+        path: PathBuf,
+        /// What is wrong.
+        message: String,
+    },
+    /// A config value is invalid.
+    #[error("config field `{field}`: expected {expected}, found {found}")]
+    Config {
+        /// The field.
+        field: String,
+        /// What was expected.
+        expected: String,
+        /// What was found.
+        found: String,
+    },
+    /// Input of the wrong size to a library call.
+    #[error("{what}: expected {expected} values, found {found}")]
+    Shape {
+        /// What input.
+        what: String,
+        /// Expected length.
+        expected: usize,
+        /// Actual length.
+        found: usize,
+    },
+    /// I/O failure on a path.
+    #[error("{path}: {source}")]
+    Io {
+        /// The file.
+        path: PathBuf,
+        /// The cause.
+        source: std::io::Error,
+    },
+}
+
+/// Result alias of the library.
+pub type Result<T> = std::result::Result<T, TrainerError>;
+
+impl TrainerError {
+    pub(crate) fn io(path: impl Into<PathBuf>, source: std::io::Error) -> Self {
+        TrainerError::Io {
+            path: path.into(),
+            source,
+        }
+    }
+
+    pub(crate) fn config(
+        field: impl Into<String>,
+        expected: impl Into<String>,
+        found: impl std::fmt::Display,
+    ) -> Self {
+        TrainerError::Config {
+            field: field.into(),
+            expected: expected.into(),
+            found: found.to_string(),
+        }
+    }
+}

@@ -1,0 +1,319 @@
+//! MLPs as flat lists of burn tensors, plus Adam, global-norm clipping and Polyak averaging.
+//!
+//! Parameters live in one `Vec<Tensor<2>>` per parameter set (biases and LayerNorm vectors as
+//! `[1, out]`), described by a [`Layout`]. Keeping them flat makes the optimizer, the EMA targets
+//! and checkpointing simple loops, and lets autodiff be switched on per step by wrapping the
+//! leaves (`autodiff().require_grad()`) without rebuilding any module.
+
+use burn::tensor::activation::gelu_approximate;
+use burn::tensor::module::{layer_norm, linear};
+use burn::tensor::{Device, Gradients, Tensor, TensorData};
+use lavl_runtime::names::{Net, Param, TARGET_PREFIX, TRAIN_PREFIX, TensorName};
+
+use crate::rng::Rng;
+
+/// LayerNorm epsilon (flax default).
+pub const LN_EPS: f64 = 1e-6;
+
+/// Which network a [`NetLayout`] describes: one the runtime knows, or a training-only one.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum NetId {
+    /// A network of FORMAT.md section 1.
+    Runtime(Net),
+    /// A training-only network, stored under `train.{name}` (e.g. `value.0`, `goal_rep`).
+    TrainOnly(&'static str),
+}
+
+impl NetId {
+    /// The tensor-name prefix, e.g. `rep` or `train.value.0`.
+    pub fn prefix(self) -> String {
+        match self {
+            NetId::Runtime(net) => net.prefix().to_string(),
+            NetId::TrainOnly(name) => format!("{TRAIN_PREFIX}{name}"),
+        }
+    }
+
+    /// The prefix of this network's EMA target copy, e.g. `target.rep` or `target.value.0`.
+    pub fn target_prefix(self) -> String {
+        match self {
+            NetId::Runtime(net) => format!("{TARGET_PREFIX}{}", net.prefix()),
+            NetId::TrainOnly(name) => format!("{TARGET_PREFIX}{name}"),
+        }
+    }
+
+    /// The name of parameter `param` of layer `layer`.
+    pub fn tensor_name(self, layer: usize, param: Param) -> String {
+        match self {
+            NetId::Runtime(net) => TensorName { net, layer, param }.to_string(),
+            NetId::TrainOnly(_) => format!("{}.layers.{layer}.{}", self.prefix(), param.suffix()),
+        }
+    }
+}
+
+/// One MLP: `dims = [in, hidden..., out]`; hidden layers are `Dense -> tanh-GELU -> LN?`, the last
+/// layer is linear.
+#[derive(Clone, Debug, PartialEq)]
+pub struct NetLayout {
+    /// Which network.
+    pub id: NetId,
+    /// Layer widths including input and output.
+    pub dims: Vec<usize>,
+    /// Hidden layers have a LayerNorm.
+    pub layer_norm: bool,
+    /// Variance-scaling factor of the last layer's init (1 = Glorot, 0.01 for actor mean heads).
+    pub head_scale: f64,
+    /// Index of this network's first tensor in the flat parameter list.
+    pub offset: usize,
+}
+
+impl NetLayout {
+    /// Number of dense layers.
+    pub fn num_layers(&self) -> usize {
+        self.dims.len() - 1
+    }
+
+    /// Number of tensors of this network.
+    pub fn num_tensors(&self) -> usize {
+        let layers = self.num_layers();
+        let ln = if self.layer_norm { 2 * (layers - 1) } else { 0 };
+        2 * layers + ln
+    }
+
+    /// `(name suffix param, layer, shape)` of every tensor in flat order.
+    pub fn tensors(&self) -> Vec<(usize, Param, [usize; 2])> {
+        let mut out = Vec::with_capacity(self.num_tensors());
+        for l in 0..self.num_layers() {
+            let (i, o) = (self.dims[l], self.dims[l + 1]);
+            out.push((l, Param::Weight, [i, o]));
+            out.push((l, Param::Bias, [1, o]));
+            if self.layer_norm && l + 1 < self.num_layers() {
+                out.push((l, Param::LnGamma, [1, o]));
+                out.push((l, Param::LnBeta, [1, o]));
+            }
+        }
+        out
+    }
+
+    /// Forward pass with the parameters of the whole set `params`.
+    pub fn forward(&self, params: &[Tensor<2>], mut x: Tensor<2>) -> Tensor<2> {
+        let p = &params[self.offset..self.offset + self.num_tensors()];
+        let mut k = 0;
+        let layers = self.num_layers();
+        for l in 0..layers {
+            let out = self.dims[l + 1];
+            let w = p[k].clone();
+            let b = p[k + 1].clone().reshape([out]);
+            k += 2;
+            x = linear(x, w, Some(b));
+            if l + 1 < layers {
+                x = gelu_approximate(x);
+                if self.layer_norm {
+                    let g = p[k].clone().reshape([out]);
+                    let beta = p[k + 1].clone().reshape([out]);
+                    k += 2;
+                    x = layer_norm(x, g, Some(beta), LN_EPS);
+                }
+            }
+        }
+        x
+    }
+}
+
+/// The networks of one agent and where their tensors sit in the flat list.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct Layout {
+    /// Networks in flat order.
+    pub nets: Vec<NetLayout>,
+}
+
+impl Layout {
+    /// Appends a network and returns its index.
+    pub fn add(&mut self, id: NetId, dims: Vec<usize>, layer_norm: bool, head_scale: f64) -> usize {
+        let offset = self.num_tensors();
+        self.nets.push(NetLayout {
+            id,
+            dims,
+            layer_norm,
+            head_scale,
+            offset,
+        });
+        self.nets.len() - 1
+    }
+
+    /// Total number of tensors.
+    pub fn num_tensors(&self) -> usize {
+        self.nets.iter().map(NetLayout::num_tensors).sum()
+    }
+
+    /// Canonical name and shape of every tensor in flat order.
+    pub fn names(&self) -> Vec<(String, [usize; 2])> {
+        let mut out = Vec::new();
+        for net in &self.nets {
+            for (layer, param, shape) in net.tensors() {
+                out.push((net.id.tensor_name(layer, param), shape));
+            }
+        }
+        out
+    }
+
+    /// Names of the EMA target copies, in flat order.
+    pub fn target_names(&self) -> Vec<String> {
+        let mut out = Vec::new();
+        for net in &self.nets {
+            for (layer, param, _) in net.tensors() {
+                out.push(format!(
+                    "{}.layers.{layer}.{}",
+                    net.id.target_prefix(),
+                    param.suffix()
+                ));
+            }
+        }
+        out
+    }
+
+    /// Glorot-uniform (variance scaling, fan_avg, uniform) init with zero biases and LN = (1, 0).
+    pub fn init(&self, rng: &mut Rng, device: &Device) -> Vec<Tensor<2>> {
+        let mut out = Vec::with_capacity(self.num_tensors());
+        for net in &self.nets {
+            let layers = net.num_layers();
+            for (layer, param, shape) in net.tensors() {
+                let n = shape[0] * shape[1];
+                let values: Vec<f32> = match param {
+                    Param::Weight => {
+                        let scale = if layer + 1 == layers { net.head_scale } else { 1.0 };
+                        let fan_avg = (shape[0] + shape[1]) as f64 / 2.0;
+                        let limit = (3.0 * scale / fan_avg).sqrt();
+                        (0..n).map(|_| rng.symmetric(limit)).collect()
+                    }
+                    Param::Bias | Param::LnBeta => vec![0.0; n],
+                    Param::LnGamma => vec![1.0; n],
+                };
+                out.push(tensor2(values, shape, device));
+            }
+        }
+        out
+    }
+}
+
+/// A `[r, c]` tensor from row-major values.
+pub fn tensor2(values: Vec<f32>, shape: [usize; 2], device: &Device) -> Tensor<2> {
+    Tensor::from_data(TensorData::new(values, shape), device)
+}
+
+/// Reads a tensor back to the host.
+pub fn to_vec<const D: usize>(t: Tensor<D>) -> Vec<f32> {
+    t.into_data()
+        .to_vec::<f32>()
+        .expect("float tensors read back as f32")
+}
+
+/// Reads a one-element tensor.
+pub fn scalar(t: Tensor<1>) -> f32 {
+    to_vec(t)[0]
+}
+
+/// Wraps every leaf for autodiff.
+pub fn with_grad(params: &[Tensor<2>]) -> Vec<Tensor<2>> {
+    params
+        .iter()
+        .map(|p| p.clone().autodiff().require_grad())
+        .collect()
+}
+
+/// Gradients of the leaves made by [`with_grad`] (zeros for leaves that got none).
+pub fn grads_of(leaves: &[Tensor<2>], grads: &Gradients) -> Vec<Tensor<2>> {
+    leaves
+        .iter()
+        .map(|p| {
+            p.grad(grads)
+                .unwrap_or_else(|| p.clone().inner().zeros_like())
+        })
+        .collect()
+}
+
+/// `grads * min(1, max_norm / ||grads||)` with the global L2 norm over all tensors (optax
+/// `clip_by_global_norm`). Returns the clipped gradients and the norm, without a host read.
+pub fn clip_global_norm(grads: Vec<Tensor<2>>, max_norm: f64) -> (Vec<Tensor<2>>, Tensor<1>) {
+    let sq = grads
+        .iter()
+        .map(|g| g.clone().square().sum())
+        .reduce(|a, b| a + b)
+        .expect("at least one gradient");
+    let norm = sq.sqrt();
+    let scale = norm
+        .clone()
+        .clamp_min(max_norm)
+        .recip()
+        .mul_scalar(max_norm)
+        .reshape([1, 1]);
+    let clipped = grads.into_iter().map(|g| g * scale.clone()).collect();
+    (clipped, norm)
+}
+
+/// Adam (optax defaults b1 0.9, b2 0.999, eps 1e-8) over a flat parameter list.
+#[derive(Clone, Debug)]
+pub struct Adam {
+    /// Learning rate.
+    pub lr: f64,
+    /// First moments.
+    pub m: Vec<Tensor<2>>,
+    /// Second moments.
+    pub v: Vec<Tensor<2>>,
+    /// Updates applied so far.
+    pub count: u64,
+}
+
+impl Adam {
+    const B1: f64 = 0.9;
+    const B2: f64 = 0.999;
+    const EPS: f64 = 1e-8;
+
+    /// Zero moments shaped like `params`.
+    pub fn new(lr: f64, params: &[Tensor<2>]) -> Self {
+        Adam {
+            lr,
+            m: params.iter().map(|p| p.zeros_like()).collect(),
+            v: params.iter().map(|p| p.zeros_like()).collect(),
+            count: 0,
+        }
+    }
+
+    /// Returns the updated parameters.
+    pub fn step(&mut self, params: &[Tensor<2>], grads: Vec<Tensor<2>>) -> Vec<Tensor<2>> {
+        self.count += 1;
+        let t = self.count as i32;
+        let c1 = 1.0 / (1.0 - Self::B1.powi(t));
+        let c2 = 1.0 / (1.0 - Self::B2.powi(t));
+        let mut out = Vec::with_capacity(params.len());
+        for (i, g) in grads.into_iter().enumerate() {
+            let m = self.m[i].clone().mul_scalar(Self::B1) + g.clone().mul_scalar(1.0 - Self::B1);
+            let v = self.v[i].clone().mul_scalar(Self::B2) + g.square().mul_scalar(1.0 - Self::B2);
+            let update = m.clone().mul_scalar(c1) / (v.clone().mul_scalar(c2).sqrt().add_scalar(Self::EPS));
+            out.push(params[i].clone() - update.mul_scalar(self.lr));
+            self.m[i] = m;
+            self.v[i] = v;
+        }
+        out
+    }
+}
+
+/// `target <- tau * online + (1 - tau) * target` for the tensors in `range`.
+pub fn polyak(target: &mut [Tensor<2>], online: &[Tensor<2>], tau: f64) {
+    for (t, o) in target.iter_mut().zip(online) {
+        *t = o.clone().mul_scalar(tau) + t.clone().mul_scalar(1.0 - tau);
+    }
+}
+
+/// `x / ||x|| * sqrt(dim)` row-wise (OGBench's length normalisation, no epsilon).
+pub fn length_normalize(x: Tensor<2>) -> Tensor<2> {
+    let dim = x.dims()[1] as f64;
+    let norm = x.clone().square().sum_dim(1).sqrt();
+    x / norm * dim.sqrt()
+}
+
+/// Diagonal unit-std Gaussian log-density of `x` under mean `mean`, per row `[B, 1]`.
+pub fn unit_gaussian_log_prob(mean: Tensor<2>, x: Tensor<2>) -> Tensor<2> {
+    let d = mean.dims()[1] as f64;
+    let c = 0.5 * d * (2.0 * std::f64::consts::PI).ln();
+    (x - mean).square().sum_dim(1).mul_scalar(-0.5).sub_scalar(c)
+}
