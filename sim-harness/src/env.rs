@@ -260,20 +260,43 @@ impl Env {
         let model = Box::new(model);
         let (nu, obs) = (model.ffi().nu as usize, spec.agent.action_dim());
         if nu != obs {
-            return Err(EnvError::Layout { field: "nu", expected: obs, found: nu });
+            return Err(EnvError::Layout {
+                field: "nu",
+                expected: obs,
+                found: nu,
+            });
         }
         let mut humanoid_bodies = [0; 6];
         if spec.agent == Agent::Humanoid {
-            for (k, name) in
-                ["torso", "head", "left_hand", "left_foot", "right_hand", "right_foot"].iter().enumerate()
+            for (k, name) in [
+                "torso",
+                "head",
+                "left_hand",
+                "left_foot",
+                "right_hand",
+                "right_foot",
+            ]
+            .iter()
+            .enumerate()
             {
-                humanoid_bodies[k] = model
-                    .name_to_id(MjtObjBase::mjOBJ_BODY, name)
-                    .ok_or(EnvError::Layout { field: "humanoid body", expected: 1, found: 0 })?;
+                humanoid_bodies[k] =
+                    model
+                        .name_to_id(MjtObjBase::mjOBJ_BODY, name)
+                        .ok_or(EnvError::Layout {
+                            field: "humanoid body",
+                            expected: 1,
+                            found: 0,
+                        })?;
             }
         }
         let data = MjData::new(model);
-        Ok(Env { spec, maze, data, goal_xy: [0.0; 2], humanoid_bodies })
+        Ok(Env {
+            spec,
+            maze,
+            data,
+            goal_xy: [0.0; 2],
+            humanoid_bodies,
+        })
     }
 
     /// Convenience: parse the id and use the default assets dir.
@@ -317,7 +340,7 @@ impl Env {
     pub fn qvel(&self) -> &[f64] {
         self.data.qvel()
     }
-    /// Agent xy (qpos[0:2]).
+    /// Agent xy (`qpos[0..2]`).
     pub fn xy(&self) -> [f64; 2] {
         let q = self.data.qpos();
         [q[0], q[1]]
@@ -336,6 +359,16 @@ impl Env {
         let [x, y] = self.xy();
         let d = ((x - self.goal_xy[0]).powi(2) + (y - self.goal_xy[1]).powi(2)).sqrt();
         d <= self.spec.agent.goal_tolerance()
+    }
+
+    /// The compiled MuJoCo model.
+    pub fn model(&self) -> &MjModel {
+        self.data.model()
+    }
+
+    /// `mj_resetData`: qpos0, zero velocities, zero ctrl and a cleared solver warm start.
+    pub fn reset_physics(&mut self) {
+        self.data.reset();
     }
 
     /// Sets qpos and qvel and recomputes derived quantities (gymnasium `set_state`).
@@ -363,7 +396,10 @@ impl Env {
         match self.spec.agent {
             Agent::Point | Agent::Ant => {
                 let qpos0 = self.data.model().qpos0().to_vec();
-                let qpos: Vec<f64> = qpos0.iter().map(|q| q + rng.random_range(-0.1..0.1)).collect();
+                let qpos: Vec<f64> = qpos0
+                    .iter()
+                    .map(|q| q + rng.random_range(-0.1..0.1))
+                    .collect();
                 let qvel: Vec<f64> = (0..nv).map(|_| 0.1 * normal(rng)).collect();
                 self.set_state(&qpos, &qvel)?;
             }
@@ -440,7 +476,9 @@ impl Env {
                 self.data.step1();
             }
         }
-        Ok(StepInfo { success: self.is_success() })
+        Ok(StepInfo {
+            success: self.is_success(),
+        })
     }
 
     /// Writes the current observation (ogbench.md 1.4) into `out`.
@@ -537,7 +575,11 @@ fn normal<R: Rng>(rng: &mut R) -> f64 {
 
 fn check(what: &'static str, v: &[f64], expected: usize) -> Result<(), EnvError> {
     if v.len() != expected {
-        return Err(EnvError::Length { what, expected, found: v.len() });
+        return Err(EnvError::Length {
+            what,
+            expected,
+            found: v.len(),
+        });
     }
     if let Some(index) = v.iter().position(|x| !x.is_finite()) {
         return Err(EnvError::NonFinite { what, index });
@@ -552,12 +594,27 @@ mod tests {
     #[test]
     fn parse_ids() {
         let s = EnvSpec::parse("antmaze-medium-navigate-v0").unwrap();
-        assert_eq!((s.agent, s.maze, s.kind), (Agent::Ant, MazeSize::Medium, Some(DatasetKind::Navigate)));
+        assert_eq!(
+            (s.agent, s.maze, s.kind),
+            (Agent::Ant, MazeSize::Medium, Some(DatasetKind::Navigate))
+        );
         let s = EnvSpec::parse("humanoidmaze-giant").unwrap();
-        assert_eq!((s.agent, s.maze, s.kind), (Agent::Humanoid, MazeSize::Giant, None));
+        assert_eq!(
+            (s.agent, s.maze, s.kind),
+            (Agent::Humanoid, MazeSize::Giant, None)
+        );
         assert_eq!(s.id(), "humanoidmaze-giant-navigate-v0");
-        assert_eq!(EnvSpec::parse("pointmaze-large-stitch").unwrap().kind, Some(DatasetKind::Stitch));
-        for bad in ["antmaze", "antmaze-huge", "cube-single-play-v0", "antmaze-medium-explore", "antmaze-medium-navigate-x"] {
+        assert_eq!(
+            EnvSpec::parse("pointmaze-large-stitch").unwrap().kind,
+            Some(DatasetKind::Stitch)
+        );
+        for bad in [
+            "antmaze",
+            "antmaze-huge",
+            "cube-single-play-v0",
+            "antmaze-medium-explore",
+            "antmaze-medium-navigate-x",
+        ] {
             assert!(EnvSpec::parse(bad).is_err(), "{bad}");
         }
     }

@@ -83,7 +83,12 @@ impl Latency {
         }
         s.sort_by(f64::total_cmp);
         let q = |p: f64| s[((s.len() - 1) as f64 * p).round() as usize] * 1e6;
-        Latency { median_us: q(0.5), p99_us: q(0.99), max_us: s[s.len() - 1] * 1e6, count: s.len() }
+        Latency {
+            median_us: q(0.5),
+            p99_us: q(0.99),
+            max_us: s[s.len() - 1] * 1e6,
+            count: s.len(),
+        }
     }
 }
 
@@ -196,7 +201,11 @@ pub fn evaluate(
     let start_wall = Instant::now();
     let cap = cfg.max_steps.unwrap_or(env.spec().eval_cap());
     let tasks = env.maze().tasks();
-    let ids: Vec<usize> = if cfg.tasks.is_empty() { (1..=5).collect() } else { cfg.tasks.clone() };
+    let ids: Vec<usize> = if cfg.tasks.is_empty() {
+        (1..=5).collect()
+    } else {
+        cfg.tasks.clone()
+    };
     let mut pol_lat = Vec::new();
     let mut phys_lat = Vec::new();
     let mut misses = 0usize;
@@ -213,15 +222,23 @@ pub fn evaluate(
             obs.clone_from(&o);
             ctrl.reset(&mut rng);
             let start = env.xy();
-            let mut path = if cfg.keep_paths { vec![start] } else { Vec::new() };
+            let mut path = if cfg.keep_paths {
+                vec![start]
+            } else {
+                Vec::new()
+            };
             let mut success = false;
             let mut length = 0;
             let mut next_deadline = Instant::now();
             for step in 0..cap {
                 let t0 = Instant::now();
-                ctrl.act(env, &obs, &goal, &mut rng, &mut action).map_err(|msg| {
-                    EvalError::Controller { task: tid, episode: e, step, msg }
-                })?;
+                ctrl.act(env, &obs, &goal, &mut rng, &mut action)
+                    .map_err(|msg| EvalError::Controller {
+                        task: tid,
+                        episode: e,
+                        step,
+                        msg,
+                    })?;
                 for a in action.iter_mut() {
                     *a = a.clamp(-1.0, 1.0);
                 }
@@ -253,7 +270,13 @@ pub fn evaluate(
                 }
             }
             progress(tid, success);
-            eps.push(EpisodeResult { success, length, start, goal: env.goal_xy(), path });
+            eps.push(EpisodeResult {
+                success,
+                length,
+                start,
+                goal: env.goal_xy(),
+                path,
+            });
         }
         let n = eps.len().max(1) as f64;
         let succ: Vec<&EpisodeResult> = eps.iter().filter(|e| e.success).collect();
@@ -272,7 +295,8 @@ pub fn evaluate(
             episodes: eps,
         });
     }
-    let success_rate = results.iter().map(|t| t.success_rate).sum::<f64>() / results.len().max(1) as f64;
+    let success_rate =
+        results.iter().map(|t| t.success_rate).sum::<f64>() / results.len().max(1) as f64;
     Ok(Report {
         env: env.spec().id(),
         controller: controller_name.to_string(),

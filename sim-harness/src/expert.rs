@@ -83,7 +83,11 @@ impl Expert {
     pub fn for_agent(agent: Agent) -> Option<Self> {
         match agent {
             Agent::Point => Some(Expert::Point { sigma: 0.5 }),
-            Agent::Ant => Some(Expert::Ant { params: TrotParams::TUNED, sigma: 0.2, phase: 0.0 }),
+            Agent::Ant => Some(Expert::Ant {
+                params: TrotParams::TUNED,
+                sigma: 0.2,
+                phase: 0.0,
+            }),
             Agent::Humanoid => None,
         }
     }
@@ -122,7 +126,11 @@ impl Expert {
                 out[..2].copy_from_slice(&d);
                 add_noise_clip(out, *sigma, rng);
             }
-            Expert::Ant { params, sigma, phase } => {
+            Expert::Ant {
+                params,
+                sigma,
+                phase,
+            } => {
                 // Inside the goal cell aim at the goal point itself, not the cell centre
                 // (ant-expert.md step 1: without it success drops to about 95%).
                 let target = if Maze::xy_to_ij(xy) == Maze::xy_to_ij(goal) {
@@ -171,7 +179,8 @@ pub fn trot(p: &TrotParams, phase: f64, qpos: &[f64], qvel: &[f64], d: [f64; 2],
         let ck = (-(t[0] * db[0] + t[1] * db[1]) - yaw_term).clamp(-1.5, 1.5);
         let phi = phase + offsets[k];
         let hip_target = p.a * ck * phi.sin();
-        let ankle_target = ankle_sign[k] * (p.m + p.b * ck.abs().clamp(0.3, 1.0) * (phi + p.psi).cos());
+        let ankle_target =
+            ankle_sign[k] * (p.m + p.b * ck.abs().clamp(0.3, 1.0) * (phi + p.psi).cos());
         let (qh, qa) = (qpos[7 + 2 * k], qpos[8 + 2 * k]);
         let (vh, va) = (qvel[6 + 2 * k], qvel[7 + 2 * k]);
         torque[2 * k] = (p.kp * (hip_target - qh) - p.kd * vh).clamp(-1.0, 1.0);

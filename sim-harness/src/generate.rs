@@ -110,7 +110,11 @@ pub fn run_episode(
         DatasetKind::Navigate => vertex[rng.random_range(0..vertex.len())],
         DatasetKind::Stitch => {
             let adj = maze.cells_at_distance(init, 4);
-            if adj.is_empty() { init } else { adj[rng.random_range(0..adj.len())] }
+            if adj.is_empty() {
+                init
+            } else {
+                adj[rng.random_range(0..adj.len())]
+            }
         }
     };
     let (mut ob, _goal_ob) = env.reset_task(init, goal, rng)?;
@@ -185,7 +189,10 @@ pub fn generate_episodes(
             .collect();
         handles
             .into_iter()
-            .map(|h| h.join().unwrap_or_else(|_| Err(GenError::Config("worker panicked".into()))))
+            .map(|h| {
+                h.join()
+                    .unwrap_or_else(|_| Err(GenError::Config("worker panicked".into())))
+            })
             .collect()
     });
     let mut all: Vec<(usize, Episode)> = Vec::with_capacity(count);
@@ -197,7 +204,12 @@ pub fn generate_episodes(
 }
 
 /// Assembles episodes into OGBench's arrays.
-pub fn to_arrays(agent: Agent, eps: &[Episode], nq: usize, nv: usize) -> Vec<(&'static str, Array)> {
+pub fn to_arrays(
+    agent: Agent,
+    eps: &[Episode],
+    nq: usize,
+    nv: usize,
+) -> Vec<(&'static str, Array)> {
     let rows: usize = eps.iter().map(|e| e.steps).sum();
     let cat = |f: &dyn Fn(&Episode) -> &Vec<f32>| -> Vec<f32> {
         let mut v = Vec::new();
@@ -211,21 +223,42 @@ pub fn to_arrays(agent: Agent, eps: &[Episode], nq: usize, nv: usize) -> Vec<(&'
         terminals.extend((0..e.steps).map(|t| t + 1 == e.steps));
     }
     let mut out = vec![
-        ("observations", Array::f32_2d(rows, agent.obs_dim(), cat(&|e| &e.observations))),
-        ("actions", Array::f32_2d(rows, agent.action_dim(), cat(&|e| &e.actions))),
-        ("terminals", Array { shape: vec![rows], data: Data::Bool(terminals) }),
+        (
+            "observations",
+            Array::f32_2d(rows, agent.obs_dim(), cat(&|e| &e.observations)),
+        ),
+        (
+            "actions",
+            Array::f32_2d(rows, agent.action_dim(), cat(&|e| &e.actions)),
+        ),
+        (
+            "terminals",
+            Array {
+                shape: vec![rows],
+                data: Data::Bool(terminals),
+            },
+        ),
         ("qpos", Array::f32_2d(rows, nq, cat(&|e| &e.qpos))),
         ("qvel", Array::f32_2d(rows, nv, cat(&|e| &e.qvel))),
     ];
     if agent == Agent::Ant {
-        out.push(("gait_phase", Array { shape: vec![rows], data: Data::F32(cat(&|e| &e.gait_phase)) }));
+        out.push((
+            "gait_phase",
+            Array {
+                shape: vec![rows],
+                data: Data::F32(cat(&|e| &e.gait_phase)),
+            },
+        ));
     }
     out
 }
 
 /// `-val` path beside the train path (`data.npz` -> `data-val.npz`).
 pub fn val_path(out: &Path) -> PathBuf {
-    let stem = out.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default();
+    let stem = out
+        .file_stem()
+        .map(|s| s.to_string_lossy().into_owned())
+        .unwrap_or_default();
     out.with_file_name(format!("{stem}-val.npz"))
 }
 
@@ -239,7 +272,10 @@ pub fn generate(
         return Err(GenError::Config("--episodes must be at least 1".into()));
     }
     if cfg.steps < 2 {
-        return Err(GenError::Config(format!("episode length must be at least 2, found {}", cfg.steps)));
+        return Err(GenError::Config(format!(
+            "episode length must be at least 2, found {}",
+            cfg.steps
+        )));
     }
     let probe = Env::new(cfg.spec, &cfg.assets)?;
     let (nq, nv) = (probe.nq(), probe.nv());

@@ -1,1 +1,21 @@
-//! placeholder
+//! OGBench locomaze environments on MuJoCo, scripted experts, dataset generation in OGBench's
+//! `.npz` layout, and evaluation of `lavl_runtime` policies on the five OGBench tasks.
+//!
+//! Facts re-implemented here are in `shared/spec/ogbench.md` (sections 1 and 2) and
+//! `shared/spec/ant-expert.md`. The MuJoCo library and the agent XMLs come from
+//! `scripts/setup-mujoco.sh`.
+#![warn(missing_docs)]
+
+pub mod env;
+pub mod eval;
+pub mod expert;
+pub mod generate;
+pub mod maze;
+pub mod mjcf;
+pub mod npy;
+pub mod plot;
+pub mod policy;
+pub mod replay;
+
+pub use env::{Agent, DatasetKind, Env, EnvError, EnvSpec};
+pub use maze::{Maze, MazeSize};

@@ -1,1 +1,372 @@
-fn main() {}
+//! `sim-harness`: evaluate LAVL policies (or the scripted experts) on OGBench locomaze tasks,
+//! generate datasets in OGBench's layout, and replay recorded actions.
+
+use std::path::PathBuf;
+use std::time::Duration;
+
+use anyhow::{Context, Result, bail};
+use clap::{Args, Parser, Subcommand, ValueEnum};
+use indicatif::{ProgressBar, ProgressStyle};
+
+use sim_harness::env::{DatasetKind, Env, EnvSpec, default_assets_dir};
+use sim_harness::eval::{self, Controller, EvalConfig, Report};
+use sim_harness::expert::Expert;
+use sim_harness::generate::{self, GenConfig};
+use sim_harness::policy::{RuntimeController, check_model};
+use sim_harness::{plot, replay};
+
+#[derive(Parser, Debug)]
+#[command(
+    name = "sim-harness",
+    version,
+    about = "OGBench locomaze on MuJoCo: evaluate LAVL policies, generate datasets, replay actions",
+    args_conflicts_with_subcommands = true
+)]
+struct Cli {
+    #[command(subcommand)]
+    command: Option<Command>,
+    #[command(flatten)]
+    eval: EvalArgs,
+}
+
+#[derive(Subcommand, Debug)]
+enum Command {
+    /// Generate a dataset (OGBench .npz layout) with the scripted expert.
+    Generate(GenArgs),
+    /// Replay actions from a recorded initial state and write the observations.
+    Replay(ReplayArgs),
+}
+
+#[derive(Args, Debug)]
+struct EvalArgs {
+    /// Policy blob (lavl-runtime format) to evaluate.
+    #[arg(long, conflicts_with = "expert")]
+    policy: Option<PathBuf>,
+    /// Evaluate the scripted expert instead of a policy.
+    #[arg(long)]
+    expert: bool,
+    /// Expert action noise std (default: the dataset's, 0.5 point / 0.2 ant).
+    #[arg(long, requires = "expert")]
+    expert_sigma: Option<f64>,
+    /// Env id, e.g. antmaze-large-navigate-v0 or antmaze-large (default: the model's env id).
+    #[arg(long)]
+    env: Option<String>,
+    /// Episodes per task.
+    #[arg(long, default_value_t = 50)]
+    episodes: usize,
+    /// Seed.
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// Only these tasks (1..=5, comma separated).
+    #[arg(long, value_delimiter = ',')]
+    tasks: Vec<usize>,
+    /// Episode cap override (default: OGBench's eval cap).
+    #[arg(long)]
+    max_steps: Option<usize>,
+    /// Write the report as JSON.
+    #[arg(long)]
+    json: Option<PathBuf>,
+    /// Write a top-down PNG with every episode's path.
+    #[arg(long)]
+    plot: Option<PathBuf>,
+    /// Pace steps at the control period (or --rate) and count deadline misses.
+    #[arg(long)]
+    realtime: bool,
+    /// Control rate in Hz for --realtime (default: the env's, 10 Hz point/ant, 40 Hz humanoid).
+    #[arg(long, requires = "realtime")]
+    rate: Option<f64>,
+    /// Directory with the OGBench agent XMLs (default: third_party/ogbench/assets).
+    #[arg(long)]
+    assets: Option<PathBuf>,
+    /// Hide the progress bar.
+    #[arg(long)]
+    quiet: bool,
+}
+
+#[derive(Clone, Copy, Debug, ValueEnum)]
+enum KindArg {
+    Navigate,
+    Stitch,
+}
+
+#[derive(Args, Debug)]
+struct GenArgs {
+    /// Env id, e.g. antmaze-medium (a kind in the id is overridden by --kind).
+    #[arg(long)]
+    env: String,
+    /// Dataset kind (default: the one in the env id, else navigate).
+    #[arg(long, value_enum)]
+    kind: Option<KindArg>,
+    /// Train episodes (default: OGBench's count); validation gets episodes / 10.
+    #[arg(long)]
+    episodes: Option<usize>,
+    /// Rows per episode (default: OGBench's, e.g. 1001 navigate, 201 stitch).
+    #[arg(long)]
+    max_steps: Option<usize>,
+    /// Seed.
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// Output train file; the validation file gets a -val suffix.
+    #[arg(long)]
+    out: PathBuf,
+    /// Worker threads (default: available cores).
+    #[arg(long)]
+    threads: Option<usize>,
+    /// Expert action noise std override.
+    #[arg(long)]
+    sigma: Option<f64>,
+    /// Directory with the OGBench agent XMLs.
+    #[arg(long)]
+    assets: Option<PathBuf>,
+    /// Hide the progress bar.
+    #[arg(long)]
+    quiet: bool,
+}
+
+#[derive(Args, Debug)]
+struct ReplayArgs {
+    /// Env id.
+    #[arg(long)]
+    env: String,
+    /// qpos .npy, (N, nq) or (1, nq); row 0 is the initial state.
+    #[arg(long)]
+    qpos: PathBuf,
+    /// qvel .npy, (N, nv) or (1, nv).
+    #[arg(long)]
+    qvel: PathBuf,
+    /// actions .npy, (N, action_dim).
+    #[arg(long)]
+    actions: PathBuf,
+    /// Output observations .npy (N, obs_dim), row t = observation before action t.
+    #[arg(long)]
+    out: PathBuf,
+    /// Directory with the OGBench agent XMLs.
+    #[arg(long)]
+    assets: Option<PathBuf>,
+}
+
+fn main() -> Result<()> {
+    let cli = Cli::parse();
+    match cli.command {
+        Some(Command::Generate(a)) => run_generate(a),
+        Some(Command::Replay(a)) => run_replay(a),
+        None => run_eval(cli.eval),
+    }
+}
+
+fn bar(len: u64, quiet: bool, msg: &str) -> ProgressBar {
+    if quiet {
+        return ProgressBar::hidden();
+    }
+    let pb = ProgressBar::new(len);
+    let style = ProgressStyle::with_template(
+        "{msg} [{bar:40}] {pos}/{len} episodes ({elapsed}, eta {eta})",
+    )
+    .unwrap_or_else(|_| ProgressStyle::default_bar())
+    .progress_chars("=> ");
+    pb.set_style(style);
+    pb.set_message(msg.to_string());
+    pb
+}
+
+fn run_eval(a: EvalArgs) -> Result<()> {
+    if a.policy.is_none() && !a.expert {
+        bail!("nothing to evaluate: pass --policy FILE or --expert (or a subcommand; see --help)");
+    }
+    if a.episodes == 0 {
+        bail!("--episodes must be at least 1");
+    }
+    if let Some(r) = a.rate
+        && !(r.is_finite() && r > 0.0)
+    {
+        bail!("--rate must be a positive number of Hz, found {r}");
+    }
+    let assets = a.assets.clone().unwrap_or_else(default_assets_dir);
+    let blob = match &a.policy {
+        Some(p) => {
+            Some(std::fs::read(p).with_context(|| format!("reading policy {}", p.display()))?)
+        }
+        None => None,
+    };
+    let mut storage: Vec<f32> = Vec::new();
+    let model = match &blob {
+        Some(b) => {
+            let n = lavl_runtime::Model::weights_len(b).map_err(|e| {
+                anyhow::anyhow!("policy {}: {e}", a.policy.as_ref().unwrap().display())
+            })?;
+            storage.resize(n, 0.0);
+            Some(
+                lavl_runtime::Model::load_into(b, &mut storage).map_err(|e| {
+                    anyhow::anyhow!("policy {}: {e}", a.policy.as_ref().unwrap().display())
+                })?,
+            )
+        }
+        None => None,
+    };
+    let env_id = match (&a.env, &model) {
+        (Some(e), _) => e.clone(),
+        (None, Some(m)) => m.meta().env_id().to_string(),
+        (None, None) => bail!("--expert needs --env (e.g. --env antmaze-medium)"),
+    };
+    let spec = EnvSpec::parse(&env_id)?;
+    if let Some(m) = &model {
+        let meta = m.meta();
+        check_model(
+            meta.env_id(),
+            meta.obs_dim,
+            meta.goal_dim,
+            meta.action_dim,
+            &spec,
+            spec.kind.is_some(),
+        )
+        .context("refusing to run this policy")?;
+    }
+    let mut env = Env::new(spec, &assets)?;
+    let period = a.realtime.then(|| {
+        Duration::from_secs_f64(a.rate.map(|r| 1.0 / r).unwrap_or(spec.agent.control_dt()))
+    });
+    let cfg = EvalConfig {
+        episodes: a.episodes,
+        seed: a.seed,
+        max_steps: a.max_steps,
+        realtime_period: period,
+        keep_paths: a.plot.is_some(),
+        tasks: a.tasks.clone(),
+    };
+    let n_tasks = if a.tasks.is_empty() { 5 } else { a.tasks.len() };
+    let pb = bar((n_tasks * a.episodes) as u64, a.quiet, &spec.id());
+    let mut progress = |_t: usize, _s: bool| pb.inc(1);
+    let (mut ctrl, name): (Box<dyn Controller>, String) = match &model {
+        Some(m) => (
+            Box::new(RuntimeController::new(m)),
+            format!("policy:{}", a.policy.as_ref().unwrap().display()),
+        ),
+        None => {
+            let ex = Expert::for_agent(spec.agent).with_context(|| {
+                format!(
+                    "no scripted expert for {} (the humanoid cannot be scripted)",
+                    spec.agent.prefix()
+                )
+            })?;
+            let ex = match a.expert_sigma {
+                Some(s) => ex.with_sigma(s),
+                None => ex,
+            };
+            (Box::new(ex), "expert".to_string())
+        }
+    };
+    let report = eval::evaluate(&mut env, ctrl.as_mut(), &name, &cfg, &mut progress)?;
+    pb.finish_and_clear();
+    print_report(&report);
+    if let Some(p) = &a.json {
+        let s = serde_json::to_string_pretty(&report)?;
+        std::fs::write(p, s).with_context(|| format!("writing {}", p.display()))?;
+        println!("report: {}", p.display());
+    }
+    if let Some(p) = &a.plot {
+        plot::plot_report(p, env.maze(), &report, spec.agent.goal_tolerance())?;
+        println!("plot: {}", p.display());
+    }
+    Ok(())
+}
+
+fn print_report(r: &Report) {
+    println!(
+        "env {}  controller {}  seed {}  cap {} steps",
+        r.env, r.controller, r.seed, r.max_steps
+    );
+    println!(
+        "{:<7} {:>9} {:>9} {:>12} {:>14}",
+        "task", "episodes", "success", "mean len", "mean succ len"
+    );
+    for t in &r.tasks {
+        let sl = t
+            .mean_success_length
+            .map(|x| format!("{x:.1}"))
+            .unwrap_or_else(|| "-".into());
+        println!(
+            "{:<7} {:>9} {:>8.1}% {:>12.1} {:>14}",
+            t.task_name,
+            t.episodes.len(),
+            100.0 * t.success_rate,
+            t.mean_length,
+            sl
+        );
+    }
+    println!("overall success {:.1}%", 100.0 * r.success_rate);
+    for (name, l) in [
+        ("policy step", &r.policy_step),
+        ("physics step", &r.physics_step),
+    ] {
+        println!(
+            "{name:<13} median {:>9.1} us  p99 {:>9.1} us  max {:>9.1} us  ({} steps)",
+            l.median_us, l.p99_us, l.max_us, l.count
+        );
+    }
+    if let Some(rt) = &r.realtime {
+        println!(
+            "realtime: period {:.1} ms, {} deadline misses in {} steps",
+            rt.period_s * 1e3,
+            rt.deadline_misses,
+            rt.steps
+        );
+    }
+    println!("wall time {:.1} s", r.wall_s);
+}
+
+fn run_generate(a: GenArgs) -> Result<()> {
+    let spec = EnvSpec::parse(&a.env)?;
+    let kind = match a.kind {
+        Some(KindArg::Navigate) => DatasetKind::Navigate,
+        Some(KindArg::Stitch) => DatasetKind::Stitch,
+        None => spec.kind.unwrap_or(DatasetKind::Navigate),
+    };
+    let spec = EnvSpec {
+        kind: Some(kind),
+        ..spec
+    };
+    let (def_eps, def_steps) = spec.dataset_defaults(kind);
+    let threads = a.threads.unwrap_or_else(|| {
+        std::thread::available_parallelism()
+            .map(|n| n.get())
+            .unwrap_or(1)
+    });
+    let cfg = GenConfig {
+        spec,
+        kind,
+        episodes: a.episodes.unwrap_or(def_eps),
+        steps: a.max_steps.unwrap_or(def_steps),
+        seed: a.seed,
+        threads,
+        assets: a.assets.unwrap_or_else(default_assets_dir),
+        sigma: a.sigma,
+    };
+    let total = cfg.episodes + cfg.episodes / 10;
+    let pb = bar(total as u64, a.quiet, &spec.id());
+    let progress = || pb.inc(1);
+    let s = generate::generate(&cfg, &a.out, &progress)?;
+    pb.finish_and_clear();
+    println!(
+        "{}: {} train episodes x {} rows -> {}; {} val episodes -> {}; mean goals reached per train episode {:.2}",
+        spec.id(),
+        s.train_episodes,
+        s.steps,
+        s.train_path.display(),
+        s.val_episodes,
+        s.val_path.display(),
+        s.mean_goals_per_episode
+    );
+    Ok(())
+}
+
+fn run_replay(a: ReplayArgs) -> Result<()> {
+    let spec = EnvSpec::parse(&a.env)?;
+    let mut env = Env::new(spec, &a.assets.unwrap_or_else(default_assets_dir))?;
+    let s = replay::replay_files(&mut env, &a.qpos, &a.qvel, &a.actions, &a.out)?;
+    print!("replayed {} steps -> {}", s.rows, a.out.display());
+    match s.max_qpos_dev {
+        Some(d) => println!("; max |qpos - recorded qpos| = {d:.3e}"),
+        None => println!(),
+    }
+    Ok(())
+}

@@ -101,7 +101,10 @@ impl Maze {
             MazeSize::Large => &LARGE,
             MazeSize::Giant => &GIANT,
         };
-        let map = rows.iter().map(|r| r.bytes().map(|b| b == b'1').collect()).collect();
+        let map = rows
+            .iter()
+            .map(|r| r.bytes().map(|b| b == b'1').collect())
+            .collect();
         Maze { size, map }
     }
 
@@ -136,7 +139,10 @@ impl Maze {
 
     /// Cell centre: x = 4 j - 4, y = 4 i - 4.
     pub fn ij_to_xy(cell: Cell) -> [f64; 2] {
-        [cell.1 as f64 * MAZE_UNIT - OFFSET, cell.0 as f64 * MAZE_UNIT - OFFSET]
+        [
+            cell.1 as f64 * MAZE_UNIT - OFFSET,
+            cell.0 as f64 * MAZE_UNIT - OFFSET,
+        ]
     }
 
     /// Cell containing `xy`, with Python `int()` truncation (towards zero) as OGBench does, so
@@ -291,7 +297,10 @@ impl Maze {
     /// Floor plane centre and size: centre (2(W-3), 2(H-3), 0), size (2W, 2H, 0.2).
     pub fn floor(&self) -> ([f64; 3], [f64; 3]) {
         let (w, h) = (self.cols() as f64, self.rows() as f64);
-        ([2.0 * (w - 3.0), 2.0 * (h - 3.0), 0.0], [2.0 * w, 2.0 * h, 0.2])
+        (
+            [2.0 * (w - 3.0), 2.0 * (h - 3.0), 0.0],
+            [2.0 * w, 2.0 * h, 0.2],
+        )
     }
 
     /// World-space bounding box of the whole map (walls included): (x_min, x_max, y_min, y_max).

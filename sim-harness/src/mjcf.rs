@@ -21,7 +21,9 @@ pub enum MjcfError {
 /// Returns the agent XML with the maze's walls, the target marker and the resized floor.
 pub fn build_maze_xml(agent_xml: &str, maze: &Maze) -> Result<String, MjcfError> {
     let mut xml = resize_floor(agent_xml, maze)?;
-    let close = xml.rfind("</worldbody>").ok_or(MjcfError::Missing { what: "</worldbody>" })?;
+    let close = xml.rfind("</worldbody>").ok_or(MjcfError::Missing {
+        what: "</worldbody>",
+    })?;
     let mut extra = String::new();
     for w in maze.walls() {
         extra.push_str(&format!(
@@ -40,19 +42,25 @@ pub fn build_maze_xml(agent_xml: &str, maze: &Maze) -> Result<String, MjcfError>
 
 /// Sets `pos` and `size` on the `<geom name="floor" ...>` element.
 fn resize_floor(xml: &str, maze: &Maze) -> Result<String, MjcfError> {
-    let missing = MjcfError::Missing { what: "<geom name=\"floor\">" };
+    let missing = MjcfError::Missing {
+        what: "<geom name=\"floor\">",
+    };
     let name_at = xml.find("name=\"floor\"").ok_or(missing)?;
-    let start = xml[..name_at]
-        .rfind('<')
-        .ok_or(MjcfError::Missing { what: "<geom name=\"floor\">" })?;
+    let start = xml[..name_at].rfind('<').ok_or(MjcfError::Missing {
+        what: "<geom name=\"floor\">",
+    })?;
     let end = start
-        + xml[start..]
-            .find('>')
-            .ok_or(MjcfError::Missing { what: "<geom name=\"floor\">" })?;
+        + xml[start..].find('>').ok_or(MjcfError::Missing {
+            what: "<geom name=\"floor\">",
+        })?;
     let tag = &xml[start..end];
     let (pos, size) = maze.floor();
     let tag = set_attr(tag, "pos", &format!("{} {} {}", pos[0], pos[1], pos[2]));
-    let tag = set_attr(&tag, "size", &format!("{} {} {}", size[0], size[1], size[2]));
+    let tag = set_attr(
+        &tag,
+        "size",
+        &format!("{} {} {}", size[0], size[1], size[2]),
+    );
     Ok(format!("{}{}{}", &xml[..start], tag, &xml[end..]))
 }
 
@@ -80,8 +88,15 @@ mod tests {
 
     #[test]
     fn floor_attrs_replaced_and_added() {
-        let t = set_attr("<geom name=\"floor\" size=\"100 100 .2\" type=\"plane\"/", "pos", "1 2 0");
-        assert_eq!(t, "<geom name=\"floor\" size=\"100 100 .2\" type=\"plane\" pos=\"1 2 0\"/");
+        let t = set_attr(
+            "<geom name=\"floor\" size=\"100 100 .2\" type=\"plane\"/",
+            "pos",
+            "1 2 0",
+        );
+        assert_eq!(
+            t,
+            "<geom name=\"floor\" size=\"100 100 .2\" type=\"plane\" pos=\"1 2 0\"/"
+        );
         let t = set_attr(&t, "size", "16 16 0.2");
         assert!(t.contains("size=\"16 16 0.2\""), "{t}");
     }

@@ -69,7 +69,10 @@ impl Array {
     /// A 2-d f32 array.
     pub fn f32_2d(rows: usize, cols: usize, data: Vec<f32>) -> Self {
         debug_assert_eq!(rows * cols, data.len());
-        Array { shape: vec![rows, cols], data: Data::F32(data) }
+        Array {
+            shape: vec![rows, cols],
+            data: Data::F32(data),
+        }
     }
 
     /// Elements converted to f64 (bools as 0/1).
@@ -97,11 +100,18 @@ impl Array {
             1 => format!("({},)", self.shape[0]),
             _ => format!(
                 "({})",
-                self.shape.iter().map(|d| d.to_string()).collect::<Vec<_>>().join(", ")
+                self.shape
+                    .iter()
+                    .map(|d| d.to_string())
+                    .collect::<Vec<_>>()
+                    .join(", ")
             ),
         };
-        let mut header =
-            format!("{{'descr': '{}', 'fortran_order': False, 'shape': {}, }}", self.descr(), shape);
+        let mut header = format!(
+            "{{'descr': '{}', 'fortran_order': False, 'shape': {}, }}",
+            self.descr(),
+            shape
+        );
         // Magic (6) + version (2) + header length (2) + header, padded with spaces and a final
         // newline so the data starts at a multiple of 64 bytes.
         let total = 10 + header.len() + 1;
@@ -112,10 +122,16 @@ impl Array {
         out.extend_from_slice(&(header.len() as u16).to_le_bytes());
         out.extend_from_slice(header.as_bytes());
         match &self.data {
-            Data::F32(v) => v.iter().for_each(|x| out.extend_from_slice(&x.to_le_bytes())),
-            Data::F64(v) => v.iter().for_each(|x| out.extend_from_slice(&x.to_le_bytes())),
+            Data::F32(v) => v
+                .iter()
+                .for_each(|x| out.extend_from_slice(&x.to_le_bytes())),
+            Data::F64(v) => v
+                .iter()
+                .for_each(|x| out.extend_from_slice(&x.to_le_bytes())),
             Data::Bool(v) => v.iter().for_each(|&b| out.push(b as u8)),
-            Data::I64(v) => v.iter().for_each(|x| out.extend_from_slice(&x.to_le_bytes())),
+            Data::I64(v) => v
+                .iter()
+                .for_each(|x| out.extend_from_slice(&x.to_le_bytes())),
         }
         out
     }
@@ -131,7 +147,10 @@ impl Array {
 
     /// Parses a `.npy` byte stream; `name` labels errors.
     pub fn from_npy_bytes(name: &str, b: &[u8]) -> Result<Self, NpyError> {
-        let err = |why: String| NpyError::Format { name: name.to_string(), why };
+        let err = |why: String| NpyError::Format {
+            name: name.to_string(),
+            why,
+        };
         if b.len() < 10 || &b[..6] != b"\x93NUMPY" {
             return Err(err("missing \\x93NUMPY magic".into()));
         }
@@ -164,28 +183,47 @@ impl Array {
             .split(',')
             .map(str::trim)
             .filter(|s| !s.is_empty())
-            .map(|s| s.parse::<usize>().map_err(|_| err(format!("bad shape entry '{s}'"))))
+            .map(|s| {
+                s.parse::<usize>()
+                    .map_err(|_| err(format!("bad shape entry '{s}'")))
+            })
             .collect::<Result<_, _>>()?;
         let n: usize = shape.iter().product();
         let body = &b[hstart + hlen..];
         let need = |size: usize| -> Result<&[u8], NpyError> {
             body.get(..n * size).ok_or_else(|| {
-                err(format!("expected {} data bytes for shape {:?}, found {}", n * size, shape, body.len()))
+                err(format!(
+                    "expected {} data bytes for shape {:?}, found {}",
+                    n * size,
+                    shape,
+                    body.len()
+                ))
             })
         };
         let data = match descr {
             "<f4" => Data::F32(
-                need(4)?.chunks_exact(4).map(|c| f32::from_le_bytes(c.try_into().unwrap())).collect(),
+                need(4)?
+                    .chunks_exact(4)
+                    .map(|c| f32::from_le_bytes(c.try_into().unwrap()))
+                    .collect(),
             ),
             "<f8" => Data::F64(
-                need(8)?.chunks_exact(8).map(|c| f64::from_le_bytes(c.try_into().unwrap())).collect(),
+                need(8)?
+                    .chunks_exact(8)
+                    .map(|c| f64::from_le_bytes(c.try_into().unwrap()))
+                    .collect(),
             ),
             "|b1" => Data::Bool(need(1)?.iter().map(|&x| x != 0).collect()),
             "<i8" => Data::I64(
-                need(8)?.chunks_exact(8).map(|c| i64::from_le_bytes(c.try_into().unwrap())).collect(),
+                need(8)?
+                    .chunks_exact(8)
+                    .map(|c| i64::from_le_bytes(c.try_into().unwrap()))
+                    .collect(),
             ),
             other => {
-                return Err(err(format!("dtype '{other}' not supported (expected <f4, <f8, |b1 or <i8)")));
+                return Err(err(format!(
+                    "dtype '{other}' not supported (expected <f4, <f8, |b1 or <i8)"
+                )));
             }
         };
         Ok(Array { shape, data })
@@ -211,10 +249,14 @@ pub fn write_npz(path: &Path, arrays: &[(&str, &Array)]) -> Result<(), NpyError>
         .compression_method(zip::CompressionMethod::Deflated)
         // Data arrays exceed 4 GiB only for very large runs, but allow it rather than fail.
         .large_file(true);
-    let zerr = |source| NpyError::Zip { path: path.display().to_string(), source };
+    let zerr = |source| NpyError::Zip {
+        path: path.display().to_string(),
+        source,
+    };
     for (name, a) in arrays {
         zw.start_file(format!("{name}.npy"), opts).map_err(zerr)?;
-        zw.write_all(&a.to_npy_bytes()).map_err(|source| io_err(path, source))?;
+        zw.write_all(&a.to_npy_bytes())
+            .map_err(|source| io_err(path, source))?;
     }
     let mut inner = zw.finish().map_err(zerr)?;
     inner.flush().map_err(|source| io_err(path, source))?;
@@ -228,30 +270,44 @@ pub fn read_npz(path: &Path) -> Result<Vec<(String, Array)>, NpyError> {
 }
 
 fn read_npz_from<R: Read + Seek>(path: &Path, r: R) -> Result<Vec<(String, Array)>, NpyError> {
-    let zerr = |source| NpyError::Zip { path: path.display().to_string(), source };
+    let zerr = |source| NpyError::Zip {
+        path: path.display().to_string(),
+        source,
+    };
     let mut z = zip::ZipArchive::new(r).map_err(zerr)?;
     let mut out = Vec::new();
     for k in 0..z.len() {
         let mut f = z.by_index(k).map_err(zerr)?;
         let name = f.name().trim_end_matches(".npy").to_string();
         let mut b = Vec::new();
-        f.read_to_end(&mut b).map_err(|source| io_err(path, source))?;
+        f.read_to_end(&mut b)
+            .map_err(|source| io_err(path, source))?;
         out.push((name.clone(), Array::from_npy_bytes(&name, &b)?));
     }
     Ok(out)
 }
 
 /// Finds array `name` in the result of [`read_npz`].
-pub fn get<'a>(path: &Path, arrays: &'a [(String, Array)], name: &str) -> Result<&'a Array, NpyError> {
+pub fn get<'a>(
+    path: &Path,
+    arrays: &'a [(String, Array)],
+    name: &str,
+) -> Result<&'a Array, NpyError> {
     arrays
         .iter()
         .find(|(n, _)| n == name)
         .map(|(_, a)| a)
-        .ok_or_else(|| NpyError::Missing { path: path.display().to_string(), name: name.to_string() })
+        .ok_or_else(|| NpyError::Missing {
+            path: path.display().to_string(),
+            name: name.to_string(),
+        })
 }
 
 fn io_err(path: &Path, source: std::io::Error) -> NpyError {
-    NpyError::Io { path: path.display().to_string(), source }
+    NpyError::Io {
+        path: path.display().to_string(),
+        source,
+    }
 }
 
 #[cfg(test)]
@@ -262,9 +318,18 @@ mod tests {
     fn roundtrip_all_dtypes() {
         for a in [
             Array::f32_2d(2, 3, vec![1.0, -2.5, 3.0, 4.0, 5.0, 6.0]),
-            Array { shape: vec![3], data: Data::Bool(vec![true, false, true]) },
-            Array { shape: vec![2, 1], data: Data::F64(vec![0.1, 0.2]) },
-            Array { shape: vec![1], data: Data::I64(vec![-7]) },
+            Array {
+                shape: vec![3],
+                data: Data::Bool(vec![true, false, true]),
+            },
+            Array {
+                shape: vec![2, 1],
+                data: Data::F64(vec![0.1, 0.2]),
+            },
+            Array {
+                shape: vec![1],
+                data: Data::I64(vec![-7]),
+            },
         ] {
             let b = a.to_npy_bytes();
             let hlen = u16::from_le_bytes([b[8], b[9]]) as usize;
@@ -287,7 +352,10 @@ mod tests {
         let dir = tempfile::tempdir().unwrap();
         let p = dir.path().join("x.npz");
         let a = Array::f32_2d(1, 2, vec![1.0, 2.0]);
-        let t = Array { shape: vec![1], data: Data::Bool(vec![true]) };
+        let t = Array {
+            shape: vec![1],
+            data: Data::Bool(vec![true]),
+        };
         write_npz(&p, &[("observations", &a), ("terminals", &t)]).unwrap();
         let r = read_npz(&p).unwrap();
         assert_eq!(get(&p, &r, "observations").unwrap(), &a);

@@ -54,7 +54,10 @@ pub fn check_model(
     })?;
     let kind_clash = explicit_kind && m.kind.is_some() && m.kind != env.kind;
     if m.agent != env.agent || m.maze != env.maze || kind_clash {
-        return Err(MismatchError::Env { model: env_id.to_string(), env: env.id() });
+        return Err(MismatchError::Env {
+            model: env_id.to_string(),
+            env: env.id(),
+        });
     }
     for (field, expected, found) in [
         ("obs_dim", env.agent.obs_dim(), obs_dim),
@@ -62,7 +65,12 @@ pub fn check_model(
         ("action_dim", env.agent.action_dim(), action_dim),
     ] {
         if expected != found {
-            return Err(MismatchError::Dim { field, expected, found, env: env.id() });
+            return Err(MismatchError::Dim {
+                field,
+                expected,
+                found,
+                env: env.id(),
+            });
         }
     }
     Ok(())
@@ -108,10 +116,38 @@ impl Controller for RuntimeController<'_, '_> {
         for (d, s) in self.goal.iter_mut().zip(goal) {
             *d = *s as f32;
         }
-        self.policy.step(&self.obs, &self.goal, &mut self.action).map_err(|e| e.to_string())?;
+        self.policy
+            .step(&self.obs, &self.goal, &mut self.action)
+            .map_err(|e| e.to_string())?;
         for (d, s) in out.iter_mut().zip(&self.action) {
             *d = *s as f64;
         }
         Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn model_env_matching() {
+        let env = EnvSpec::parse("antmaze-large").unwrap();
+        assert!(check_model("antmaze-large-navigate-v0", 29, 29, 8, &env, false).is_ok());
+        // A stitch-trained model runs on the shorthand id (same env, same tasks) ...
+        assert!(check_model("antmaze-large-stitch-v0", 29, 29, 8, &env, false).is_ok());
+        // ... but not when the user named the other kind explicitly.
+        let nav = EnvSpec::parse("antmaze-large-navigate-v0").unwrap();
+        assert!(check_model("antmaze-large-stitch-v0", 29, 29, 8, &nav, true).is_err());
+        let e = check_model("antmaze-medium-navigate-v0", 29, 29, 8, &env, false).unwrap_err();
+        assert!(e.to_string().contains("antmaze-medium-navigate-v0"), "{e}");
+        let e = check_model("antmaze-large-navigate-v0", 29, 29, 21, &env, false).unwrap_err();
+        assert_eq!(
+            e.to_string(),
+            "model action_dim is 21, but antmaze-large-navigate-v0 needs 8"
+        );
+        let e = check_model("antmaze-large-navigate-v0", 29, 2, 8, &env, false).unwrap_err();
+        assert!(e.to_string().contains("goal_dim"), "{e}");
+        assert!(check_model("cube-single-play-v0", 28, 28, 5, &env, false).is_err());
     }
 }

@@ -1,1 +1,22 @@
-pub fn x() {}
+//! `lavl-trainer`: offline goal-conditioned RL training (LAVL, HIQL, GCIVL) on burn's `flex` CPU
+//! backend, writing checkpoints in the naming convention of `lavl-runtime` (FORMAT.md section 1).
+//!
+//! Main entry points: [`train::Trainer`] (training loop), [`forward::forward_checkpoint`]
+//! (inference from a checkpoint, for parity tests), [`data::Dataset::load_npz`] (OGBench data).
+
+pub mod agent;
+pub mod bench;
+pub mod checkpoint;
+pub mod config;
+pub mod data;
+pub mod error;
+pub mod forward;
+pub mod metrics;
+pub mod nn;
+pub mod rng;
+pub mod sampler;
+pub mod synthetic;
+pub mod train;
+
+pub use error::{Result, TrainerError};
+pub use forward::{ForwardModel, ForwardOut, forward_checkpoint};

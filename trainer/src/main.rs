@@ -1,1 +1,254 @@
-fn main() {}
+//! `lavl-train`: train LAVL / HIQL / GCIVL on an OGBench dataset, or benchmark throughput.
+
+use std::path::{Path, PathBuf};
+
+use anyhow::{Context, bail};
+use clap::{Args, Parser, Subcommand};
+use lavl_trainer::bench::{BenchSize, run_bench};
+use lavl_trainer::config::{AgentKind, Config, Continuity};
+use lavl_trainer::data::Dataset;
+use lavl_trainer::train::{Trainer, checkpoint_path, default_device};
+
+#[derive(Parser)]
+#[command(name = "lavl-train", version, about = "Offline GCRL trainer (LAVL, HIQL, GCIVL)")]
+#[command(args_conflicts_with_subcommands = true)]
+struct Cli {
+    #[command(subcommand)]
+    command: Option<Command>,
+    #[command(flatten)]
+    train: TrainArgs,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Training throughput on a synthetic antmaze-shaped dataset.
+    Bench(BenchArgs),
+}
+
+#[derive(Args)]
+struct BenchArgs {
+    /// Agent to benchmark.
+    #[arg(long, value_enum, default_value = "lavl")]
+    agent: AgentKind,
+    /// paper: batch 1024, 3x512; small: batch 256, 2x256.
+    #[arg(long, value_enum, default_value = "paper")]
+    size: BenchSize,
+    /// Timed windows (the median is reported).
+    #[arg(long, default_value_t = 5)]
+    windows: usize,
+    /// Steps per window (default: 3 at paper size, 20 at small size).
+    #[arg(long)]
+    steps_per_window: Option<usize>,
+    /// Untimed steps first.
+    #[arg(long, default_value_t = 2)]
+    warmup: usize,
+    /// Print one JSON object.
+    #[arg(long)]
+    json: bool,
+}
+
+#[derive(Args, Default)]
+struct TrainArgs {
+    /// OGBench .npz file (`X-val.npz` beside it is used for validation when present).
+    #[arg(long)]
+    dataset: Option<PathBuf>,
+    /// Agent.
+    #[arg(long, value_enum)]
+    agent: Option<AgentKind>,
+    /// Dataset preset, e.g. antmaze-medium-navigate (the published hyperparameters).
+    #[arg(long)]
+    preset: Option<String>,
+    /// The paper's minimal-tuning LAVL variant (beta_h 1, beta_l 3, kappa 0.7) on top of the preset.
+    #[arg(long)]
+    minimal_tuning: bool,
+    /// Gradient steps.
+    #[arg(long)]
+    steps: Option<u64>,
+    /// Run folder (metrics.jsonl, config.json, checkpoint.safetensors).
+    #[arg(long)]
+    out: Option<PathBuf>,
+    /// TOML or JSON config: any Config field, plus `preset`, `minimal_tuning`, `dataset`, `out`.
+    #[arg(long)]
+    config: Option<PathBuf>,
+    /// Continue from the run folder's checkpoint.
+    #[arg(long)]
+    resume: bool,
+    /// Seed.
+    #[arg(long)]
+    seed: Option<u64>,
+    /// Batch size.
+    #[arg(long)]
+    batch_size: Option<usize>,
+    /// Learning rate.
+    #[arg(long)]
+    lr: Option<f64>,
+    /// Continuity regulariser form (LAVL).
+    #[arg(long, value_enum)]
+    continuity: Option<Continuity>,
+    /// Steps between metric lines.
+    #[arg(long)]
+    log_interval: Option<u64>,
+    /// Steps between checkpoints.
+    #[arg(long)]
+    checkpoint_interval: Option<u64>,
+    /// No progress bar.
+    #[arg(long)]
+    no_progress: bool,
+}
+
+/// Reads a TOML or JSON config file into a JSON object.
+fn read_config_file(path: &Path) -> anyhow::Result<serde_json::Map<String, serde_json::Value>> {
+    let text = std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
+    let value: serde_json::Value = if path.extension().is_some_and(|e| e == "toml") {
+        toml::from_str(&text).with_context(|| format!("parsing TOML {}", path.display()))?
+    } else {
+        serde_json::from_str(&text).with_context(|| format!("parsing JSON {}", path.display()))?
+    };
+    match value {
+        serde_json::Value::Object(m) => Ok(m),
+        other => bail!("{}: expected a table/object at top level, found {other}", path.display()),
+    }
+}
+
+fn take_str(m: &mut serde_json::Map<String, serde_json::Value>, key: &str) -> anyhow::Result<Option<String>> {
+    match m.remove(key) {
+        None => Ok(None),
+        Some(serde_json::Value::String(s)) => Ok(Some(s)),
+        Some(other) => bail!("config field `{key}`: expected a string, found {other}"),
+    }
+}
+
+/// Builds the effective config: file (or preset/defaults), then flags.
+fn resolve_config(args: &mut TrainArgs) -> anyhow::Result<Config> {
+    let mut file = match &args.config {
+        Some(p) => read_config_file(p)?,
+        None => serde_json::Map::new(),
+    };
+    let preset = args.preset.clone().or(take_str(&mut file, "preset")?);
+    let minimal = args.minimal_tuning
+        || matches!(file.remove("minimal_tuning"), Some(serde_json::Value::Bool(true)));
+    if args.dataset.is_none() {
+        args.dataset = take_str(&mut file, "dataset")?.map(PathBuf::from);
+    } else {
+        file.remove("dataset");
+    }
+    if args.out.is_none() {
+        args.out = take_str(&mut file, "out")?.map(PathBuf::from);
+    } else {
+        file.remove("out");
+    }
+    let file_agent = match file.get("agent") {
+        Some(v) => Some(serde_json::from_value::<AgentKind>(v.clone()).context("config field `agent`")?),
+        None => None,
+    };
+    let agent = args.agent.or(file_agent).unwrap_or(AgentKind::Lavl);
+    let base = match &preset {
+        Some(p) => Config::preset(agent, p, minimal)?,
+        None => Config::defaults(agent),
+    };
+    let mut merged = match serde_json::to_value(&base)? {
+        serde_json::Value::Object(m) => m,
+        _ => unreachable!("Config serialises to an object"),
+    };
+    for (k, v) in file {
+        if !merged.contains_key(&k) {
+            bail!("config field `{k}`: unknown (expected one of {})", merged.keys().cloned().collect::<Vec<_>>().join(", "));
+        }
+        merged.insert(k, v);
+    }
+    let mut c: Config = serde_json::from_value(serde_json::Value::Object(merged)).context("config")?;
+    c.agent = agent;
+    if let Some(v) = args.steps {
+        c.steps = v;
+    }
+    if let Some(v) = args.seed {
+        c.seed = v;
+    }
+    if let Some(v) = args.batch_size {
+        c.batch_size = v;
+    }
+    if let Some(v) = args.lr {
+        c.lr = v;
+    }
+    if let Some(v) = args.continuity {
+        c.continuity = v;
+    }
+    if let Some(v) = args.log_interval {
+        c.log_interval = v;
+    }
+    if let Some(v) = args.checkpoint_interval {
+        c.checkpoint_interval = v;
+    }
+    Ok(c)
+}
+
+fn train(mut args: TrainArgs) -> anyhow::Result<()> {
+    let config = resolve_config(&mut args)?;
+    let dataset = args.dataset.clone().context("--dataset is required (or `dataset` in --config)")?;
+    let out = args.out.clone().context("--out is required (or `out` in --config)")?;
+    let data = Dataset::load_npz(&dataset)?;
+    let val_path = Dataset::val_path(&dataset);
+    let val = if val_path.exists() {
+        Some(Dataset::load_npz(&val_path)?)
+    } else {
+        None
+    };
+    let device = default_device();
+    let mut trainer = if args.resume {
+        let ck = checkpoint_path(&out);
+        if !ck.exists() {
+            bail!("--resume: no checkpoint at {}", ck.display());
+        }
+        // Stored config, with the flags that may change on resume applied.
+        let stored = lavl_trainer::checkpoint::Checkpoint::read(&ck)?.config(&ck)?;
+        if args.agent.is_some_and(|a| a != stored.agent) {
+            bail!("--resume: checkpoint agent is {}, --agent says {}", stored.agent.as_str(), args.agent.map_or("", |a| a.as_str()));
+        }
+        let mut c = stored;
+        if let Some(s) = args.steps {
+            c.steps = s;
+        }
+        if let Some(v) = args.log_interval {
+            c.log_interval = v;
+        }
+        if let Some(v) = args.checkpoint_interval {
+            c.checkpoint_interval = v;
+        }
+        let t = Trainer::from_checkpoint(&ck, Some(c), data, val, device)?;
+        eprintln!("resumed from {} at step {}", ck.display(), t.state.step);
+        t
+    } else {
+        Trainer::new(config, data, val, device)?
+    };
+    trainer.run(&out, !args.no_progress, None)?;
+    Ok(())
+}
+
+fn main() -> anyhow::Result<()> {
+    let cli = Cli::parse();
+    match cli.command {
+        Some(Command::Bench(b)) => {
+            let spw = b.steps_per_window.unwrap_or(match b.size {
+                BenchSize::Paper => 3,
+                BenchSize::Small => 20,
+            });
+            let r = run_bench(b.agent, b.size, b.warmup, b.windows, spw)?;
+            if b.json {
+                println!("{}", serde_json::to_string(&r)?);
+            } else {
+                println!(
+                    "{} {:?}: {:.3} steps/s (median of {} windows of {} steps; {} threads; windows {:?})",
+                    r.agent.as_str(),
+                    r.size,
+                    r.steps_per_s,
+                    r.windows.len(),
+                    r.steps_per_window,
+                    r.threads,
+                    r.windows.iter().map(|w| format!("{w:.3}")).collect::<Vec<_>>()
+                );
+            }
+            Ok(())
+        }
+        None => train(cli.train),
+    }
+}

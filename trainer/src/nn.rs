@@ -203,7 +203,7 @@ pub fn tensor2(values: Vec<f32>, shape: [usize; 2], device: &Device) -> Tensor<2
 /// Reads a tensor back to the host.
 pub fn to_vec<const D: usize>(t: Tensor<D>) -> Vec<f32> {
     t.into_data()
-        .to_vec::<f32>()
+        .try_to_vec::<f32>()
         .expect("float tensors read back as f32")
 }
 
@@ -234,12 +234,7 @@ pub fn grads_of(leaves: &[Tensor<2>], grads: &Gradients) -> Vec<Tensor<2>> {
 /// `grads * min(1, max_norm / ||grads||)` with the global L2 norm over all tensors (optax
 /// `clip_by_global_norm`). Returns the clipped gradients and the norm, without a host read.
 pub fn clip_global_norm(grads: Vec<Tensor<2>>, max_norm: f64) -> (Vec<Tensor<2>>, Tensor<1>) {
-    let sq = grads
-        .iter()
-        .map(|g| g.clone().square().sum())
-        .reduce(|a, b| a + b)
-        .expect("at least one gradient");
-    let norm = sq.sqrt();
+    let norm = global_norm(&grads);
     let scale = norm
         .clone()
         .clamp_min(max_norm)
@@ -248,6 +243,16 @@ pub fn clip_global_norm(grads: Vec<Tensor<2>>, max_norm: f64) -> (Vec<Tensor<2>>
         .reshape([1, 1]);
     let clipped = grads.into_iter().map(|g| g * scale.clone()).collect();
     (clipped, norm)
+}
+
+/// Global L2 norm over all tensors, shape `[1]`.
+pub fn global_norm(grads: &[Tensor<2>]) -> Tensor<1> {
+    grads
+        .iter()
+        .map(|g| g.clone().square().sum())
+        .reduce(|a, b| a + b)
+        .expect("at least one gradient")
+        .sqrt()
 }
 
 /// Adam (optax defaults b1 0.9, b2 0.999, eps 1e-8) over a flat parameter list.
@@ -316,4 +321,16 @@ pub fn unit_gaussian_log_prob(mean: Tensor<2>, x: Tensor<2>) -> Tensor<2> {
     let d = mean.dims()[1] as f64;
     let c = 0.5 * d * (2.0 * std::f64::consts::PI).ln();
     (x - mean).square().sum_dim(1).mul_scalar(-0.5).sub_scalar(c)
+}
+
+/// Small conveniences on 2-D tensors.
+pub trait Tensor2Ext {
+    /// Concatenates along the feature dimension.
+    fn cat1(self, other: Tensor<2>) -> Tensor<2>;
+}
+
+impl Tensor2Ext for Tensor<2> {
+    fn cat1(self, other: Tensor<2>) -> Tensor<2> {
+        Tensor::cat(vec![self, other], 1)
+    }
 }

@@ -1,0 +1,269 @@
+//! End-to-end: `generate` a tiny dataset, evaluate a random-weight policy blob with `--policy`,
+//! refuse a mismatched blob, and `replay` recorded actions.
+
+use std::path::Path;
+use std::process::Command;
+
+use sim_harness::npy::{self, Data};
+
+fn bin() -> Command {
+    Command::new(env!("CARGO_BIN_EXE_sim-harness"))
+}
+
+fn run_ok(cmd: &mut Command) -> String {
+    let out = cmd.output().expect("spawn sim-harness");
+    let stdout = String::from_utf8_lossy(&out.stdout).into_owned();
+    assert!(
+        out.status.success(),
+        "sim-harness failed: {:?}\nstdout:\n{stdout}\nstderr:\n{}",
+        cmd,
+        String::from_utf8_lossy(&out.stderr)
+    );
+    stdout
+}
+
+fn arrays(p: &Path) -> Vec<(String, npy::Array)> {
+    npy::read_npz(p).unwrap_or_else(|e| panic!("{e}"))
+}
+
+#[test]
+fn generate_then_evaluate_random_policy() {
+    let dir = tempfile::tempdir().unwrap();
+    let data = dir.path().join("pm.npz");
+    run_ok(
+        bin()
+            .args([
+                "generate",
+                "--env",
+                "pointmaze-medium",
+                "--kind",
+                "navigate",
+                "--episodes",
+                "10",
+            ])
+            .args(["--max-steps", "40", "--seed", "3", "--quiet", "--out"])
+            .arg(&data),
+    );
+    let a = arrays(&data);
+    let names: Vec<&str> = a.iter().map(|(n, _)| n.as_str()).collect();
+    assert_eq!(
+        names,
+        ["observations", "actions", "terminals", "qpos", "qvel"]
+    );
+    let obs = npy::get(&data, &a, "observations").unwrap();
+    assert_eq!(obs.shape, vec![400, 2]);
+    let Data::Bool(term) = &npy::get(&data, &a, "terminals").unwrap().data else {
+        panic!("terminals dtype")
+    };
+    assert_eq!(term.iter().filter(|&&t| t).count(), 10);
+    assert!(term[39] && !term[38], "terminal on each episode's last row");
+    let Data::F32(act) = &npy::get(&data, &a, "actions").unwrap().data else {
+        panic!("actions dtype")
+    };
+    assert!(
+        act.iter().all(|x| (-1.0..=1.0).contains(x)),
+        "actions clipped"
+    );
+    let val = arrays(&dir.path().join("pm-val.npz"));
+    assert_eq!(
+        npy::get(&data, &val, "observations").unwrap().shape,
+        vec![40, 2],
+        "N//10 val episodes"
+    );
+
+    // Same seed -> same data (episodes are seeded individually, whatever the thread count).
+    let again = dir.path().join("again.npz");
+    run_ok(
+        bin()
+            .args([
+                "generate",
+                "--env",
+                "pointmaze-medium",
+                "--episodes",
+                "10",
+                "--max-steps",
+                "40",
+            ])
+            .args(["--seed", "3", "--threads", "1", "--quiet", "--out"])
+            .arg(&again),
+    );
+    assert_eq!(
+        arrays(&again),
+        a,
+        "generation must be deterministic per seed"
+    );
+
+    // A random-weight pointmaze policy from the runtime's test helper.
+    let blob = lavl_runtime::random::RandomArch::pointmaze_small()
+        .blob(11)
+        .expect("blob");
+    let policy = dir.path().join("pm.bin");
+    std::fs::write(&policy, &blob).unwrap();
+    let report = dir.path().join("r.json");
+    let plot = dir.path().join("r.png");
+    let stdout = run_ok(
+        bin()
+            .arg("--policy")
+            .arg(&policy)
+            .args(["--episodes", "2", "--max-steps", "30", "--quiet", "--json"])
+            .arg(&report)
+            .arg("--plot")
+            .arg(&plot),
+    );
+    assert!(stdout.contains("overall success"), "{stdout}");
+    let r: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&report).unwrap()).unwrap();
+    let rate = r["success_rate"].as_f64().unwrap();
+    assert!((0.0..=1.0).contains(&rate));
+    let tasks = r["tasks"].as_array().unwrap();
+    assert_eq!(tasks.len(), 5);
+    for t in tasks {
+        assert!((0.0..=1.0).contains(&t["success_rate"].as_f64().unwrap()));
+    }
+    assert_eq!(r["env"], "pointmaze-medium-navigate-v0");
+    assert!(r["policy_step"]["count"].as_u64().unwrap() > 0);
+    let png = std::fs::read(&plot).unwrap();
+    assert_eq!(&png[1..4], b"PNG");
+
+    // Real-time pacing at 1 kHz for a few steps reports its deadline bookkeeping.
+    let stdout = run_ok(bin().arg("--policy").arg(&policy).args([
+        "--episodes",
+        "1",
+        "--tasks",
+        "2",
+        "--max-steps",
+        "5",
+        "--realtime",
+        "--rate",
+        "1000",
+        "--quiet",
+    ]));
+    assert!(stdout.contains("deadline misses in 5 steps"), "{stdout}");
+
+    // Wrong env for this blob: refused with a message naming both ids.
+    let out = bin()
+        .arg("--policy")
+        .arg(&policy)
+        .args(["--env", "antmaze-medium", "--episodes", "1"])
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        err.contains("pointmaze-medium-navigate-v0") && err.contains("antmaze-medium"),
+        "{err}"
+    );
+
+    // Garbage blob: a clear load error, no panic.
+    let junk = dir.path().join("junk.bin");
+    std::fs::write(&junk, b"not a model").unwrap();
+    let out = bin().arg("--policy").arg(&junk).output().unwrap();
+    assert!(!out.status.success());
+    assert!(!String::from_utf8_lossy(&out.stderr).contains("panicked"));
+}
+
+#[test]
+fn ant_generate_has_gait_phase_and_replays() {
+    let dir = tempfile::tempdir().unwrap();
+    let data = dir.path().join("ant.npz");
+    run_ok(
+        bin()
+            .args([
+                "generate",
+                "--env",
+                "antmaze-medium-stitch-v0",
+                "--episodes",
+                "2",
+                "--max-steps",
+                "30",
+            ])
+            .args(["--seed", "5", "--quiet", "--out"])
+            .arg(&data),
+    );
+    let a = arrays(&data);
+    let phase = npy::get(&data, &a, "gait_phase").unwrap();
+    assert_eq!(phase.shape, vec![60]);
+    let obs = npy::get(&data, &a, "observations").unwrap();
+    assert_eq!(obs.shape, vec![60, 29]);
+
+    // Replay episode 0 from its recorded (f32) initial state: the first observations agree
+    // closely (the f32 rounding of the stored state is the only difference at the start).
+    let sub = |name: &str, cols: usize| {
+        let v = npy::get(&data, &a, name).unwrap().to_f64();
+        npy::Array::f32_2d(30, cols, v[..30 * cols].iter().map(|&x| x as f32).collect())
+    };
+    for (name, cols) in [("qpos", 15), ("qvel", 14), ("actions", 8)] {
+        npy::write_npy(&dir.path().join(format!("{name}.npy")), &sub(name, cols)).unwrap();
+    }
+    let out = dir.path().join("obs.npy");
+    let p = |n: &str| dir.path().join(format!("{n}.npy"));
+    let stdout = run_ok(
+        bin()
+            .args(["replay", "--env", "antmaze-medium"])
+            .arg("--qpos")
+            .arg(p("qpos"))
+            .arg("--qvel")
+            .arg(p("qvel"))
+            .arg("--actions")
+            .arg(p("actions"))
+            .arg("--out")
+            .arg(&out),
+    );
+    assert!(stdout.contains("replayed 30 steps"), "{stdout}");
+    let replayed = npy::read_npy(&out).unwrap().to_f64();
+    let recorded = obs.to_f64();
+    for t in 0..5 {
+        for k in 0..29 {
+            let (x, y) = (replayed[t * 29 + k], recorded[t * 29 + k]);
+            assert!(
+                (x - y).abs() < 1e-2,
+                "row {t} col {k}: replayed {x} recorded {y}"
+            );
+        }
+    }
+}
+
+#[test]
+fn bad_inputs_give_errors_not_panics() {
+    for args in [
+        vec!["--expert"],
+        vec!["--expert", "--env", "cube-single-play-v0"],
+        vec![
+            "--expert",
+            "--env",
+            "humanoidmaze-medium",
+            "--episodes",
+            "1",
+        ],
+        vec![
+            "generate",
+            "--env",
+            "humanoidmaze-medium",
+            "--episodes",
+            "1",
+            "--out",
+            "/tmp/never.npz",
+        ],
+        vec![
+            "replay",
+            "--env",
+            "antmaze-medium",
+            "--qpos",
+            "/nonexistent.npy",
+            "--qvel",
+            "x",
+            "--actions",
+            "y",
+            "--out",
+            "z",
+        ],
+    ] {
+        let out = bin().args(&args).output().unwrap();
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert!(!out.status.success(), "{args:?} should fail");
+        assert!(
+            !err.contains("panicked") && !err.is_empty(),
+            "{args:?}: {err}"
+        );
+    }
+}

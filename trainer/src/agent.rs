@@ -1,0 +1,693 @@
+//! The three agents: network layouts and losses (ogbench.md 4.3, 4.4, 5.1, 5.2).
+//!
+//! A loss gets three parameter lists: `online` (possibly autodiff leaves; the gradient flows
+//! only through these), `plain` (the same values without autodiff, for gradient-stopped calls
+//! such as advantages) and `target` (EMA copies, laid out by [`Agent::target_layout`]).
+
+use burn::tensor::Tensor;
+use burn::tensor::activation::{relu, softplus};
+use lavl_runtime::names::Net;
+
+use crate::config::{AgentKind, Config, Continuity};
+use crate::data::Dataset;
+use crate::nn::{Layout, NetId, length_normalize, tensor2, unit_gaussian_log_prob};
+use crate::sampler::{BatchIndices, BatchSpec, gather_actions, gather_obs};
+use burn::tensor::Device;
+
+/// LAN distance epsilon: `d = sqrt(sum (phi_S - phi_G)^2 + 1e-6)` (ogbench.md 5.1).
+pub const LAN_EPS: f64 = 1e-6;
+
+/// A batch on the device. Goal-like fields are observation rows.
+#[derive(Clone, Debug)]
+pub struct DeviceBatch {
+    /// Rows in the batch.
+    pub size: usize,
+    /// `s`.
+    pub obs: Tensor<2>,
+    /// `s'`.
+    pub next_obs: Tensor<2>,
+    /// Dataset actions.
+    pub actions: Tensor<2>,
+    /// Value goals.
+    pub value_goals: Tensor<2>,
+    /// `[B, 1]` rewards.
+    pub rewards: Tensor<2>,
+    /// `[B, 1]` masks.
+    pub masks: Tensor<2>,
+    /// Flat-actor goals (GCIVL).
+    pub actor_goals: Option<Tensor<2>>,
+    /// Low-actor goals.
+    pub low_goals: Option<Tensor<2>>,
+    /// High-actor goals.
+    pub high_goals: Option<Tensor<2>>,
+    /// High-actor targets.
+    pub high_targets: Option<Tensor<2>>,
+    /// Continuity goals (LAVL).
+    pub random_goals: Option<Tensor<2>>,
+}
+
+impl DeviceBatch {
+    /// Gathers the rows of `idx` and uploads them.
+    pub fn upload(data: &Dataset, idx: &BatchIndices, device: &Device) -> DeviceBatch {
+        let b = idx.obs.len();
+        let od = data.obs_dim;
+        let mut buf = Vec::new();
+        let mut rows = |r: &[usize]| -> Option<Tensor<2>> {
+            if r.is_empty() {
+                return None;
+            }
+            gather_obs(data, r, &mut buf);
+            Some(tensor2(std::mem::take(&mut buf), [r.len(), od], device))
+        };
+        let obs = rows(&idx.obs).expect("non-empty batch");
+        let next_obs = rows(&idx.next_obs).expect("non-empty batch");
+        let value_goals = rows(&idx.value_goals).expect("non-empty batch");
+        let actor_goals = rows(&idx.actor_goals);
+        let low_goals = rows(&idx.low_goals);
+        let high_goals = rows(&idx.high_goals);
+        let high_targets = rows(&idx.high_targets);
+        let random_goals = rows(&idx.random_goals);
+        let mut abuf = Vec::new();
+        gather_actions(data, &idx.obs, &mut abuf);
+        DeviceBatch {
+            size: b,
+            obs,
+            next_obs,
+            actions: tensor2(abuf, [b, data.action_dim], device),
+            value_goals,
+            rewards: tensor2(idx.rewards.clone(), [b, 1], device),
+            masks: tensor2(idx.masks.clone(), [b, 1], device),
+            actor_goals,
+            low_goals,
+            high_goals,
+            high_targets,
+            random_goals,
+        }
+    }
+}
+
+/// Losses of one step: the total (to differentiate) and named metrics (plain tensors of shape
+/// `[1]`, read back only at log time).
+pub struct LossOut {
+    /// Sum of all losses.
+    pub total: Tensor<1>,
+    /// Named scalar metrics.
+    pub metrics: Vec<(&'static str, Tensor<1>)>,
+    /// Batch mean of the online V(s, g_value), for LAVL's EMA of V.
+    pub v_mean: Tensor<1>,
+}
+
+/// Indices of an agent's networks in its [`Layout`].
+#[derive(Clone, Copy, Debug, Default)]
+struct Nets {
+    high_actor: usize,
+    low_actor: usize,
+    actor: usize,
+    rep: usize,
+    value_state: usize,
+    value_goal: usize,
+    goal_rep: usize,
+    value: [usize; 2],
+}
+
+/// An agent: config, layouts and which networks have EMA targets.
+#[derive(Clone, Debug)]
+pub struct Agent {
+    /// Effective config.
+    pub config: Config,
+    /// Observation (and goal) dimension.
+    pub obs_dim: usize,
+    /// Action dimension.
+    pub action_dim: usize,
+    /// Online parameters.
+    pub layout: Layout,
+    /// Target parameters (copies of some online networks, offsets into the target list).
+    pub target_layout: Layout,
+    /// For each target network, the index of its online network.
+    pub target_sources: Vec<usize>,
+    nets: Nets,
+}
+
+fn dims(input: usize, hidden: &[usize], output: usize) -> Vec<usize> {
+    let mut d = vec![input];
+    d.extend_from_slice(hidden);
+    d.push(output);
+    d
+}
+
+fn mean_std_min_max(x: &Tensor<2>) -> [Tensor<1>; 4] {
+    let mean = x.clone().mean();
+    let var = (x.clone() - mean.clone().reshape([1, 1])).square().mean();
+    [mean, var.sqrt(), x.clone().min(), x.clone().max()]
+}
+
+/// `-sqrt(sum (a - b)^2 + eps)` per row.
+pub fn lan_value(phi_s: Tensor<2>, phi_g: Tensor<2>) -> Tensor<2> {
+    (phi_s - phi_g)
+        .square()
+        .sum_dim(1)
+        .add_scalar(LAN_EPS)
+        .sqrt()
+        .neg()
+}
+
+/// Expectile weights: `kappa` where `adv >= 0`, else `1 - kappa`.
+fn expectile_weight(adv: Tensor<2>, kappa: f64) -> Tensor<2> {
+    adv.greater_equal_elem(0.0)
+        .float()
+        .mul_scalar(2.0 * kappa - 1.0)
+        .add_scalar(1.0 - kappa)
+}
+
+/// `min(exp(alpha A), 100)`, optionally divided by `mean + 1e-3`.
+fn awr_weight(adv: Tensor<2>, alpha: f64, normalize: bool) -> Tensor<2> {
+    let e = adv.mul_scalar(alpha).exp().clamp_max(100.0);
+    if normalize {
+        let m = e.clone().mean().add_scalar(1e-3).reshape([1, 1]);
+        e / m
+    } else {
+        e
+    }
+}
+
+fn cat0(xs: Vec<Tensor<2>>) -> Tensor<2> {
+    if xs.len() == 1 {
+        xs.into_iter().next().expect("one")
+    } else {
+        Tensor::cat(xs, 0)
+    }
+}
+
+fn split0(x: Tensor<2>, b: usize, n: usize) -> Vec<Tensor<2>> {
+    (0..n).map(|i| x.clone().narrow(0, i * b, b)).collect()
+}
+
+fn cat1(a: Tensor<2>, b: Tensor<2>) -> Tensor<2> {
+    Tensor::cat(vec![a, b], 1)
+}
+
+fn req(t: &Option<Tensor<2>>, what: &str) -> Tensor<2> {
+    t.clone()
+        .unwrap_or_else(|| panic!("batch lacks {what} (sampled for another agent)"))
+}
+
+impl Agent {
+    /// Builds the layouts for a config and dataset dimensions.
+    pub fn new(config: Config, obs_dim: usize, action_dim: usize) -> Agent {
+        let c = &config;
+        let mut layout = Layout::default();
+        let mut nets = Nets::default();
+        let head = 0.01;
+        let mut targets = Vec::new();
+        match c.agent {
+            AgentKind::Lavl => {
+                nets.high_actor = layout.add(
+                    NetId::Runtime(Net::HighActor),
+                    dims(2 * obs_dim, &c.actor_hidden, c.subgoal_dim),
+                    false,
+                    head,
+                );
+                nets.low_actor = layout.add(
+                    NetId::Runtime(Net::LowActor),
+                    dims(obs_dim + c.subgoal_dim, &c.actor_hidden, action_dim),
+                    false,
+                    head,
+                );
+                nets.rep = layout.add(
+                    NetId::Runtime(Net::Rep),
+                    dims(obs_dim, &c.value_hidden, c.subgoal_dim),
+                    c.layer_norm,
+                    1.0,
+                );
+                nets.value_state = layout.add(
+                    NetId::Runtime(Net::ValueState),
+                    dims(obs_dim, &c.value_hidden, c.latent_dim),
+                    c.layer_norm,
+                    1.0,
+                );
+                nets.value_goal = layout.add(
+                    NetId::Runtime(Net::ValueGoal),
+                    dims(c.subgoal_dim, &c.value_hidden, c.latent_dim),
+                    c.layer_norm,
+                    1.0,
+                );
+                targets.extend([nets.rep, nets.value_state, nets.value_goal]);
+            }
+            AgentKind::Hiql => {
+                nets.high_actor = layout.add(
+                    NetId::Runtime(Net::HighActor),
+                    dims(2 * obs_dim, &c.actor_hidden, c.subgoal_dim),
+                    false,
+                    head,
+                );
+                nets.low_actor = layout.add(
+                    NetId::Runtime(Net::LowActor),
+                    dims(obs_dim + c.subgoal_dim, &c.actor_hidden, action_dim),
+                    false,
+                    head,
+                );
+                nets.goal_rep = layout.add(
+                    NetId::TrainOnly("goal_rep"),
+                    dims(2 * obs_dim, &c.value_hidden, c.subgoal_dim),
+                    c.layer_norm,
+                    1.0,
+                );
+                for (h, name) in ["value.0", "value.1"].into_iter().enumerate() {
+                    nets.value[h] = layout.add(
+                        NetId::TrainOnly(name),
+                        dims(obs_dim + c.subgoal_dim, &c.value_hidden, 1),
+                        c.layer_norm,
+                        1.0,
+                    );
+                }
+                targets.extend(nets.value);
+            }
+            AgentKind::Gcivl => {
+                nets.actor = layout.add(
+                    NetId::Runtime(Net::Actor),
+                    dims(2 * obs_dim, &c.actor_hidden, action_dim),
+                    false,
+                    head,
+                );
+                for (h, name) in ["value.0", "value.1"].into_iter().enumerate() {
+                    nets.value[h] = layout.add(
+                        NetId::TrainOnly(name),
+                        dims(2 * obs_dim, &c.value_hidden, 1),
+                        c.layer_norm,
+                        1.0,
+                    );
+                }
+                targets.extend(nets.value);
+            }
+        }
+        let mut target_layout = Layout::default();
+        for &src in &targets {
+            let n = &layout.nets[src];
+            target_layout.add(n.id, n.dims.clone(), n.layer_norm, n.head_scale);
+        }
+        Agent {
+            config,
+            obs_dim,
+            action_dim,
+            layout,
+            target_layout,
+            target_sources: targets,
+            nets,
+        }
+    }
+
+    /// What the sampler must produce for this agent.
+    pub fn batch_spec(&self, batch_size: usize) -> BatchSpec {
+        let c = &self.config;
+        BatchSpec {
+            batch_size,
+            value_mix: c.value_goals,
+            actor_mix: c.actor_goals,
+            discount: c.discount,
+            subgoal_steps: c.subgoal_steps,
+            gc_negative: c.gc_negative,
+            hierarchical: c.agent != AgentKind::Gcivl,
+            random_goals: c.agent == AgentKind::Lavl,
+        }
+    }
+
+    /// Copies the online tensors of the target networks (initial targets).
+    pub fn initial_targets(&self, online: &[Tensor<2>]) -> Vec<Tensor<2>> {
+        let mut out = Vec::with_capacity(self.target_layout.num_tensors());
+        for &src in &self.target_sources {
+            let n = &self.layout.nets[src];
+            out.extend_from_slice(&online[n.offset..n.offset + n.num_tensors()]);
+        }
+        out
+    }
+
+    /// Polyak update of the targets from the (pre-update) online parameters.
+    pub fn update_targets(&self, target: &mut [Tensor<2>], online: &[Tensor<2>]) {
+        for (j, &src) in self.target_sources.iter().enumerate() {
+            let n = &self.layout.nets[src];
+            let t = &self.target_layout.nets[j];
+            crate::nn::polyak(
+                &mut target[t.offset..t.offset + t.num_tensors()],
+                &online[n.offset..n.offset + n.num_tensors()],
+                self.config.tau,
+            );
+        }
+    }
+
+    /// The loss of one batch. `ema_v` is LAVL's EMA of the batch mean of V (shape `[1]`).
+    pub fn loss(
+        &self,
+        online: &[Tensor<2>],
+        plain: &[Tensor<2>],
+        target: &[Tensor<2>],
+        ema_v: &Tensor<1>,
+        batch: &DeviceBatch,
+    ) -> LossOut {
+        match self.config.agent {
+            AgentKind::Lavl => self.lavl_loss(online, plain, target, ema_v, batch),
+            AgentKind::Hiql => self.hiql_loss(online, plain, target, batch),
+            AgentKind::Gcivl => self.gcivl_loss(online, plain, target, batch),
+        }
+    }
+
+    /// phi(g): the goal-only representation, length-normalised.
+    pub fn lavl_rep(&self, params: &[Tensor<2>], goals: Tensor<2>) -> Tensor<2> {
+        length_normalize(self.layout.nets[self.nets.rep].forward(params, goals))
+    }
+
+    /// LAN value V(s, g) with online parameters.
+    pub fn lavl_value(&self, params: &[Tensor<2>], obs: Tensor<2>, goals: Tensor<2>) -> Tensor<2> {
+        let n = &self.layout.nets;
+        let phi_s = n[self.nets.value_state].forward(params, obs);
+        let phi_g = n[self.nets.value_goal].forward(params, self.lavl_rep(params, goals));
+        lan_value(phi_s, phi_g)
+    }
+
+    fn lavl_loss(
+        &self,
+        online: &[Tensor<2>],
+        plain: &[Tensor<2>],
+        target: &[Tensor<2>],
+        ema_v: &Tensor<1>,
+        batch: &DeviceBatch,
+    ) -> LossOut {
+        let c = &self.config;
+        let b = batch.size;
+        let n = &self.layout.nets;
+        let (rep, vs, vg) = (&n[self.nets.rep], &n[self.nets.value_state], &n[self.nets.value_goal]);
+        let (high, low) = (&n[self.nets.high_actor], &n[self.nets.low_actor]);
+        let tn = &self.target_layout.nets;
+        let (t_rep, t_vs, t_vg) = (&tn[0], &tn[1], &tn[2]);
+        let random_goals = req(&batch.random_goals, "random_goals");
+        let low_goals = req(&batch.low_goals, "low_goals");
+        let high_goals = req(&batch.high_goals, "high_goals");
+        let high_targets = req(&batch.high_targets, "high_targets");
+
+        // Online calls with gradient, batched per network.
+        let s_both = cat0(vec![batch.obs.clone(), batch.next_obs.clone()]);
+        let phi_s = vs.forward(online, s_both.clone());
+        let [phi_s_s, phi_s_n]: [Tensor<2>; 2] = split0(phi_s.clone(), b, 2).try_into().expect("2");
+        let mut rep_in = vec![batch.value_goals.clone(), random_goals];
+        if c.low_actor_rep_grad {
+            rep_in.push(low_goals.clone());
+        }
+        if c.high_actor_rep_grad {
+            rep_in.push(high_targets.clone());
+        }
+        let k = rep_in.len();
+        let reps = split0(length_normalize(rep.forward(online, cat0(rep_in))), b, k);
+        let rep_low_grad = c.low_actor_rep_grad.then(|| reps[2].clone());
+        let rep_tgt_grad = c.high_actor_rep_grad.then(|| reps[k - 1].clone());
+        let phi_g = vg.forward(online, cat0(vec![reps[0].clone(), reps[1].clone()]));
+        let [phi_g_v, phi_g_r]: [Tensor<2>; 2] = split0(phi_g, b, 2).try_into().expect("2");
+        let v = lan_value(phi_s_s.clone(), phi_g_v);
+        let v_rand_s = lan_value(phi_s_s, phi_g_r.clone());
+        let v_rand_n = lan_value(phi_s_n, phi_g_r);
+
+        // Targets (no gradient).
+        let t_phi_s = t_vs.forward(target, s_both);
+        let [t_s, t_n]: [Tensor<2>; 2] = split0(t_phi_s, b, 2).try_into().expect("2");
+        let t_phi_g = t_vg.forward(
+            target,
+            length_normalize(t_rep.forward(target, batch.value_goals.clone())),
+        );
+        let vt_s = lan_value(t_s, t_phi_g.clone());
+        let vt_n = lan_value(t_n, t_phi_g);
+        let q = batch.rewards.clone() + batch.masks.clone() * vt_n.mul_scalar(c.discount);
+        let adv = q.clone() - vt_s;
+        let weight = expectile_weight(adv, c.expectile);
+        let ivl = (weight * (q - v.clone()).square()).mean();
+
+        let v_plain = v.clone().inner();
+        let v_mean = v_plain.clone().mean();
+        let delta = match c.continuity {
+            Continuity::Official => ema_v.clone().mul_scalar(-(1.0 - c.discount)).add_scalar(1.0),
+            Continuity::Paper => v_mean.clone().abs().mul_scalar(1.0 - c.discount).add_scalar(1.0),
+        };
+        let excess = (v_rand_n - v_rand_s).square() - delta.clone().square().reshape([1, 1]);
+        let continuity = match c.continuity {
+            Continuity::Official => softplus(excess, 10.0).mean(),
+            Continuity::Paper => relu(excess).mean(),
+        };
+        let value_loss = ivl.clone() + continuity.clone().mul_scalar(c.smoothness_weight);
+
+        // Advantages from the current online value, gradient-stopped.
+        let phi_s_plain = phi_s.inner();
+        let [ps_s, ps_n]: [Tensor<2>; 2] = split0(phi_s_plain, b, 2).try_into().expect("2");
+        let ps_tgt = vs.forward(plain, high_targets.clone());
+        let mut rep_plain_in = vec![high_goals.clone()];
+        if !c.low_actor_rep_grad {
+            rep_plain_in.push(low_goals.clone());
+        }
+        if !c.high_actor_rep_grad {
+            rep_plain_in.push(high_targets);
+        }
+        let kp = rep_plain_in.len();
+        let reps_plain = split0(length_normalize(rep.forward(plain, cat0(rep_plain_in))), b, kp);
+        let rep_low_plain = match &rep_low_grad {
+            Some(r) => r.clone().inner(),
+            None => reps_plain[1].clone(),
+        };
+        let pg = vg.forward(plain, cat0(vec![reps_plain[0].clone(), rep_low_plain.clone()]));
+        let [pg_h, pg_l]: [Tensor<2>; 2] = split0(pg, b, 2).try_into().expect("2");
+        let adv_high = lan_value(ps_tgt, pg_h.clone()) - lan_value(ps_s.clone(), pg_h);
+        let adv_low = lan_value(ps_n, pg_l.clone()) - lan_value(ps_s, pg_l);
+
+        let tgt_rep = rep_tgt_grad.unwrap_or_else(|| reps_plain[kp - 1].clone());
+        let mean_h = high.forward(online, cat1(batch.obs.clone(), high_goals));
+        let e_h = awr_weight(adv_high.clone(), c.high_alpha, c.normalize_adv);
+        let high_loss = (e_h * unit_gaussian_log_prob(mean_h, tgt_rep)).mean().neg();
+        let w_rep = rep_low_grad.unwrap_or(rep_low_plain);
+        let mean_l = low.forward(online, cat1(batch.obs.clone(), w_rep));
+        let e_l = awr_weight(adv_low.clone(), c.low_alpha, c.normalize_adv);
+        let low_loss = (e_l * unit_gaussian_log_prob(mean_l, batch.actions.clone()))
+            .mean()
+            .neg();
+
+        let total = value_loss.clone() + high_loss.clone() + low_loss.clone();
+        let [vm, vstd, vmin, vmax] = mean_std_min_max(&v_plain);
+        let [ahm, ahs, _, _] = mean_std_min_max(&adv_high);
+        let [alm, als, _, _] = mean_std_min_max(&adv_low);
+        let metrics = vec![
+            ("total_loss", total.clone().inner()),
+            ("value/loss", value_loss.inner()),
+            ("value/ivl_loss", ivl.inner()),
+            ("value/continuity_loss", continuity.inner()),
+            ("value/delta", delta),
+            ("value/ema_v", ema_v.clone()),
+            ("value/v_mean", vm),
+            ("value/v_std", vstd),
+            ("value/v_min", vmin),
+            ("value/v_max", vmax),
+            ("high_actor/loss", high_loss.inner()),
+            ("high_actor/adv_mean", ahm),
+            ("high_actor/adv_std", ahs),
+            ("low_actor/loss", low_loss.inner()),
+            ("low_actor/adv_mean", alm),
+            ("low_actor/adv_std", als),
+        ];
+        LossOut {
+            total,
+            metrics,
+            v_mean,
+        }
+    }
+
+    /// Two-head value of an MLP critic on `input` with the heads' parameters `params`.
+    fn heads(&self, layout: &Layout, heads: [usize; 2], params: &[Tensor<2>], x: Tensor<2>) -> [Tensor<2>; 2] {
+        [
+            layout.nets[heads[0]].forward(params, x.clone()),
+            layout.nets[heads[1]].forward(params, x),
+        ]
+    }
+
+    /// The GCIVL value loss given online heads on (s, g) and target heads on (s, g), (s', g).
+    fn ivl_two_heads(
+        &self,
+        v: [Tensor<2>; 2],
+        vt_s: [Tensor<2>; 2],
+        vt_n: [Tensor<2>; 2],
+        batch: &DeviceBatch,
+    ) -> (Tensor<1>, Tensor<2>) {
+        let c = &self.config;
+        let gm = batch.masks.clone().mul_scalar(c.discount);
+        let [vt_n1, vt_n2] = vt_n;
+        let [vt_s1, vt_s2] = vt_s;
+        let q = batch.rewards.clone() + gm.clone() * vt_n1.clone().min_pair(vt_n2.clone());
+        let adv = q - (vt_s1 + vt_s2).mul_scalar(0.5);
+        let weight = expectile_weight(adv, c.expectile);
+        let [v1, v2] = v;
+        let q1 = batch.rewards.clone() + gm.clone() * vt_n1;
+        let q2 = batch.rewards.clone() + gm * vt_n2;
+        let loss = (weight.clone() * (q1 - v1.clone()).square()).mean()
+            + (weight * (q2 - v2.clone()).square()).mean();
+        (loss, (v1 + v2).mul_scalar(0.5))
+    }
+
+    fn hiql_loss(
+        &self,
+        online: &[Tensor<2>],
+        plain: &[Tensor<2>],
+        target: &[Tensor<2>],
+        batch: &DeviceBatch,
+    ) -> LossOut {
+        let c = &self.config;
+        let b = batch.size;
+        let n = &self.layout.nets;
+        let goal_rep = &n[self.nets.goal_rep];
+        let (high, low) = (&n[self.nets.high_actor], &n[self.nets.low_actor]);
+        let low_goals = req(&batch.low_goals, "low_goals");
+        let high_goals = req(&batch.high_goals, "high_goals");
+        let high_targets = req(&batch.high_targets, "high_targets");
+        let (s, s_n) = (batch.obs.clone(), batch.next_obs.clone());
+        let phi = |params: &[Tensor<2>], x: Tensor<2>, g: Tensor<2>| {
+            length_normalize(goal_rep.forward(params, cat1(x, g)))
+        };
+
+        // Online value with gradient into the heads and goal_rep.
+        let rep_v = phi(online, s.clone(), batch.value_goals.clone());
+        let v = self.heads(&self.layout, self.nets.value, online, cat1(s.clone(), rep_v));
+
+        // Gradient-stopped goal_rep on every other (state, goal) pair, in one call.
+        let states = cat0(vec![
+            s_n.clone(),
+            s.clone(),
+            s_n.clone(),
+            s.clone(),
+            high_targets.clone(),
+            s.clone(),
+            s.clone(),
+        ]);
+        let goals = cat0(vec![
+            batch.value_goals.clone(),
+            batch.value_goals.clone(),
+            low_goals.clone(),
+            low_goals.clone(),
+            high_goals.clone(),
+            high_goals.clone(),
+            high_targets,
+        ]);
+        let reps = phi(plain, states.clone(), goals);
+        let inputs = cat1(states, reps.clone());
+        let target_in = inputs.clone().narrow(0, 0, 2 * b);
+        let adv_in = inputs.narrow(0, 2 * b, 4 * b);
+        let vt = self.heads(&self.target_layout, [0, 1], target, target_in);
+        let [vt1, vt2] = vt;
+        let vt_n = [vt1.clone().narrow(0, 0, b), vt2.clone().narrow(0, 0, b)];
+        let vt_s = [vt1.narrow(0, b, b), vt2.narrow(0, b, b)];
+        let (value_loss, v_avg) = self.ivl_two_heads(v, vt_s, vt_n, batch);
+
+        let [va1, va2] = self.heads(&self.layout, self.nets.value, plain, adv_in);
+        let va = split0((va1 + va2).mul_scalar(0.5), b, 4);
+        let adv_low = va[0].clone() - va[1].clone();
+        let adv_high = va[2].clone() - va[3].clone();
+
+        let low_rep = if c.low_actor_rep_grad {
+            phi(online, s.clone(), low_goals)
+        } else {
+            reps.clone().narrow(0, 3 * b, b)
+        };
+        let mean_l = low.forward(online, cat1(s.clone(), low_rep));
+        let e_l = awr_weight(adv_low.clone(), c.low_alpha, false);
+        let low_loss = (e_l * unit_gaussian_log_prob(mean_l, batch.actions.clone()))
+            .mean()
+            .neg();
+        let tgt_rep = reps.narrow(0, 6 * b, b);
+        let mean_h = high.forward(online, cat1(s, high_goals));
+        let e_h = awr_weight(adv_high.clone(), c.high_alpha, false);
+        let high_loss = (e_h * unit_gaussian_log_prob(mean_h, tgt_rep)).mean().neg();
+
+        let total = value_loss.clone() + low_loss.clone() + high_loss.clone();
+        let v_plain = v_avg.inner();
+        let [vm, vstd, vmin, vmax] = mean_std_min_max(&v_plain);
+        let [ahm, ahs, _, _] = mean_std_min_max(&adv_high);
+        let [alm, als, _, _] = mean_std_min_max(&adv_low);
+        LossOut {
+            metrics: vec![
+                ("total_loss", total.clone().inner()),
+                ("value/loss", value_loss.inner()),
+                ("value/v_mean", vm.clone()),
+                ("value/v_std", vstd),
+                ("value/v_min", vmin),
+                ("value/v_max", vmax),
+                ("high_actor/loss", high_loss.inner()),
+                ("high_actor/adv_mean", ahm),
+                ("high_actor/adv_std", ahs),
+                ("low_actor/loss", low_loss.inner()),
+                ("low_actor/adv_mean", alm),
+                ("low_actor/adv_std", als),
+            ],
+            total,
+            v_mean: vm,
+        }
+    }
+
+    fn gcivl_loss(
+        &self,
+        online: &[Tensor<2>],
+        plain: &[Tensor<2>],
+        target: &[Tensor<2>],
+        batch: &DeviceBatch,
+    ) -> LossOut {
+        let c = &self.config;
+        let b = batch.size;
+        let actor = &self.layout.nets[self.nets.actor];
+        let actor_goals = req(&batch.actor_goals, "actor_goals");
+        let (s, s_n) = (batch.obs.clone(), batch.next_obs.clone());
+        let v = self.heads(
+            &self.layout,
+            self.nets.value,
+            online,
+            cat1(s.clone(), batch.value_goals.clone()),
+        );
+        let t_in = cat1(
+            cat0(vec![s_n.clone(), s.clone()]),
+            cat0(vec![batch.value_goals.clone(), batch.value_goals.clone()]),
+        );
+        let [vt1, vt2] = self.heads(&self.target_layout, [0, 1], target, t_in);
+        let vt_n = [vt1.clone().narrow(0, 0, b), vt2.clone().narrow(0, 0, b)];
+        let vt_s = [vt1.narrow(0, b, b), vt2.narrow(0, b, b)];
+        let (value_loss, v_avg) = self.ivl_two_heads(v, vt_s, vt_n, batch);
+
+        let a_in = cat1(
+            cat0(vec![s_n, s.clone()]),
+            cat0(vec![actor_goals.clone(), actor_goals.clone()]),
+        );
+        let [va1, va2] = self.heads(&self.layout, self.nets.value, plain, a_in);
+        let va = split0((va1 + va2).mul_scalar(0.5), b, 2);
+        let adv = va[0].clone() - va[1].clone();
+        let mean = actor.forward(online, cat1(s, actor_goals));
+        let e = awr_weight(adv.clone(), c.alpha, false);
+        let actor_loss = (e * unit_gaussian_log_prob(mean, batch.actions.clone()))
+            .mean()
+            .neg();
+        let total = value_loss.clone() + actor_loss.clone();
+        let v_plain = v_avg.inner();
+        let [vm, vstd, vmin, vmax] = mean_std_min_max(&v_plain);
+        let [am, astd, _, _] = mean_std_min_max(&adv);
+        LossOut {
+            metrics: vec![
+                ("total_loss", total.clone().inner()),
+                ("value/loss", value_loss.inner()),
+                ("value/v_mean", vm.clone()),
+                ("value/v_std", vstd),
+                ("value/v_min", vmin),
+                ("value/v_max", vmax),
+                ("actor/loss", actor_loss.inner()),
+                ("actor/adv_mean", am),
+                ("actor/adv_std", astd),
+            ],
+            total,
+            v_mean: vm,
+        }
+    }
+
+    /// The networks the forward API needs: (high_actor, low_actor, rep, value_state, value_goal)
+    /// indices for hierarchical agents.
+    pub(crate) fn net_index(&self, net: Net) -> Option<usize> {
+        self.layout
+            .nets
+            .iter()
+            .position(|n| n.id == NetId::Runtime(net))
+    }
+}

@@ -1,0 +1,101 @@
+//! `lavl-train bench`: training throughput on a synthetic antmaze-shaped dataset.
+
+use std::time::Instant;
+
+use serde::Serialize;
+
+use crate::config::{AgentKind, Config};
+use crate::error::Result;
+use crate::nn::scalar;
+use crate::synthetic::antmaze_shaped;
+use crate::train::{Trainer, default_device};
+
+/// Network/batch size of a benchmark.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, clap::ValueEnum)]
+#[serde(rename_all = "lowercase")]
+pub enum BenchSize {
+    /// Batch 1024, 3 x 512 MLPs.
+    Paper,
+    /// Batch 256, 2 x 256 MLPs.
+    Small,
+}
+
+/// Benchmark result.
+#[derive(Clone, Debug, Serialize)]
+pub struct BenchResult {
+    /// Agent.
+    pub agent: AgentKind,
+    /// Size.
+    pub size: BenchSize,
+    /// Median over windows.
+    pub steps_per_s: f64,
+    /// Steps per second of each window.
+    pub windows: Vec<f64>,
+    /// Steps per window.
+    pub steps_per_window: usize,
+    /// Worker threads (`RAYON_NUM_THREADS` or all cores).
+    pub threads: usize,
+}
+
+/// The config a benchmark trains with (antmaze-medium-navigate preset, resized).
+pub fn bench_config(agent: AgentKind, size: BenchSize) -> Config {
+    let mut c = Config::preset(agent, "antmaze-medium-navigate", false).expect("known preset");
+    match size {
+        BenchSize::Paper => {
+            c.batch_size = 1024;
+            c.value_hidden = vec![512; 3];
+            c.actor_hidden = vec![512; 3];
+        }
+        BenchSize::Small => {
+            c.batch_size = 256;
+            c.value_hidden = vec![256; 2];
+            c.actor_hidden = vec![256; 2];
+        }
+    }
+    c
+}
+
+/// Runs `windows` timed windows of `steps_per_window` steps after `warmup` steps.
+pub fn run_bench(
+    agent: AgentKind,
+    size: BenchSize,
+    warmup: usize,
+    windows: usize,
+    steps_per_window: usize,
+) -> Result<BenchResult> {
+    let data = antmaze_shaped(200, 201, 0);
+    let mut trainer = Trainer::new(bench_config(agent, size), data, None, default_device())?;
+    let sync = |m: crate::train::StepMetrics| {
+        // Reading one scalar forces the step to have finished.
+        scalar(m.into_iter().next().expect("metrics").1)
+    };
+    for _ in 0..warmup {
+        let m = trainer.step();
+        sync(m);
+    }
+    let mut rates = Vec::with_capacity(windows);
+    for _ in 0..windows {
+        let t = Instant::now();
+        let mut last = None;
+        for _ in 0..steps_per_window {
+            last = Some(trainer.step());
+        }
+        sync(last.expect("at least one step"));
+        rates.push(steps_per_window as f64 / t.elapsed().as_secs_f64());
+    }
+    let mut sorted = rates.clone();
+    sorted.sort_by(f64::total_cmp);
+    let median = sorted[sorted.len() / 2];
+    let threads = std::env::var("RAYON_NUM_THREADS")
+        .ok()
+        .and_then(|v| v.parse().ok())
+        .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()));
+    Ok(BenchResult {
+        agent,
+        size,
+        steps_per_s: median,
+        windows: rates,
+        steps_per_window,
+        threads,
+    })
+}

@@ -1,0 +1,139 @@
+//! Inference from a checkpoint with the burn model, for parity tests against `lavl-runtime`.
+
+use std::path::Path;
+
+use burn::tensor::Device;
+use lavl_runtime::names::{Net, meta};
+
+use crate::agent::{Agent, lan_value};
+use crate::checkpoint::Checkpoint;
+use crate::config::AgentKind;
+use crate::error::{Result, TrainerError};
+use crate::nn::{Tensor2Ext, length_normalize, tensor2, to_vec};
+
+/// What the policy computes for one (observation, goal) pair.
+#[derive(Clone, Debug, PartialEq)]
+pub struct ForwardOut {
+    /// High-actor mean normalised to length `sqrt(subgoal_dim)` (empty for flat GCIVL).
+    pub subgoal: Vec<f32>,
+    /// Low-actor (or flat actor) mean clipped to the action bounds.
+    pub action: Vec<f32>,
+    /// LAN value `-sqrt(sum (phi_S(s) - phi_G(phi(g)))^2 + 1e-6)` (LAVL only; epsilon as in
+    /// ogbench.md 5.1, see [`crate::agent::LAN_EPS`]).
+    pub value: Option<f32>,
+}
+
+/// A checkpoint's policy loaded into burn tensors.
+pub struct ForwardModel {
+    agent: Agent,
+    params: Vec<burn::tensor::Tensor<2>>,
+    device: Device,
+    action_low: Vec<f32>,
+    action_high: Vec<f32>,
+}
+
+fn bounds(ck: &Checkpoint, path: &Path, key: &str, dim: usize) -> Result<Vec<f32>> {
+    let raw = ck.metadata.get(key).ok_or_else(|| TrainerError::Checkpoint {
+        path: path.to_path_buf(),
+        message: format!("metadata key `{key}` missing"),
+    })?;
+    let vals: std::result::Result<Vec<f32>, _> = raw.split(',').map(|v| v.trim().parse()).collect();
+    let vals = vals.map_err(|_| TrainerError::Checkpoint {
+        path: path.to_path_buf(),
+        message: format!("metadata `{key}`: expected numbers, found {raw:?}"),
+    })?;
+    match vals.len() {
+        1 => Ok(vec![vals[0]; dim]),
+        n if n == dim => Ok(vals),
+        n => Err(TrainerError::Checkpoint {
+            path: path.to_path_buf(),
+            message: format!("metadata `{key}`: expected 1 or {dim} values, found {n}"),
+        }),
+    }
+}
+
+impl ForwardModel {
+    /// Loads the online networks of a checkpoint.
+    pub fn load(path: &Path) -> Result<ForwardModel> {
+        let device = crate::train::default_device();
+        let ck = Checkpoint::read(path)?;
+        let config = ck.config(path)?;
+        let obs_dim = ck.meta_usize(path, meta::OBS_DIM)?;
+        let action_dim = ck.meta_usize(path, meta::ACTION_DIM)?;
+        let agent = Agent::new(config, obs_dim, action_dim);
+        let params = ck.params(path, &agent, &device)?;
+        Ok(ForwardModel {
+            action_low: bounds(&ck, path, meta::ACTION_LOW, action_dim)?,
+            action_high: bounds(&ck, path, meta::ACTION_HIGH, action_dim)?,
+            agent,
+            params,
+            device,
+        })
+    }
+
+    /// Observation (= goal) dimension.
+    pub fn obs_dim(&self) -> usize {
+        self.agent.obs_dim
+    }
+
+    /// Policy outputs for one observation and goal.
+    pub fn forward(&self, obs: &[f32], goal: &[f32]) -> Result<ForwardOut> {
+        let d = self.agent.obs_dim;
+        for (what, v) in [("obs", obs), ("goal", goal)] {
+            if v.len() != d {
+                return Err(TrainerError::Shape {
+                    what: what.into(),
+                    expected: d,
+                    found: v.len(),
+                });
+            }
+        }
+        let s = tensor2(obs.to_vec(), [1, d], &self.device);
+        let g = tensor2(goal.to_vec(), [1, d], &self.device);
+        let p = &self.params;
+        let net = |n: Net| &self.agent.layout.nets[self.agent.net_index(n).expect("net present")];
+        let clip = |a: Vec<f32>| -> Vec<f32> {
+            a.iter()
+                .enumerate()
+                .map(|(i, x)| x.clamp(self.action_low[i], self.action_high[i]))
+                .collect()
+        };
+        match self.agent.config.agent {
+            AgentKind::Gcivl => {
+                let a = net(Net::Actor).forward(p, s.cat1(g));
+                Ok(ForwardOut {
+                    subgoal: Vec::new(),
+                    action: clip(to_vec(a)),
+                    value: None,
+                })
+            }
+            AgentKind::Lavl | AgentKind::Hiql => {
+                let w = length_normalize(net(Net::HighActor).forward(p, s.clone().cat1(g.clone())));
+                let a = net(Net::LowActor).forward(p, s.clone().cat1(w.clone()));
+                let value = if self.agent.config.agent == AgentKind::Lavl {
+                    let phi_s = net(Net::ValueState).forward(p, s);
+                    let rep = length_normalize(net(Net::Rep).forward(p, g));
+                    let phi_g = net(Net::ValueGoal).forward(p, rep);
+                    Some(to_vec(lan_value(phi_s, phi_g))[0])
+                } else {
+                    None
+                };
+                Ok(ForwardOut {
+                    subgoal: to_vec(w),
+                    action: clip(to_vec(a)),
+                    value,
+                })
+            }
+        }
+    }
+}
+
+/// Loads `path` and runs [`ForwardModel::forward`] once.
+///
+/// `subgoal` is the high-actor mean rescaled to norm `sqrt(subgoal_dim)`, `action` the low-actor
+/// mean given that subgoal, clipped to the checkpoint's action bounds, and `value` (LAVL only)
+/// `-sqrt(sum (phi_S(s) - phi_G(phi(g)))^2 + 1e-6)`: the trainer's epsilon, inside the square root,
+/// as in ogbench.md 5.1.
+pub fn forward_checkpoint(path: &Path, obs: &[f32], goal: &[f32]) -> Result<ForwardOut> {
+    ForwardModel::load(path)?.forward(obs, goal)
+}

@@ -1,0 +1,104 @@
+//! Shared test helpers: npz writing and a plain-f64 reference MLP.
+#![allow(dead_code)]
+
+use std::path::Path;
+
+use npyz::WriterBuilder;
+
+/// One array to write into an npz file.
+pub enum Arr<'a> {
+    F32(&'a str, Vec<u64>, Vec<f32>),
+    F64(&'a str, Vec<u64>, Vec<f64>),
+    Bool(&'a str, Vec<u64>, Vec<bool>),
+    U8(&'a str, Vec<u64>, Vec<u8>),
+}
+
+pub fn write_npz(path: &Path, arrays: Vec<Arr<'_>>) {
+    let mut npz = npyz::npz::NpzWriter::create(path).unwrap();
+    for a in arrays {
+        match a {
+            Arr::F32(name, shape, data) => {
+                let mut w = npz.array::<f32>(name, Default::default()).unwrap().default_dtype().shape(&shape).begin_nd().unwrap();
+                w.extend(data).unwrap();
+                w.finish().unwrap();
+            }
+            Arr::F64(name, shape, data) => {
+                let mut w = npz.array::<f64>(name, Default::default()).unwrap().default_dtype().shape(&shape).begin_nd().unwrap();
+                w.extend(data).unwrap();
+                w.finish().unwrap();
+            }
+            Arr::Bool(name, shape, data) => {
+                let mut w = npz.array::<bool>(name, Default::default()).unwrap().default_dtype().shape(&shape).begin_nd().unwrap();
+                w.extend(data).unwrap();
+                w.finish().unwrap();
+            }
+            Arr::U8(name, shape, data) => {
+                let mut w = npz.array::<u8>(name, Default::default()).unwrap().default_dtype().shape(&shape).begin_nd().unwrap();
+                w.extend(data).unwrap();
+                w.finish().unwrap();
+            }
+        }
+    }
+    npz.zip_writer().finish().unwrap();
+}
+
+/// tanh-approximate GELU.
+pub fn gelu(x: f64) -> f64 {
+    let c = (2.0 / std::f64::consts::PI).sqrt();
+    0.5 * x * (1.0 + (c * (x + 0.044715 * x * x * x)).tanh())
+}
+
+/// A reference MLP layer in f64: weight `[in][out]`, bias, optional LN.
+pub struct RefLayer {
+    pub w: Vec<Vec<f64>>,
+    pub b: Vec<f64>,
+    pub ln: Option<(Vec<f64>, Vec<f64>)>,
+}
+
+pub fn ref_mlp(layers: &[RefLayer], x: &[f64]) -> Vec<f64> {
+    let mut h = x.to_vec();
+    for (l, layer) in layers.iter().enumerate() {
+        let out = layer.b.len();
+        let mut y = layer.b.clone();
+        for (i, xi) in h.iter().enumerate() {
+            for o in 0..out {
+                y[o] += xi * layer.w[i][o];
+            }
+        }
+        if l + 1 < layers.len() {
+            y = y.into_iter().map(gelu).collect();
+            if let Some((g, b)) = &layer.ln {
+                let n = y.len() as f64;
+                let mean = y.iter().sum::<f64>() / n;
+                let var = y.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / n;
+                y = y
+                    .iter()
+                    .enumerate()
+                    .map(|(k, v)| (v - mean) / (var + 1e-6).sqrt() * g[k] + b[k])
+                    .collect();
+            }
+        }
+        h = y;
+    }
+    h
+}
+
+pub fn normalize(x: &[f64]) -> Vec<f64> {
+    let n = x.iter().map(|v| v * v).sum::<f64>().sqrt();
+    let d = (x.len() as f64).sqrt();
+    x.iter().map(|v| v / n * d).collect()
+}
+
+pub fn log_prob(mean: &[f64], x: &[f64]) -> f64 {
+    let d = mean.len() as f64;
+    -0.5 * mean.iter().zip(x).map(|(m, v)| (v - m).powi(2)).sum::<f64>()
+        - 0.5 * d * (2.0 * std::f64::consts::PI).ln()
+}
+
+pub fn assert_close(name: &str, got: f64, want: f64, tol: f64) {
+    let scale = 1.0f64.max(want.abs());
+    assert!(
+        (got - want).abs() <= tol * scale,
+        "{name}: got {got}, want {want} (tol {tol})"
+    );
+}

@@ -1,0 +1,207 @@
+//! End-to-end: a short run on a tiny point dataset learns an ordered value; checkpoints resume
+//! exactly; the forward API reads checkpoints.
+
+use std::path::PathBuf;
+
+use burn::tensor::Tensor;
+use lavl_trainer::agent::Agent;
+use lavl_trainer::checkpoint::Checkpoint;
+use lavl_trainer::config::{AgentKind, Config};
+use lavl_trainer::forward_checkpoint;
+use lavl_trainer::metrics::kendall_order_consistency;
+use lavl_trainer::nn::{tensor2, to_vec};
+use lavl_trainer::synthetic::point_line;
+use lavl_trainer::train::{METRICS_FILE, Trainer, checkpoint_path, default_device};
+
+fn tmp(tag: &str) -> PathBuf {
+    let p = std::env::temp_dir().join(format!("lavl-train-{tag}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&p);
+    p
+}
+
+fn small_config(agent: AgentKind) -> Config {
+    let mut c = Config::preset(agent, "pointmaze-medium-navigate", false).unwrap();
+    c.value_hidden = vec![64, 64];
+    c.actor_hidden = vec![32, 32];
+    c.batch_size = 128;
+    c.lr = 1e-3;
+    c.log_interval = 50;
+    c.checkpoint_interval = 100;
+    c.val_batch_size = 64;
+    c
+}
+
+fn metric_series(dir: &std::path::Path, key: &str) -> Vec<f64> {
+    std::fs::read_to_string(dir.join(METRICS_FILE))
+        .unwrap()
+        .lines()
+        .map(|l| serde_json::from_str::<serde_json::Value>(l).unwrap()[key].as_f64().unwrap())
+        .collect()
+}
+
+#[test]
+fn lavl_learns_an_ordered_value_on_a_point_line() {
+    let data = point_line(40, 101, 10.0, 1);
+    let val = point_line(4, 101, 10.0, 2);
+    let mut c = small_config(AgentKind::Lavl);
+    c.steps = 600;
+    c.discount = 0.99;
+    let dir = tmp("learn");
+    let mut t = Trainer::new(c, data, Some(val), default_device()).unwrap();
+    t.run(&dir, false, None).unwrap();
+
+    let loss = metric_series(&dir, "value/ivl_loss");
+    let first = loss[..2].iter().sum::<f64>() / 2.0;
+    let last = loss[loss.len() - 2..].iter().sum::<f64>() / 2.0;
+    assert!(last < 0.5 * first, "value loss did not fall: {first} -> {last}");
+    assert!(metric_series(&dir, "val/value/ivl_loss").iter().all(|v| v.is_finite()));
+
+    // An optimal trajectory from x = 0 to the goal x = 10: V should increase along it.
+    let d = default_device();
+    let states: Vec<f32> = (0..=50).flat_map(|i| [i as f32 * 0.2, 0.0]).collect();
+    let goal: Vec<f32> = (0..=50).flat_map(|_| [10.0, 0.0]).collect();
+    let v = to_vec(t.agent.lavl_value(
+        &t.state.params,
+        tensor2(states, [51, 2], &d),
+        tensor2(goal, [51, 2], &d),
+    ));
+    let k = kendall_order_consistency(&v);
+    assert!(k > 0.8, "Kendall order consistency {k} (chance is 0.5); values {v:?}");
+
+    let out = forward_checkpoint(&checkpoint_path(&dir), &[0.0, 0.0], &[10.0, 0.0]).unwrap();
+    assert_eq!(out.subgoal.len(), 10);
+    let n: f32 = out.subgoal.iter().map(|x| x * x).sum::<f32>().sqrt();
+    assert!((n - 10f32.sqrt()).abs() < 1e-4, "subgoal norm {n}");
+    assert!(out.action.iter().all(|a| (-1.0..=1.0).contains(a)));
+    let value = out.value.unwrap();
+    assert!((value - v[0]).abs() < 1e-4, "forward value {value} vs trainer {}", v[0]);
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+fn flat(ts: &[Tensor<2>]) -> Vec<f32> {
+    ts.iter().flat_map(|t| to_vec(t.clone())).collect()
+}
+
+fn resume_matches_uninterrupted(agent: AgentKind) {
+    let data = point_line(10, 51, 5.0, 3);
+    let mut c = small_config(agent);
+    c.steps = 40;
+    c.checkpoint_interval = 20;
+    c.log_interval = 10;
+    c.val_batch_size = 0;
+    let d = default_device();
+
+    let full_dir = tmp(&format!("full-{}", agent.as_str()));
+    let mut full = Trainer::new(c.clone(), data.clone(), None, d.clone()).unwrap();
+    full.run(&full_dir, false, None).unwrap();
+
+    // "Killed" after step 25: the last checkpoint is from step 20.
+    let dir = tmp(&format!("resume-{}", agent.as_str()));
+    let mut first = Trainer::new(c.clone(), data.clone(), None, d.clone()).unwrap();
+    first.run(&dir, false, Some(25)).unwrap();
+    let ck = Checkpoint::read(&checkpoint_path(&dir)).unwrap();
+    assert_eq!(ck.u64s["train.step"], vec![25]);
+    // Simulate the kill: restore the step-20 checkpoint from a third run that stopped there.
+    let mut at20 = Trainer::new(c.clone(), data.clone(), None, d.clone()).unwrap();
+    at20.run(&dir, false, Some(20)).unwrap();
+    let restored = Trainer::from_checkpoint(&checkpoint_path(&dir), None, data.clone(), None, d.clone()).unwrap();
+    assert_eq!(restored.state.step, 20);
+    assert_eq!(restored.state.rng, at20.state.rng);
+    assert_eq!(flat(&restored.state.params), flat(&at20.state.params));
+    assert_eq!(flat(&restored.state.target), flat(&at20.state.target));
+    assert_eq!(flat(&restored.state.adam.m), flat(&at20.state.adam.m));
+    assert_eq!(flat(&restored.state.adam.v), flat(&at20.state.adam.v));
+    assert_eq!(to_vec(restored.state.ema_v.clone()), to_vec(at20.state.ema_v.clone()));
+    assert_eq!(restored.agent.config, c);
+
+    let mut resumed = restored;
+    resumed.run(&dir, false, None).unwrap();
+    assert_eq!(resumed.state.step, 40);
+    assert_eq!(resumed.state.rng, full.state.rng);
+    let (a, b) = (flat(&resumed.state.params), flat(&full.state.params));
+    let max_diff = a.iter().zip(&b).map(|(x, y)| (x - y).abs()).fold(0f32, f32::max);
+    assert!(max_diff < 1e-5, "resumed params differ by {max_diff}");
+    let (a, b) = (flat(&resumed.state.target), flat(&full.state.target));
+    let max_diff = a.iter().zip(&b).map(|(x, y)| (x - y).abs()).fold(0f32, f32::max);
+    assert!(max_diff < 1e-5, "resumed targets differ by {max_diff}");
+    // Metric lines after the checkpoint are replaced, not duplicated.
+    let steps = metric_series(&dir, "step");
+    assert_eq!(steps, vec![10.0, 20.0, 30.0, 40.0]);
+    let _ = std::fs::remove_dir_all(&dir);
+    let _ = std::fs::remove_dir_all(&full_dir);
+}
+
+#[test]
+fn lavl_resume_matches_uninterrupted_run() {
+    resume_matches_uninterrupted(AgentKind::Lavl);
+}
+
+#[test]
+fn hiql_resume_matches_uninterrupted_run() {
+    resume_matches_uninterrupted(AgentKind::Hiql);
+}
+
+#[test]
+fn gcivl_trains_and_forward_reads_its_checkpoint() {
+    let data = point_line(10, 51, 5.0, 4);
+    let mut c = small_config(AgentKind::Gcivl);
+    c.steps = 20;
+    let dir = tmp("gcivl");
+    let mut t = Trainer::new(c, data, None, default_device()).unwrap();
+    t.run(&dir, false, None).unwrap();
+    let out = forward_checkpoint(&checkpoint_path(&dir), &[1.0, 0.0], &[4.0, 0.0]).unwrap();
+    assert!(out.subgoal.is_empty() && out.value.is_none());
+    assert_eq!(out.action.len(), 2);
+    let err = forward_checkpoint(&checkpoint_path(&dir), &[1.0], &[4.0, 0.0]).unwrap_err();
+    assert!(err.to_string().contains("obs"), "{err}");
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn checkpoint_has_format_names_and_metadata() {
+    let data = point_line(5, 31, 5.0, 5);
+    let mut c = small_config(AgentKind::Lavl);
+    c.steps = 2;
+    let dir = tmp("names");
+    let mut t = Trainer::new(c, data, None, default_device()).unwrap();
+    t.run(&dir, false, None).unwrap();
+    let ck = Checkpoint::read(&checkpoint_path(&dir)).unwrap();
+    use lavl_runtime::names::{TensorName, meta};
+    let mut model = 0;
+    for name in ck.f32s.keys() {
+        if name.starts_with("target.") || name.starts_with("train.") {
+            continue;
+        }
+        assert!(TensorName::parse(name).is_some(), "non-canonical name {name}");
+        model += 1;
+    }
+    assert!(ck.f32s.contains_key("target.rep.layers.0.weight"));
+    assert_eq!(ck.f32s["rep.layers.0.weight"].0, vec![2, 64]);
+    assert_eq!(ck.f32s["rep.layers.0.bias"].0, vec![64]);
+    assert_eq!(ck.f32s["high_actor.layers.2.weight"].0, vec![32, 10]);
+    let agent = Agent::new(t.agent.config.clone(), 2, 2);
+    assert_eq!(model, agent.layout.num_tensors());
+    for (k, v) in [
+        (meta::CHECKPOINT, "1"),
+        (meta::AGENT, "lavl"),
+        (meta::ENV_ID, "pointmaze-medium-navigate-v0"),
+        (meta::OBS_DIM, "2"),
+        (meta::GOAL_DIM, "2"),
+        (meta::ACTION_DIM, "2"),
+        (meta::SUBGOAL_DIM, "10"),
+        (meta::LATENT_DIM, "64"),
+        (meta::SUBGOAL_STEPS, "25"),
+        (meta::DISCOUNT, "0.999"),
+        (meta::ACTION_LOW, "-1"),
+        (meta::ACTION_HIGH, "1"),
+        (meta::ACTIVATION, "gelu_tanh"),
+        (meta::DATASET, "synthetic-point-line"),
+        (meta::TRAIN_STEPS, "2"),
+    ] {
+        assert_eq!(ck.metadata.get(k).map(String::as_str), Some(v), "metadata {k}");
+    }
+    assert!(ck.metadata.contains_key(meta::TRAINER_REVISION));
+    assert_eq!(ck.config(&checkpoint_path(&dir)).unwrap(), t.agent.config);
+    assert!(dir.join("config.json").exists());
+    let _ = std::fs::remove_dir_all(&dir);
+}
