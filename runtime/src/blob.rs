@@ -163,6 +163,27 @@ pub struct Header {
     pub nets: Vec<NetSpec, MAX_NETS>,
 }
 
+impl Header {
+    /// The `(input, output)` widths each network must have under this header's dimensions
+    /// (FORMAT.md section 1): the one definition that loader and exporter both check against.
+    pub fn net_io(&self, net: Net) -> (usize, usize) {
+        let (obs, goal, act) = (
+            self.obs_dim as usize,
+            self.goal_dim as usize,
+            self.action_dim as usize,
+        );
+        let (sub, lat) = (self.subgoal_dim as usize, self.latent_dim as usize);
+        match net {
+            Net::HighActor => (obs + goal, sub),
+            Net::LowActor => (obs + sub, act),
+            Net::Actor => (obs + goal, act),
+            Net::Rep => (goal, sub),
+            Net::ValueState => (obs, lat),
+            Net::ValueGoal => (sub, lat),
+        }
+    }
+}
+
 /// A blob whose framing, CRC and header decoded; tensors not yet checked.
 #[derive(Debug)]
 pub struct RawBlob<'a> {

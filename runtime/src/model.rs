@@ -136,11 +136,11 @@ impl<'a> Model<'a> {
         data_len: usize,
         data: &'a [f32],
     ) -> Result<Model<'a>, LoadError> {
-        let obs = check_dim("obs_dim", header.obs_dim, false)?;
-        let goal = check_dim("goal_dim", header.goal_dim, false)?;
+        check_dim("obs_dim", header.obs_dim, false)?;
+        check_dim("goal_dim", header.goal_dim, false)?;
         let act = check_dim("action_dim", header.action_dim, false)?;
         let sub = check_dim("subgoal_dim", header.subgoal_dim, true)?;
-        let lat = check_dim("latent_dim", header.latent_dim, true)?;
+        check_dim("latent_dim", header.latent_dim, true)?;
         if !(header.discount > 0.0 && header.discount <= 1.0) {
             return Err(LoadError::BadField {
                 field: "discount",
@@ -184,14 +184,7 @@ impl<'a> Model<'a> {
             if nets[slot].is_some() {
                 return Err(LoadError::DuplicateNetwork { net: spec.net });
             }
-            let (want_in, want_out) = match spec.net {
-                Net::HighActor => (obs + goal, sub),
-                Net::LowActor => (obs + sub, act),
-                Net::Actor => (obs + goal, act),
-                Net::Rep => (goal, sub),
-                Net::ValueState => (obs, lat),
-                Net::ValueGoal => (sub, lat),
-            };
+            let (want_in, want_out) = header.net_io(spec.net);
             let net = Self::network(spec.net, spec.input_dim, &spec.layers, data, data_len)?;
             for (field, expected, found) in [
                 ("input_dim", want_in, net.input_dim),

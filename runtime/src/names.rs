@@ -13,7 +13,7 @@ pub const TARGET_PREFIX: &str = "target.";
 pub const TRAIN_PREFIX: &str = "train.";
 
 /// The networks a checkpoint (and a blob) can hold.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, serde::Serialize, serde::Deserialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord, Hash, serde::Serialize, serde::Deserialize)]
 pub enum Net {
     /// `concat(obs, goal) -> subgoal mean`.
     HighActor,

@@ -1,0 +1,160 @@
+//! Export a random checkpoint, load it with the runtime and compare every output with an
+//! independent f64 forward pass over the checkpoint's own tensors.
+
+mod common;
+
+use common::{Arch, Ckpt, aligned};
+use lavl_exporter::{ExportOptions, export};
+use lavl_runtime::random::SplitMix64;
+use lavl_runtime::{Model, Policy};
+
+/// The bound on |runtime - f64 reference| for every output.
+const TOLERANCE: f64 = 1e-5;
+
+fn inputs(rng: &mut SplitMix64, n: usize) -> Vec<f32> {
+    (0..n).map(|_| rng.uniform(-3.0, 3.0)).collect()
+}
+
+fn max_err(a: &[f32], b: &[f64]) -> f64 {
+    assert_eq!(a.len(), b.len());
+    a.iter()
+        .zip(b)
+        .map(|(&x, &y)| (x as f64 - y).abs())
+        .fold(0.0, f64::max)
+}
+
+fn f64s(v: &[f32]) -> Vec<f64> {
+    v.iter().map(|&x| x as f64).collect()
+}
+
+fn check_outputs(ckpt: &Ckpt, model: &Model<'_>, with_value: bool) {
+    let arch = &ckpt.arch;
+    let mut policy = Policy::new(model);
+    let mut rng = SplitMix64(99);
+    let mut worst = 0.0f64;
+    let mut clipped = 0;
+    for _ in 0..200 {
+        let obs = inputs(&mut rng, arch.obs);
+        let goal = inputs(&mut rng, arch.goal);
+        let (o64, g64) = (f64s(&obs), f64s(&goal));
+        let mut action = vec![0.0f32; arch.action];
+        if arch.flat {
+            policy.step(&obs, &goal, &mut action).unwrap();
+            let want = ckpt.action(&o64, &g64);
+            worst = worst.max(max_err(&action, &want));
+        } else {
+            let mut sub = vec![0.0f32; arch.subgoal];
+            policy.subgoal(&obs, &goal, &mut sub).unwrap();
+            let want_sub = ckpt.subgoal(&o64, &g64);
+            worst = worst.max(max_err(&sub, &want_sub));
+            // The low actor gets the reference's subgoal, so each net is checked on its own.
+            let sub_ref: Vec<f32> = want_sub.iter().map(|&v| v as f32).collect();
+            policy.action(&obs, &sub_ref, &mut action).unwrap();
+            let want = ckpt.action(&o64, &f64s(&sub_ref));
+            worst = worst.max(max_err(&action, &want));
+            // step = subgoal then action.
+            let mut stepped = vec![0.0f32; arch.action];
+            policy.step(&obs, &goal, &mut stepped).unwrap();
+            let mut chained = vec![0.0f32; arch.action];
+            policy.action(&obs, &sub, &mut chained).unwrap();
+            assert_eq!(stepped, chained);
+        }
+        let high = model.header().action_high[0];
+        clipped += action.iter().filter(|a| a.abs() == high).count();
+        if with_value {
+            let mut phi = vec![0.0f32; arch.subgoal];
+            policy.encode_goal(&goal, &mut phi).unwrap();
+            worst = worst.max(max_err(&phi, &ckpt.encode_goal(&g64)));
+            let v = policy.value(&obs, &goal).unwrap();
+            worst = worst.max((v as f64 - ckpt.value(&o64, &g64)).abs());
+        } else {
+            assert!(policy.value(&obs, &goal).is_err());
+        }
+    }
+    assert!(
+        worst <= TOLERANCE,
+        "max abs error {worst:e} > {TOLERANCE:e}"
+    );
+    // The random weights must exercise the clipping, or the bound check proves nothing.
+    assert!(clipped > 0, "no action hit the bounds");
+}
+
+#[test]
+fn hierarchical_with_value_matches_f64_reference() {
+    let ckpt = Ckpt::random(&Arch::antmaze_like(), 1);
+    let export = export(&ckpt.bytes(), &ExportOptions { with_value: true }).unwrap();
+    assert_eq!(export.training_only, 2);
+    assert!(export.left_out.is_empty());
+    // Zero-copy from aligned bytes.
+    let words = aligned(&export.blob);
+    let bytes = &bytemuck::cast_slice::<u32, u8>(&words)[..export.blob.len()];
+    let model = Model::from_bytes(bytes).unwrap();
+    assert_eq!(model.header().provenance.train_steps, 1000);
+    check_outputs(&ckpt, &model, true);
+}
+
+#[test]
+fn hierarchical_policy_only_matches_f64_reference() {
+    let ckpt = Ckpt::random(&Arch::antmaze_like(), 2);
+    let export = export(&ckpt.bytes(), &ExportOptions::default()).unwrap();
+    assert_eq!(export.left_out.len(), 3);
+    // Copied into caller storage (any alignment of the source bytes).
+    let mut storage = vec![0.0f32; Model::weights_len(&export.blob).unwrap()];
+    let model = Model::load_into(&export.blob, &mut storage).unwrap();
+    check_outputs(&ckpt, &model, false);
+}
+
+#[test]
+fn flat_actor_matches_f64_reference() {
+    let arch = Arch {
+        flat: true,
+        hidden: vec![64, 64],
+        ..Arch::antmaze_like()
+    };
+    let ckpt = Ckpt::random(&arch, 3);
+    let export = export(&ckpt.bytes(), &ExportOptions { with_value: true }).unwrap();
+    let mut storage = vec![0.0f32; Model::weights_len(&export.blob).unwrap()];
+    let model = Model::load_into(&export.blob, &mut storage).unwrap();
+    check_outputs(&ckpt, &model, true);
+}
+
+#[test]
+fn paper_sized_antmaze_matches_f64_reference() {
+    let arch = Arch {
+        hidden: vec![512, 512, 512],
+        latent: 64,
+        ..Arch::antmaze_like()
+    };
+    let mut ckpt = Ckpt::random(&arch, 4);
+    // 512-wide Glorot actors give small means: narrow bounds so that clipping is exercised.
+    ckpt.meta.insert("action_low".into(), "-0.05".into());
+    ckpt.meta.insert("action_high".into(), "0.05".into());
+    let export = export(&ckpt.bytes(), &ExportOptions { with_value: true }).unwrap();
+    let mut storage = vec![0.0f32; Model::weights_len(&export.blob).unwrap()];
+    let model = Model::load_into(&export.blob, &mut storage).unwrap();
+    check_outputs(&ckpt, &model, true);
+}
+
+#[test]
+fn per_dimension_action_bounds_are_applied() {
+    let mut ckpt = Ckpt::random(&Arch::antmaze_like(), 5);
+    let lows = "-0.1,-0.2,-0.3,-0.4,-0.5,-0.6,-0.7,-0.8";
+    let highs = "0.1,0.2,0.3,0.4,0.5,0.6,0.7,0.8";
+    ckpt.meta.insert("action_low".into(), lows.into());
+    ckpt.meta.insert("action_high".into(), highs.into());
+    let export = export(&ckpt.bytes(), &ExportOptions::default()).unwrap();
+    let mut storage = vec![0.0f32; Model::weights_len(&export.blob).unwrap()];
+    let model = Model::load_into(&export.blob, &mut storage).unwrap();
+    assert_eq!(model.header().action_high[7], 0.8);
+    let mut policy = Policy::new(&model);
+    let mut rng = SplitMix64(7);
+    let mut action = [0.0f32; 8];
+    for _ in 0..50 {
+        let (obs, goal) = (inputs(&mut rng, 29), inputs(&mut rng, 29));
+        policy.step(&obs, &goal, &mut action).unwrap();
+        for (i, a) in action.iter().enumerate() {
+            let hi = 0.1 * (i + 1) as f32;
+            assert!((-hi..=hi).contains(a), "dim {i}: {a} outside +-{hi}");
+        }
+    }
+}
