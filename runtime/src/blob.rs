@@ -431,13 +431,10 @@ pub mod write {
                 }
                 let weight = self.push_tensor(l.weight);
                 let bias = self.push_tensor(l.bias);
-                let layer_norm = match l.layer_norm {
-                    Some((g, b)) => Some(LayerNormRef {
+                let layer_norm = l.layer_norm.map(|(g, b)| LayerNormRef {
                         gamma: self.push_tensor(g),
                         beta: self.push_tensor(b),
-                    }),
-                    None => None,
-                };
+                    });
                 specs
                     .push(LayerSpec {
                         out_dim: out as u16,

@@ -224,11 +224,10 @@ impl<'a> Model<'a> {
         }
         // The LAN value needs all three of its networks.
         let value_nets = [Net::Rep, Net::ValueState, Net::ValueGoal];
-        if has(Net::ValueState) || has(Net::ValueGoal) {
-            if let Some(&net) = value_nets.iter().find(|&&n| !has(n)) {
+        if (has(Net::ValueState) || has(Net::ValueGoal))
+            && let Some(&net) = value_nets.iter().find(|&&n| !has(n)) {
                 return Err(LoadError::MissingNetwork { net });
             }
-        }
         Ok(Model {
             header,
             kind,
@@ -264,7 +263,7 @@ impl<'a> Model<'a> {
                 found: t.len,
             });
         }
-        if t.offset as usize % blob::TENSOR_ALIGN != 0 {
+        if !(t.offset as usize).is_multiple_of(blob::TENSOR_ALIGN) {
             return Err(LoadError::MisalignedTensor {
                 net,
                 layer: layer_u8,

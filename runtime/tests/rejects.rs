@@ -152,7 +152,7 @@ fn rejects_non_zero_padding() {
     let mut b = valid();
     let header_len = u32::from_le_bytes(b[12..16].try_into().unwrap()) as usize;
     let pad = PRELUDE_LEN + header_len;
-    assert!(pad % 64 != 0, "this blob has header padding");
+    assert!(!pad.is_multiple_of(64), "this blob has header padding");
     b[pad] = 1;
     reseal(&mut b);
     assert_eq!(load(&b), Err(LoadError::NonZeroReserved { offset: pad }));
