@@ -354,6 +354,18 @@ impl Env {
     pub fn set_goal_xy(&mut self, xy: [f64; 2]) {
         self.goal_xy = xy;
     }
+    /// World z component of the torso's up axis (1 upright, below 0 upside down), from the free
+    /// root joint's quaternion; `None` for the point, which has no orientation.
+    pub fn torso_up_z(&self) -> Option<f64> {
+        if self.spec.agent == Agent::Point {
+            return None;
+        }
+        let q = &self.data.qpos()[3..7];
+        let n2: f64 = q.iter().map(|c| c * c).sum();
+        // Third row, third column of the rotation matrix of the (normalised) quaternion.
+        Some(1.0 - 2.0 * (q[1] * q[1] + q[2] * q[2]) / n2)
+    }
+
     /// True when the agent is within the success radius of the goal.
     pub fn is_success(&self) -> bool {
         let [x, y] = self.xy();
@@ -590,6 +602,28 @@ fn check(what: &'static str, v: &[f64], expected: usize) -> Result<(), EnvError>
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn dataset_defaults_and_caps_match_spec() {
+        // ogbench.md 2.4 (episodes x rows) and 1.3 (eval caps).
+        for (id, eps, rows, cap) in [
+            ("pointmaze-medium-navigate-v0", 1000, 1001, 1000),
+            ("pointmaze-giant-navigate-v0", 500, 2001, 1000),
+            ("pointmaze-large-stitch-v0", 5000, 201, 1000),
+            ("antmaze-large-navigate-v0", 1000, 1001, 1000),
+            ("antmaze-giant-navigate-v0", 500, 2001, 1000),
+            ("antmaze-giant-stitch-v0", 5000, 201, 1000),
+            ("humanoidmaze-large-navigate-v0", 1000, 2001, 2000),
+            ("humanoidmaze-giant-navigate-v0", 1000, 4001, 4000),
+            ("humanoidmaze-medium-stitch-v0", 5000, 401, 2000),
+            ("humanoidmaze-giant-stitch-v0", 10000, 401, 4000),
+        ] {
+            let s = EnvSpec::parse(id).unwrap();
+            assert_eq!(s.dataset_defaults(s.kind.unwrap()), (eps, rows), "{id}");
+            assert_eq!(s.eval_cap(), cap, "{id}");
+            assert_eq!(s.id(), id);
+        }
+    }
 
     #[test]
     fn parse_ids() {

@@ -103,6 +103,10 @@ pub struct EpisodeResult {
     pub start: [f64; 2],
     /// Goal xy.
     pub goal: [f64; 2],
+    /// xy at the end of the episode.
+    pub end: [f64; 2],
+    /// World z of the torso's up axis at the end (ant, humanoid; below 0 = ended upside down).
+    pub end_up_z: Option<f64>,
     /// xy after every step, the start included (empty unless paths were kept).
     #[serde(skip)]
     pub path: Vec<[f64; 2]>,
@@ -125,6 +129,8 @@ pub struct TaskResult {
     pub mean_length: f64,
     /// Mean length of successful episodes (None when none succeeded).
     pub mean_success_length: Option<f64>,
+    /// Episodes that ended with the torso upside down (always 0 for the point).
+    pub ended_upside_down: usize,
     /// Episodes.
     pub episodes: Vec<EpisodeResult>,
 }
@@ -275,6 +281,8 @@ pub fn evaluate(
                 length,
                 start,
                 goal: env.goal_xy(),
+                end: env.xy(),
+                end_up_z: env.torso_up_z(),
                 path,
             });
         }
@@ -292,6 +300,10 @@ pub fn evaluate(
             } else {
                 Some(succ.iter().map(|e| e.length as f64).sum::<f64>() / succ.len() as f64)
             },
+            ended_upside_down: eps
+                .iter()
+                .filter(|e| e.end_up_z.is_some_and(|z| z < 0.0))
+                .count(),
             episodes: eps,
         });
     }

@@ -51,6 +51,10 @@ struct EvalArgs {
     /// Env id, e.g. antmaze-large-navigate-v0 or antmaze-large (default: the model's env id).
     #[arg(long)]
     env: Option<String>,
+    /// Accept a blob trained on another maze (or dataset kind) of the same agent; the
+    /// dimensions must still match.
+    #[arg(long, requires = "policy")]
+    any_maze: bool,
     /// Episodes per task.
     #[arg(long, default_value_t = 50)]
     episodes: usize,
@@ -218,8 +222,17 @@ fn run_eval(a: EvalArgs) -> Result<()> {
             meta.action_dim,
             &spec,
             spec.kind.is_some(),
+            a.any_maze,
         )
-        .context("refusing to run this policy")?;
+        .with_context(|| {
+            // The --any-maze hint only helps when the blob is for this agent.
+            let same_agent = EnvSpec::parse(meta.env_id()).is_ok_and(|m| m.agent == spec.agent);
+            if same_agent && !a.any_maze {
+                "refusing to run this policy (--any-maze accepts a blob of the same agent trained on another maze)"
+            } else {
+                "refusing to run this policy"
+            }
+        })?;
     }
     let mut env = Env::new(spec, &assets)?;
     let period = a.realtime.then(|| {
@@ -276,8 +289,8 @@ fn print_report(r: &Report) {
         r.env, r.controller, r.seed, r.max_steps
     );
     println!(
-        "{:<7} {:>9} {:>9} {:>12} {:>14}",
-        "task", "episodes", "success", "mean len", "mean succ len"
+        "{:<7} {:>9} {:>9} {:>12} {:>14} {:>12}",
+        "task", "episodes", "success", "mean len", "mean succ len", "upside down"
     );
     for t in &r.tasks {
         let sl = t
@@ -285,12 +298,13 @@ fn print_report(r: &Report) {
             .map(|x| format!("{x:.1}"))
             .unwrap_or_else(|| "-".into());
         println!(
-            "{:<7} {:>9} {:>8.1}% {:>12.1} {:>14}",
+            "{:<7} {:>9} {:>8.1}% {:>12.1} {:>14} {:>12}",
             t.task_name,
             t.episodes.len(),
             100.0 * t.success_rate,
             t.mean_length,
-            sl
+            sl,
+            t.ended_upside_down
         );
     }
     println!("overall success {:.1}%", 100.0 * r.success_rate);

@@ -232,7 +232,10 @@ impl Array {
 
 /// Writes one `.npy` file.
 pub fn write_npy(path: &Path, a: &Array) -> Result<(), NpyError> {
-    std::fs::write(path, a.to_npy_bytes()).map_err(|source| io_err(path, source))
+    atomic_write(path, |mut file| {
+        file.write_all(&a.to_npy_bytes())
+            .map_err(|source| io_err(path, source))
+    })
 }
 
 /// Reads one `.npy` file.
@@ -243,24 +246,45 @@ pub fn read_npy(path: &Path) -> Result<Array, NpyError> {
 
 /// Writes a compressed `.npz` (`np.savez_compressed` layout) with arrays in the given order.
 pub fn write_npz(path: &Path, arrays: &[(&str, &Array)]) -> Result<(), NpyError> {
-    let file = std::fs::File::create(path).map_err(|source| io_err(path, source))?;
-    let mut zw = zip::ZipWriter::new(std::io::BufWriter::new(file));
-    let opts = zip::write::SimpleFileOptions::default()
-        .compression_method(zip::CompressionMethod::Deflated)
-        // Data arrays exceed 4 GiB only for very large runs, but allow it rather than fail.
-        .large_file(true);
-    let zerr = |source| NpyError::Zip {
-        path: path.display().to_string(),
-        source,
-    };
-    for (name, a) in arrays {
-        zw.start_file(format!("{name}.npy"), opts).map_err(zerr)?;
-        zw.write_all(&a.to_npy_bytes())
-            .map_err(|source| io_err(path, source))?;
+    atomic_write(path, |file| {
+        let mut zw = zip::ZipWriter::new(std::io::BufWriter::new(file));
+        let opts = zip::write::SimpleFileOptions::default()
+            .compression_method(zip::CompressionMethod::Deflated)
+            // Data arrays exceed 4 GiB only for very large runs, but allow it rather than fail.
+            .large_file(true);
+        let zerr = |source| NpyError::Zip {
+            path: path.display().to_string(),
+            source,
+        };
+        for (name, a) in arrays {
+            zw.start_file(format!("{name}.npy"), opts).map_err(zerr)?;
+            zw.write_all(&a.to_npy_bytes())
+                .map_err(|source| io_err(path, source))?;
+        }
+        let mut inner = zw.finish().map_err(zerr)?;
+        inner.flush().map_err(|source| io_err(path, source))?;
+        Ok(())
+    })
+}
+
+/// Writes through `fill` into `PATH.tmp` (creating missing parent directories), then renames it
+/// onto `path`, so an interrupted run never leaves a truncated file under the final name.
+fn atomic_write(
+    path: &Path,
+    fill: impl FnOnce(std::fs::File) -> Result<(), NpyError>,
+) -> Result<(), NpyError> {
+    if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
+        std::fs::create_dir_all(dir).map_err(|source| io_err(dir, source))?;
     }
-    let mut inner = zw.finish().map_err(zerr)?;
-    inner.flush().map_err(|source| io_err(path, source))?;
-    Ok(())
+    let mut tmp = path.as_os_str().to_owned();
+    tmp.push(".tmp");
+    let tmp = std::path::PathBuf::from(tmp);
+    let file = std::fs::File::create(&tmp).map_err(|source| io_err(&tmp, source))?;
+    if let Err(e) = fill(file) {
+        let _ = std::fs::remove_file(&tmp);
+        return Err(e);
+    }
+    std::fs::rename(&tmp, path).map_err(|source| io_err(path, source))
 }
 
 /// Reads every array of an `.npz`, in archive order.

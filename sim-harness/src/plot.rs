@@ -29,7 +29,8 @@ pub struct PlotError {
 
 /// Draws the maze and the report's episode paths (kept with `keep_paths`) into a PNG.
 /// Paths are lines in the task's colour; starts are small filled circles; goals are circles of
-/// the success radius, filled when that episode succeeded.
+/// the success radius, filled when that episode succeeded; a cross marks where a failed episode
+/// ended.
 pub fn plot_report(
     path: &Path,
     maze: &Maze,
@@ -79,6 +80,16 @@ pub fn plot_report(
             } else {
                 colour.stroke_width(2)
             };
+            if !ep.success {
+                // Where a failed episode ended.
+                chart
+                    .draw_series(std::iter::once(Cross::new(
+                        (ep.end[0], ep.end[1]),
+                        5,
+                        colour.stroke_width(2),
+                    )))
+                    .map_err(|e| err(&e))?;
+            }
             chart
                 .draw_series(std::iter::once(Circle::new(
                     (ep.goal[0], ep.goal[1]),

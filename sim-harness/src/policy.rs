@@ -39,7 +39,8 @@ pub enum MismatchError {
 }
 
 /// Checks that a model with `meta` can drive `env`: same agent and maze (and dataset kind when
-/// both name one), and obs/goal/action dimensions equal to the env's.
+/// both name one), and obs/goal/action dimensions equal to the env's. With `any_maze`, only the
+/// agent and the dimensions have to match (a policy evaluated on a maze it was not trained on).
 pub fn check_model(
     env_id: &str,
     obs_dim: usize,
@@ -47,13 +48,15 @@ pub fn check_model(
     action_dim: usize,
     env: &EnvSpec,
     explicit_kind: bool,
+    any_maze: bool,
 ) -> Result<(), MismatchError> {
     let m = EnvSpec::parse(env_id).map_err(|_| MismatchError::BadModelId {
         found: env_id.to_string(),
         env: env.id(),
     })?;
     let kind_clash = explicit_kind && m.kind.is_some() && m.kind != env.kind;
-    if m.agent != env.agent || m.maze != env.maze || kind_clash {
+    let maze_clash = m.maze != env.maze || kind_clash;
+    if m.agent != env.agent || (maze_clash && !any_maze) {
         return Err(MismatchError::Env {
             model: env_id.to_string(),
             env: env.id(),
@@ -133,21 +136,27 @@ mod tests {
     #[test]
     fn model_env_matching() {
         let env = EnvSpec::parse("antmaze-large").unwrap();
-        assert!(check_model("antmaze-large-navigate-v0", 29, 29, 8, &env, false).is_ok());
+        assert!(check_model("antmaze-large-navigate-v0", 29, 29, 8, &env, false, false).is_ok());
         // A stitch-trained model runs on the shorthand id (same env, same tasks) ...
-        assert!(check_model("antmaze-large-stitch-v0", 29, 29, 8, &env, false).is_ok());
+        assert!(check_model("antmaze-large-stitch-v0", 29, 29, 8, &env, false, false).is_ok());
         // ... but not when the user named the other kind explicitly.
         let nav = EnvSpec::parse("antmaze-large-navigate-v0").unwrap();
-        assert!(check_model("antmaze-large-stitch-v0", 29, 29, 8, &nav, true).is_err());
-        let e = check_model("antmaze-medium-navigate-v0", 29, 29, 8, &env, false).unwrap_err();
+        assert!(check_model("antmaze-large-stitch-v0", 29, 29, 8, &nav, true, false).is_err());
+        let e =
+            check_model("antmaze-medium-navigate-v0", 29, 29, 8, &env, false, false).unwrap_err();
         assert!(e.to_string().contains("antmaze-medium-navigate-v0"), "{e}");
-        let e = check_model("antmaze-large-navigate-v0", 29, 29, 21, &env, false).unwrap_err();
+        let e =
+            check_model("antmaze-large-navigate-v0", 29, 29, 21, &env, false, false).unwrap_err();
         assert_eq!(
             e.to_string(),
             "model action_dim is 21, but antmaze-large-navigate-v0 needs 8"
         );
-        let e = check_model("antmaze-large-navigate-v0", 29, 2, 8, &env, false).unwrap_err();
+        let e = check_model("antmaze-large-navigate-v0", 29, 2, 8, &env, false, false).unwrap_err();
         assert!(e.to_string().contains("goal_dim"), "{e}");
-        assert!(check_model("cube-single-play-v0", 28, 28, 5, &env, false).is_err());
+        assert!(check_model("cube-single-play-v0", 28, 28, 5, &env, false, false).is_err());
+        // --any-maze: another maze of the same agent is accepted, another agent still is not.
+        assert!(check_model("antmaze-medium-stitch-v0", 29, 29, 8, &nav, true, true).is_ok());
+        assert!(check_model("pointmaze-large-navigate-v0", 2, 2, 2, &env, false, true).is_err());
+        assert!(check_model("antmaze-medium-navigate-v0", 29, 29, 21, &env, false, true).is_err());
     }
 }

@@ -38,10 +38,11 @@ pub struct ReplaySummary {
 fn rows_of(what: &'static str, a: &Array, cols: usize) -> Result<usize, ReplayError> {
     match a.shape.as_slice() {
         [r, c] if *c == cols && *r > 0 => Ok(*r),
-        [r] if cols == 1 => Ok(*r),
+        // A single state may come as a 1-d array.
+        [n] if *n == cols => Ok(1),
         _ => Err(ReplayError::Shape {
             what,
-            expected: format!("(N, {cols})"),
+            expected: format!("(N, {cols}) with N >= 1"),
             found: a.shape.clone(),
         }),
     }
@@ -60,8 +61,17 @@ pub fn replay(
     let rq = rows_of("qpos", qpos, nq)?;
     let rv = rows_of("qvel", qvel, nv)?;
     let ra = rows_of("actions", actions, na)?;
+    if rv != rq {
+        return Err(ReplayError::Shape {
+            what: "qvel",
+            expected: format!("({rq}, {nv}), as many rows as qpos"),
+            found: qvel.shape.clone(),
+        });
+    }
     let (q, v, a) = (qpos.to_f64(), qvel.to_f64(), actions.to_f64());
-    let _ = rv;
+    // A clean mj_resetData first, so that nothing of an earlier run (time, ctrl, warm start)
+    // leaks into the replay.
+    env.reset_physics();
     env.set_state(&q[..nq], &v[..nv])?;
     let mut out = Vec::with_capacity(ra * od);
     let mut dev: f64 = 0.0;

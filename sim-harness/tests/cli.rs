@@ -267,3 +267,85 @@ fn bad_inputs_give_errors_not_panics() {
         );
     }
 }
+
+#[test]
+fn paper_sized_blobs_drive_ant_and_humanoid() {
+    // The 29-d and 69-d observation paths through the runtime, a few steps each, and a blob with
+    // an env id for another maze (RandomArch's `env_id` field) evaluated on its own env.
+    let dir = tempfile::tempdir().unwrap();
+    let mut large = lavl_runtime::random::RandomArch::antmaze();
+    large.env_id = "antmaze-large-navigate-v0";
+    for (name, arch, steps) in [
+        ("ant", lavl_runtime::random::RandomArch::antmaze(), "5"),
+        ("ant-large", large, "5"),
+        (
+            "humanoid",
+            lavl_runtime::random::RandomArch::humanoid(),
+            "8",
+        ),
+    ] {
+        let policy = dir.path().join(format!("{name}.bin"));
+        std::fs::write(&policy, arch.blob(3).expect("blob")).unwrap();
+        let report = dir.path().join(format!("{name}.json"));
+        run_ok(
+            bin()
+                .arg("--policy")
+                .arg(&policy)
+                .args(["--episodes", "1", "--tasks", "1,5", "--max-steps", steps])
+                .args(["--quiet", "--json"])
+                .arg(&report),
+        );
+        let r: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(&report).unwrap()).unwrap();
+        assert_eq!(r["env"], arch.env_id, "{name}");
+        assert_eq!(r["tasks"].as_array().unwrap().len(), 2, "{name}");
+        assert_eq!(r["tasks"][1]["task_id"], 5, "{name}");
+        let n: usize = steps.parse().unwrap();
+        assert_eq!(
+            r["policy_step"]["count"].as_u64().unwrap() as usize,
+            2 * n,
+            "{name}"
+        );
+        assert!(
+            r["tasks"][0]["episodes"][0]["end_up_z"].as_f64().is_some(),
+            "{name}"
+        );
+    }
+    // The large-maze blob on the medium maze: refused, unless --any-maze.
+    let policy = dir.path().join("ant-large.bin");
+    let args = ["--env", "antmaze-medium", "--episodes", "1", "--tasks", "3"];
+    let out = bin()
+        .arg("--policy")
+        .arg(&policy)
+        .args(args)
+        .args(["--max-steps", "2"])
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        err.contains("antmaze-large-navigate-v0") && err.contains("--any-maze"),
+        "{err}"
+    );
+    let stdout = run_ok(bin().arg("--policy").arg(&policy).args(args).args([
+        "--max-steps",
+        "2",
+        "--any-maze",
+        "--quiet",
+    ]));
+    assert!(
+        stdout.contains("env antmaze-medium-navigate-v0"),
+        "{stdout}"
+    );
+    // A humanoid blob on the ant env is refused (env id and dimensions differ) before running.
+    let policy = dir.path().join("humanoid.bin");
+    let out = bin()
+        .arg("--policy")
+        .arg(&policy)
+        .args(["--env", "antmaze-medium", "--episodes", "1"])
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("refusing to run this policy"), "{err}");
+}

@@ -46,6 +46,40 @@ fn max_abs_diff(a: &[f64], b: &[f64]) -> f64 {
         .fold(0.0, f64::max)
 }
 
+/// Every geom of the compiled model against OGBench's compiled model, in id order (MuJoCo's
+/// contact order follows geom ids): names, types, bodies, collision bits exactly, pos and size to
+/// 1e-12 (they are parsed from the same decimal text).
+fn check_geoms(env: &Env, golden: &Value, what: &str) {
+    use mujoco_rs::prelude::MjtObjBase;
+    let m = env.model();
+    let g = golden.as_array().expect("geoms");
+    assert_eq!(m.ffi().ngeom as usize, g.len(), "{what}: ngeom");
+    for (k, gg) in g.iter().enumerate() {
+        let name = m.id_to_name(MjtObjBase::mjOBJ_GEOM, k).unwrap_or("");
+        assert_eq!(name, gg["name"].as_str().unwrap(), "{what}: geom {k} name");
+        let ints = [
+            ("type", m.geom_type()[k] as i64),
+            ("body", m.geom_bodyid()[k] as i64),
+            ("contype", m.geom_contype()[k] as i64),
+            ("conaffinity", m.geom_conaffinity()[k] as i64),
+        ];
+        for (field, ours) in ints {
+            assert_eq!(
+                ours,
+                gg[field].as_i64().unwrap(),
+                "{what}: geom {k} ({name}) {field}"
+            );
+        }
+        let d = max_abs_diff(&m.geom_pos()[k], &f64s(&gg["pos"]));
+        assert!(d <= 1e-12, "{what}: geom {k} ({name}) pos differs by {d:e}");
+        let d = max_abs_diff(&m.geom_size()[k], &f64s(&gg["size"]));
+        assert!(
+            d <= 1e-12,
+            "{what}: geom {k} ({name}) size differs by {d:e}"
+        );
+    }
+}
+
 #[test]
 fn maze_geometry_tasks_cells_and_oracle() {
     let g = load("maze.json");
@@ -86,6 +120,13 @@ fn maze_geometry_tasks_cells_and_oracle() {
         let (fp, fs) = maze.floor();
         assert_eq!(f64s(&m["floor_pos"]), fp.to_vec(), "{size:?} floor pos");
         assert_eq!(f64s(&m["floor_size"]), fs.to_vec(), "{size:?} floor size");
+        // The compiled MJCF (walls appended to the agent XML, floor moved and resized, target).
+        let env = Env::new(
+            EnvSpec::parse(&format!("pointmaze-{}", size.name())).unwrap(),
+            &default_assets_dir(),
+        )
+        .expect("env");
+        check_geoms(&env, &m["geoms"], &format!("pointmaze-{}", size.name()));
         // Tasks.
         let tasks = m["tasks"].as_array().unwrap();
         for (k, (init, goal)) in maze.tasks().iter().enumerate() {
@@ -116,8 +157,10 @@ fn maze_geometry_tasks_cells_and_oracle() {
     }
 }
 
-/// Per agent: (obs tolerance over the recorded steps). Point and ant agree to rounding; the
-/// humanoid too, but its contacts make it the most sensitive, so it gets a looser bound.
+/// Per agent: (golden name, env id, obs tolerance over the recorded steps). All three agree to
+/// rounding (largest deviations seen: point 3.6e-15, ant 2.2e-12, humanoid 1.3e-8, printed by
+/// this test with `--nocapture`); the humanoid's contacts amplify rounding most, so its bound is
+/// the loosest. A wrong step order, frame skip or observation term is off by far more.
 const OBS_TOL: [(&str, &str, f64); 3] = [
     ("point", "pointmaze-medium", 1e-12),
     ("ant", "antmaze-medium", 1e-9),
@@ -153,6 +196,7 @@ fn agent_models_dynamics_and_goal_observations() {
             f64s(&a["qpos0"]),
             "{agent} qpos0"
         );
+        check_geoms(&env, &a["geoms"], id);
         let mass = env.model().totalmass();
         assert!(
             (mass - a["total_mass"].as_f64().unwrap()).abs() < 1e-9,

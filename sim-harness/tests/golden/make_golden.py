@@ -1,19 +1,28 @@
-"""Write the golden files that sim-harness's fidelity tests compare against.
+"""Write the golden files that sim-harness's fidelity tests (tests/fidelity.rs) compare against.
 
-Drives OGBench's own environments (pip `ogbench==1.2.2`, `mujoco==3.17.0`, gymnasium) and records
-facts that the Rust re-implementation must reproduce:
+Drives OGBench's own environments (pip `ogbench==1.2.2` on `mujoco==3.17.0`, the same libmujoco
+that sim-harness links) and records facts that the Rust re-implementation must reproduce:
 
-* maze.json: for medium/large/giant: map, wall boxes and floor as compiled by MuJoCo, the five
-  evaluation tasks, vertex cells, and the oracle subgoal at sampled (xy, goal) pairs.
-* agents.json: for point/ant/humanoid in the medium maze: model sizes, timestep, and episodes of
-  (state after reset, actions) -> observations, plus the goal-observation construction
-  (base-reset state + random actions + goal xy -> info['goal']).
+* maze.json: for medium/large/giant: map, wall boxes and floor as compiled by MuJoCo, every geom
+  of the compiled pointmaze model in id order, the five evaluation tasks, free and vertex cells,
+  and the oracle subgoal at 150 sampled (xy, goal) pairs.
+* agents.json: for point/ant/humanoid in the medium maze: model sizes, timestep, qpos0, mass, every
+  geom of the compiled model, and 3 episodes (4 for point) of (state after reset, actions) ->
+  observations and success flags (random actions in [-1.2, 1.2]; one point episode pushes into a
+  wall, one walks onto its goal),
+  plus the goal-observation construction of each reset (base-reset state + the 5 / 40 random
+  actions + goal xy -> info['goal'], and the start observation).
 
-CI does not run this script; it only runs the Rust side on the committed JSON. Regenerate with:
+Output is deterministic (seeded env, action space, NumPy global RNG): reruns write identical files.
+CI does not run this script; it only runs the Rust side on the committed JSON. Regenerate, from the
+repository root, with:
 
-    python3 -m venv /tmp/golden-venv
-    /tmp/golden-venv/bin/pip install mujoco==3.17.0 ogbench==1.2.2 gymnasium
-    /tmp/golden-venv/bin/python sim-harness/tests/golden/make_golden.py
+    python3 -m venv /tmp/ogvenv
+    /tmp/ogvenv/bin/pip install ogbench==1.2.2 mujoco==3.17.0
+    /tmp/ogvenv/bin/python sim-harness/tests/golden/make_golden.py
+
+(ogbench 1.2.2 pulls in gymnasium 1.x and dm_control; the files were written with gymnasium 1.4.0
+and numpy 2.4.)
 """
 
 import json
@@ -33,6 +42,17 @@ RNG = np.random.default_rng(12345)
 def floats(a):
     # repr of float64 round-trips exactly; the Rust side parses these as f64.
     return [float(x) for x in np.asarray(a, dtype=np.float64).ravel()]
+
+
+def geoms(m):
+    # Every geom of a compiled model in id order: MuJoCo's contact order follows geom ids, so the
+    # Rust MJCF must produce the same list, not just the same walls.
+    return [{
+        'name': mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_GEOM, g) or '',
+        'type': int(m.geom_type[g]), 'body': int(m.geom_bodyid[g]),
+        'contype': int(m.geom_contype[g]), 'conaffinity': int(m.geom_conaffinity[g]),
+        'pos': floats(m.geom_pos[g]), 'size': floats(m.geom_size[g]),
+    } for g in range(m.ngeom)]
 
 
 def make(name, **kw):
@@ -83,6 +103,7 @@ def maze_facts():
             'free_cells': free,
             'vertex_cells': vertex,
             'oracle': oracle,
+            'geoms': geoms(m),
         }
     return out
 
@@ -121,12 +142,20 @@ def agent_facts():
             'timestep': float(m.opt.timestep), 'integrator': int(m.opt.integrator),
             'frame_skip': int(env.frame_skip), 'ob_dim': int(env.observation_space.shape[0]),
             'qpos0': floats(m.qpos0), 'total_mass': float(mujoco.mj_getTotalmass(m)),
+            'geoms': geoms(m),
             'episodes': [], 'goal_construction': [],
         }
-        for ep in range(2):
+        # Point gets a fourth episode that walks to a goal one cell away, so that the success
+        # flag (radius 1.0, checked after the step) turns on inside the recording.
+        steered = agent == 'point'
+        for ep in range(4 if steered else 3):
             log['states'].clear()
             log['actions'].clear()
-            ob, info = env.reset(seed=100 + ep, options={'task_id': ep + 1})
+            if ep == 3:
+                options = {'task_info': {'init_ij': (1, 1), 'goal_ij': (1, 2)}}
+            else:
+                options = {'task_id': ep + 1}
+            ob, info = env.reset(seed=100 + ep, options=options)
             (gq, gv), (sq, sv) = log['states']
             n_rand = len(log['actions'])
             info_out['goal_construction'].append({
@@ -144,6 +173,13 @@ def agent_facts():
                 # Actions a bit outside [-1, 1] check that the env (not the caller) handles them as
                 # OGBench does: point adds 0.2*a unclipped, MuJoCo clamps ctrl for ant/humanoid.
                 a = RNG.uniform(-1.2, 1.2, size=m.nu)
+                if agent == 'point' and ep == 2:
+                    # Push into the walls (down-left from the start cell) so that the episode
+                    # exercises the contact resolution that stops the point at a wall face.
+                    a = np.array([-1.0, -0.6]) + RNG.uniform(-0.2, 0.2, size=2)
+                if agent == 'point' and ep == 3:
+                    d = np.asarray(env.cur_goal_xy) - env.data.qpos[:2]
+                    a = 0.5 * d / (np.linalg.norm(d) + 1e-6) + RNG.uniform(-0.2, 0.2, size=2)
                 ob, _, term, trunc, info = env.step(a)
                 acts.append(floats(a))
                 obs.append(floats(ob))
@@ -158,6 +194,9 @@ def agent_facts():
 
 
 def main():
+    # MazeEnv draws the start/goal xy noise and random task ids from NumPy's global RNG (not the
+    # env's seeded np_random), so seed it too: reruns then write byte-identical files.
+    np.random.seed(2024)
     with open(os.path.join(HERE, 'maze.json'), 'w') as f:
         json.dump({'ogbench': '1.2.2', 'mujoco': mujoco.__version__, 'mazes': maze_facts()}, f)
     with open(os.path.join(HERE, 'agents.json'), 'w') as f:
