@@ -4,8 +4,21 @@
 //! bench. Both use [`Subject`] so that they time the same thing.
 
 use anyhow::{Context, Result};
+use lavl_runtime::blob::DType;
 use lavl_runtime::random::{RandomArch, SplitMix64};
 use lavl_runtime::{Model, Policy};
+
+/// The blob behind [`Subject::random`].
+pub fn random_blob(name: &str, dtype: DType) -> Result<Vec<u8>> {
+    let arch = match name {
+        "antmaze" => RandomArch::antmaze(),
+        "humanoid" => RandomArch::humanoid(),
+        other => anyhow::bail!("--random: expected antmaze or humanoid, found {other:?}"),
+    };
+    RandomArch { dtype, ..arch }
+        .blob(0x1a71)
+        .context("building the random blob")
+}
 
 /// A model's weights in 4-byte aligned memory plus inputs to feed it.
 pub struct Subject {
@@ -18,14 +31,10 @@ pub struct Subject {
 }
 
 impl Subject {
-    /// A paper-sized random model (`antmaze` or `humanoid`), weights from a fixed seed.
-    pub fn random(name: &str) -> Result<Subject> {
-        let arch = match name {
-            "antmaze" => RandomArch::antmaze(),
-            "humanoid" => RandomArch::humanoid(),
-            other => anyhow::bail!("--random: expected antmaze or humanoid, found {other:?}"),
-        };
-        Self::from_blob(arch.blob(0x1a71).context("building the random blob")?)
+    /// A paper-sized random model (`antmaze` or `humanoid`), weights from a fixed seed, weight
+    /// matrices stored as `dtype` (the same weights for every dtype, before rounding).
+    pub fn random(name: &str, dtype: DType) -> Result<Subject> {
+        Self::from_blob(random_blob(name, dtype)?)
     }
 
     /// A model from a blob file.

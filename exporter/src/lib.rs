@@ -18,7 +18,7 @@ use std::io::Write as _;
 use std::path::Path;
 
 use lavl_runtime::blob::write::{BlobWriter, LayerF32, WriteError};
-use lavl_runtime::blob::{self, Activation, Header, Provenance};
+use lavl_runtime::blob::{self, Activation, DType, Header, Provenance};
 use lavl_runtime::names::{
     CHECKPOINT_VERSION, Net, Param, TARGET_PREFIX, TRAIN_PREFIX, TensorName, meta,
 };
@@ -26,11 +26,23 @@ use lavl_runtime::{LoadError, Model, PolicyKind};
 use safetensors::{Dtype, SafeTensors};
 
 /// What to put into the blob besides the policy networks.
-#[derive(Clone, Copy, Debug, Default)]
+#[derive(Clone, Copy, Debug)]
 pub struct ExportOptions {
     /// Include `rep`, `value_state` and `value_goal`, so that the runtime can compute
     /// `encode_goal` and the LAN value. Acting needs neither.
     pub with_value: bool,
+    /// How weight matrices are stored (biases, LayerNorm parameters and int8 scales stay f32):
+    /// `F32` (exact), `F16`/`BF16` (half the bytes) or `I8` (symmetric per output row).
+    pub dtype: DType,
+}
+
+impl Default for ExportOptions {
+    fn default() -> Self {
+        ExportOptions {
+            with_value: false,
+            dtype: DType::F32,
+        }
+    }
 }
 
 /// Why a checkpoint could not be exported.
@@ -139,18 +151,10 @@ struct Tensor {
     values: Vec<f32>,
 }
 
+/// weight, bias, ln.gamma, ln.beta (the order of [`Param::ALL`]).
 #[derive(Default)]
 struct LayerTensors {
     params: [Option<Tensor>; 4],
-}
-
-fn param_slot(p: Param) -> usize {
-    match p {
-        Param::Weight => 0,
-        Param::Bias => 1,
-        Param::LnGamma => 2,
-        Param::LnBeta => 3,
-    }
 }
 
 /// A layer ready for [`BlobWriter`]: weight row-major `[out][in]`.
@@ -203,6 +207,10 @@ pub fn export(checkpoint: &[u8], opts: &ExportOptions) -> Result<Export, ExportE
         if let Some((index, &value)) = values.iter().enumerate().find(|(_, v)| !v.is_finite()) {
             return Err(ExportError::NonFinite { name, index, value });
         }
+        // Param::ALL is what checkpoints may hold, in the order of `LayerTensors::params`.
+        let Some(slot) = Param::ALL.iter().position(|&p| p == parsed.param) else {
+            return Err(ExportError::UnknownTensor { name });
+        };
         let tensor = Tensor {
             name,
             shape: view.shape().to_vec(),
@@ -213,7 +221,7 @@ pub fn export(checkpoint: &[u8], opts: &ExportOptions) -> Result<Export, ExportE
             .or_default()
             .entry(parsed.layer)
             .or_default()
-            .params[param_slot(parsed.param)] = Some(tensor);
+            .params[slot] = Some(tensor);
     }
 
     let mut selected: Vec<Net> = Vec::new();
@@ -240,7 +248,7 @@ pub fn export(checkpoint: &[u8], opts: &ExportOptions) -> Result<Export, ExportE
     }
 
     let header = header_from_metadata(&md, opts.with_value)?;
-    let mut writer = BlobWriter::new(header.clone());
+    let mut writer = BlobWriter::new(header.clone()).with_dtype(opts.dtype);
     for &net in &selected {
         let (input_dim, output_dim) = header.net_io(net);
         let owned = net_layers(net, &layers[&net], input_dim, output_dim)?;

@@ -6,6 +6,7 @@ use std::process::ExitCode;
 use anyhow::{Context, Result};
 use clap::{Parser, Subcommand};
 use lavl_exporter::{ExportOptions, export, inspect, write_atomic};
+use lavl_runtime::blob::DType;
 
 #[derive(Parser, Debug)]
 #[command(
@@ -27,6 +28,9 @@ struct Cli {
     /// Also export rep, value_state and value_goal (for `encode_goal` and `value`).
     #[arg(long)]
     with_value: bool,
+    /// Weight storage: f32 (exact), f16 or bf16 (half size), i8 (symmetric per row, f32 scales).
+    #[arg(long, default_value = "f32")]
+    dtype: DType,
 }
 
 #[derive(Subcommand, Debug)]
@@ -70,15 +74,17 @@ fn run(cli: Cli) -> Result<ExitCode> {
         std::fs::read(&checkpoint).with_context(|| format!("reading {}", checkpoint.display()))?;
     let opts = ExportOptions {
         with_value: cli.with_value,
+        dtype: cli.dtype,
     };
     let result =
         export(&bytes, &opts).with_context(|| format!("exporting {}", checkpoint.display()))?;
     write_atomic(&out, &result.blob).with_context(|| format!("writing {}", out.display()))?;
     let nets: Vec<String> = result.nets.iter().map(ToString::to_string).collect();
     eprintln!(
-        "wrote {} ({} bytes): {}",
+        "wrote {} ({} bytes, {} weights): {}",
         out.display(),
         result.blob.len(),
+        opts.dtype,
         nets.join(", ")
     );
     if !result.left_out.is_empty() {

@@ -62,6 +62,27 @@ fn export_then_inspect() {
         "{text}"
     );
     assert!(text.contains("layer_norm 3/4 layers"), "{text}");
+
+    // Reduced precision: the dtype shows per network, the blob shrinks.
+    let f32_len = std::fs::read(&out).unwrap().len();
+    let (ok, _, err) =
+        stdout(
+            bin()
+                .arg(&ck)
+                .arg("-o")
+                .arg(&out)
+                .args(["--with-value", "--dtype", "i8"]),
+        );
+    assert!(ok, "{err}");
+    assert!(err.contains("i8 weights"), "{err}");
+    let (_, text, _) = stdout(bin().arg("inspect").arg(&out));
+    assert!(
+        text.contains("high_actor   58 -> 96 -> 64 -> 80 -> 10   i8"),
+        "{text}"
+    );
+    assert!(std::fs::read(&out).unwrap().len() < f32_len / 2);
+    let (ok, _, err) = stdout(bin().arg(&ck).arg("-o").arg(&out).args(["--dtype", "f64"]));
+    assert!(!ok && err.contains("f32, f16, bf16, i8"), "{err}");
 }
 
 #[test]

@@ -18,14 +18,28 @@ fn ckpt() -> Ckpt {
 }
 
 fn err(c: &Ckpt, with_value: bool) -> (ExportError, String) {
-    let e = export(&c.bytes(), &ExportOptions { with_value }).unwrap_err();
+    let e = export(
+        &c.bytes(),
+        &ExportOptions {
+            with_value,
+            ..Default::default()
+        },
+    )
+    .unwrap_err();
     let msg = e.to_string();
     (e, msg)
 }
 
 #[test]
 fn accepts_the_unmodified_checkpoint() {
-    export(&ckpt().bytes(), &ExportOptions { with_value: true }).unwrap();
+    export(
+        &ckpt().bytes(),
+        &ExportOptions {
+            with_value: true,
+            ..Default::default()
+        },
+    )
+    .unwrap();
 }
 
 #[test]

@@ -5,6 +5,8 @@ mod common;
 
 use common::{Arch, Ckpt, aligned};
 use lavl_exporter::{ExportOptions, export};
+use lavl_runtime::blob::DType;
+use lavl_runtime::names::{Net, Param};
 use lavl_runtime::random::SplitMix64;
 use lavl_runtime::{Model, Policy};
 
@@ -82,7 +84,14 @@ fn check_outputs(ckpt: &Ckpt, model: &Model<'_>, with_value: bool) {
 #[test]
 fn hierarchical_with_value_matches_f64_reference() {
     let ckpt = Ckpt::random(&Arch::antmaze_like(), 1);
-    let export = export(&ckpt.bytes(), &ExportOptions { with_value: true }).unwrap();
+    let export = export(
+        &ckpt.bytes(),
+        &ExportOptions {
+            with_value: true,
+            ..Default::default()
+        },
+    )
+    .unwrap();
     assert_eq!(export.training_only, 2);
     assert!(export.left_out.is_empty());
     // Zero-copy from aligned bytes.
@@ -112,7 +121,14 @@ fn flat_actor_matches_f64_reference() {
         ..Arch::antmaze_like()
     };
     let ckpt = Ckpt::random(&arch, 3);
-    let export = export(&ckpt.bytes(), &ExportOptions { with_value: true }).unwrap();
+    let export = export(
+        &ckpt.bytes(),
+        &ExportOptions {
+            with_value: true,
+            ..Default::default()
+        },
+    )
+    .unwrap();
     let mut storage = vec![0.0f32; Model::weights_len(&export.blob).unwrap()];
     let model = Model::load_into(&export.blob, &mut storage).unwrap();
     check_outputs(&ckpt, &model, true);
@@ -129,7 +145,14 @@ fn paper_sized_antmaze_matches_f64_reference() {
     // 512-wide Glorot actors give small means: narrow bounds so that clipping is exercised.
     ckpt.meta.insert("action_low".into(), "-0.05".into());
     ckpt.meta.insert("action_high".into(), "0.05".into());
-    let export = export(&ckpt.bytes(), &ExportOptions { with_value: true }).unwrap();
+    let export = export(
+        &ckpt.bytes(),
+        &ExportOptions {
+            with_value: true,
+            ..Default::default()
+        },
+    )
+    .unwrap();
     let mut storage = vec![0.0f32; Model::weights_len(&export.blob).unwrap()];
     let model = Model::load_into(&export.blob, &mut storage).unwrap();
     check_outputs(&ckpt, &model, true);
@@ -157,4 +180,89 @@ fn per_dimension_action_bounds_are_applied() {
             assert!((-hi..=hi).contains(a), "dim {i}: {a} outside +-{hi}");
         }
     }
+}
+
+/// The checkpoint with every weight matrix replaced by the values `dtype` stores, computed here
+/// independently of the writer: `half`'s rounding for f16/bf16, and symmetric int8 per output
+/// row (a column of the `[in, out]` checkpoint tensor) for i8.
+fn as_stored(ckpt: &Ckpt, dtype: DType) -> Ckpt {
+    let mut c = ckpt.clone();
+    for (name, t) in c.tensors.iter_mut() {
+        if !name.ends_with(".weight") || name.starts_with("target.") {
+            continue;
+        }
+        let v = t.values();
+        let (rows, cols) = (t.shape[0], t.shape[1]);
+        let stored: Vec<f32> = match dtype {
+            DType::F16 => v.iter().map(|&x| half::f16::from_f32(x).to_f32()).collect(),
+            DType::BF16 => v
+                .iter()
+                .map(|&x| half::bf16::from_f32(x).to_f32())
+                .collect(),
+            DType::I8 => {
+                let mut out = v.clone();
+                for col in 0..cols {
+                    let max = (0..rows)
+                        .map(|r| v[r * cols + col].abs())
+                        .fold(0.0f32, f32::max);
+                    let scale = if max > 0.0 { max / 127.0 } else { 1.0 };
+                    for r in 0..rows {
+                        out[r * cols + col] = (v[r * cols + col] / scale).round() * scale;
+                    }
+                }
+                out
+            }
+            DType::F32 => v,
+        };
+        *t = common::T::f32(t.shape.clone(), &stored);
+    }
+    c
+}
+
+#[test]
+fn reduced_precision_exports_match_f64_reference_on_stored_values() {
+    let ckpt = Ckpt::random(&Arch::antmaze_like(), 6);
+    for dtype in [DType::F16, DType::BF16, DType::I8] {
+        let opts = ExportOptions {
+            with_value: true,
+            dtype,
+        };
+        let export = export(&ckpt.bytes(), &opts).unwrap();
+        let f32_len = export_len(&ckpt, DType::F32);
+        assert!(
+            export.blob.len() < f32_len * 3 / 4,
+            "{dtype}: {} bytes",
+            export.blob.len()
+        );
+        let mut storage = vec![0.0f32; Model::weights_len(&export.blob).unwrap()];
+        let model = Model::load_into(&export.blob, &mut storage).unwrap();
+        check_outputs(&as_stored(&ckpt, dtype), &model, true);
+    }
+}
+
+fn export_len(ckpt: &Ckpt, dtype: DType) -> usize {
+    let opts = ExportOptions {
+        with_value: true,
+        dtype,
+    };
+    export(&ckpt.bytes(), &opts).unwrap().blob.len()
+}
+
+#[test]
+fn f16_export_refuses_weights_beyond_its_range() {
+    let mut ckpt = Ckpt::random(&Arch::antmaze_like(), 7);
+    let key = common::name(Net::LowActor, 1, Param::Weight);
+    let mut v = ckpt.tensors[&key].values();
+    v[3] = 70000.0;
+    let shape = ckpt.tensors[&key].shape.clone();
+    ckpt.tensors.insert(key, common::T::f32(shape, &v));
+    let opts = ExportOptions {
+        with_value: false,
+        dtype: DType::F16,
+    };
+    let msg = export(&ckpt.bytes(), &opts).unwrap_err().to_string();
+    assert!(
+        msg.contains("low_actor layer 1") && msg.contains("70000"),
+        "{msg}"
+    );
 }

@@ -42,8 +42,8 @@ pub const MAX_DIM: usize = 256;
 /// Capacity of the per-dimension action bound lists.
 pub const MAX_ACTION_DIM: usize = 64;
 
-/// Element type of a stored tensor. Version 1 runtimes compute with `F32` only; the field is
-/// per tensor so that reduced-precision weights need no format change.
+/// Element type of a stored tensor. Weights may be any of the four; biases, LayerNorm
+/// parameters and `I8` scales are always `F32`. Activations are f32 whatever the weights.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
 pub enum DType {
     /// IEEE 754 binary32, little-endian.
@@ -52,11 +52,24 @@ pub enum DType {
     F16,
     /// bfloat16, little-endian.
     BF16,
-    /// Signed 8-bit with per-row f32 scales.
+    /// Signed 8-bit, symmetric, with per-output-row f32 scales (`LayerSpec::weight_scale`).
     I8,
 }
 
 impl DType {
+    /// Every dtype, in wire order.
+    pub const ALL: [DType; 4] = [DType::F32, DType::F16, DType::BF16, DType::I8];
+
+    /// The lower-case name the command-line tools use: `f32`, `f16`, `bf16`, `i8`.
+    pub const fn name(self) -> &'static str {
+        match self {
+            DType::F32 => "f32",
+            DType::F16 => "f16",
+            DType::BF16 => "bf16",
+            DType::I8 => "i8",
+        }
+    }
+
     /// Bytes per element.
     pub const fn size(self) -> usize {
         match self {
@@ -64,6 +77,23 @@ impl DType {
             DType::F16 | DType::BF16 => 2,
             DType::I8 => 1,
         }
+    }
+}
+
+impl core::str::FromStr for DType {
+    type Err = &'static str;
+
+    fn from_str(s: &str) -> Result<DType, Self::Err> {
+        DType::ALL
+            .into_iter()
+            .find(|d| d.name() == s)
+            .ok_or("expected one of f32, f16, bf16, i8")
+    }
+}
+
+impl core::fmt::Display for DType {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        f.write_str(self.name())
     }
 }
 
@@ -106,6 +136,8 @@ pub struct LayerSpec {
     pub bias: TensorRef,
     /// LayerNorm after the activation (hidden layers only).
     pub layer_norm: Option<LayerNormRef>,
+    /// `[out]` f32 scales: present exactly when `weight` is `I8` (row `o` is `scale[o] * q`).
+    pub weight_scale: Option<TensorRef>,
 }
 
 /// One network: hidden layers `Dense -> activation -> [LayerNorm]`, last layer linear.
@@ -353,7 +385,7 @@ pub mod write {
     }
 
     /// Why a blob could not be built.
-    #[derive(Clone, Debug, PartialEq, Eq)]
+    #[derive(Clone, Debug, PartialEq)]
     pub enum WriteError {
         /// A list or string exceeds its header capacity.
         Capacity(&'static str),
@@ -366,6 +398,17 @@ pub mod write {
         },
         /// The blob would exceed [`MAX_BLOB_BYTES`].
         TooLarge(usize),
+        /// A weight does not fit the requested dtype.
+        Range {
+            /// The network.
+            net: Net,
+            /// The layer.
+            layer: usize,
+            /// The offending value.
+            value: f32,
+            /// The dtype asked for.
+            dtype: DType,
+        },
     }
 
     impl core::fmt::Display for WriteError {
@@ -379,6 +422,15 @@ pub mod write {
                 WriteError::TooLarge(n) => {
                     write!(f, "blob of {n} bytes over the {MAX_BLOB_BYTES}-byte cap")
                 }
+                WriteError::Range {
+                    net,
+                    layer,
+                    value,
+                    dtype,
+                } => write!(
+                    f,
+                    "{net} layer {layer} weight: expected a value representable as {dtype:?}, found {value}"
+                ),
             }
         }
     }
@@ -390,29 +442,111 @@ pub mod write {
     pub struct BlobWriter {
         header: Header,
         data: StdVec<u8>,
+        dtype: DType,
+    }
+
+    /// f32 -> bfloat16, round to nearest even (finite inputs).
+    pub fn bf16_from_f32(x: f32) -> u16 {
+        let b = x.to_bits();
+        ((b + 0x7fff + ((b >> 16) & 1)) >> 16) as u16
+    }
+
+    /// Symmetric per-row int8: `scale = max |w| / 127` (1 for an all-zero row) and
+    /// `q = round(w / scale)`, so that every row uses the full range.
+    pub fn quantize_i8(row: &[f32]) -> (StdVec<i8>, f32) {
+        let max = row.iter().fold(0.0f32, |m, v| m.max(v.abs()));
+        let scale = if max > 0.0 { max / 127.0 } else { 1.0 };
+        let q = row
+            .iter()
+            .map(|v| (v / scale).round().clamp(-127.0, 127.0) as i8)
+            .collect();
+        (q, scale)
     }
 
     impl BlobWriter {
         /// Starts a blob; `header.nets` is ignored and filled by [`BlobWriter::add_net`].
+        /// Weights are stored as f32 unless [`BlobWriter::with_dtype`] says otherwise.
         pub fn new(mut header: Header) -> Self {
             header.nets.clear();
             BlobWriter {
                 header,
                 data: StdVec::new(),
+                dtype: DType::F32,
+            }
+        }
+
+        /// Stores the weight matrices of every network added from now on as `dtype` (biases,
+        /// LayerNorm parameters and scales stay f32).
+        pub fn with_dtype(mut self, dtype: DType) -> Self {
+            self.dtype = dtype;
+            self
+        }
+
+        fn push_bytes(
+            &mut self,
+            dtype: DType,
+            len: usize,
+            bytes: impl Iterator<Item = u8>,
+        ) -> TensorRef {
+            let offset = align_up(self.data.len());
+            self.data.resize(offset, 0);
+            self.data.extend(bytes);
+            TensorRef {
+                dtype,
+                offset: offset as u32,
+                len: len as u32,
             }
         }
 
         fn push_tensor(&mut self, values: &[f32]) -> TensorRef {
-            let offset = align_up(self.data.len());
-            self.data.resize(offset, 0);
-            for v in values {
-                self.data.extend_from_slice(&v.to_le_bytes());
-            }
-            TensorRef {
-                dtype: DType::F32,
-                offset: offset as u32,
-                len: values.len() as u32,
-            }
+            self.push_bytes(
+                DType::F32,
+                values.len(),
+                values.iter().flat_map(|v| v.to_le_bytes()),
+            )
+        }
+
+        /// Pushes a `[out][in]` weight in the writer's dtype; returns it and, for I8, the scales.
+        fn push_weight(
+            &mut self,
+            net: Net,
+            layer: usize,
+            w: &[f32],
+            out: usize,
+        ) -> Result<(TensorRef, Option<TensorRef>), WriteError> {
+            let n = w.len();
+            Ok(match self.dtype {
+                DType::F32 => (self.push_tensor(w), None),
+                DType::BF16 => {
+                    let it = w.iter().flat_map(|&v| bf16_from_f32(v).to_le_bytes());
+                    (self.push_bytes(DType::BF16, n, it), None)
+                }
+                DType::F16 => {
+                    if let Some(v) = w.iter().find(|v| v.abs() > f32::from(half::f16::MAX)) {
+                        return Err(WriteError::Range {
+                            net,
+                            layer,
+                            value: *v,
+                            dtype: DType::F16,
+                        });
+                    }
+                    let it = w
+                        .iter()
+                        .flat_map(|&v| half::f16::from_f32(v).to_bits().to_le_bytes());
+                    (self.push_bytes(DType::F16, n, it), None)
+                }
+                DType::I8 => {
+                    let mut q = StdVec::with_capacity(n);
+                    let mut scales = StdVec::with_capacity(out);
+                    for row in w.chunks_exact(n / out) {
+                        let (qr, s) = quantize_i8(row);
+                        q.extend(qr.into_iter().map(|v| v as u8));
+                        scales.push(s);
+                    }
+                    let weight = self.push_bytes(DType::I8, n, q.into_iter());
+                    (weight, Some(self.push_tensor(&scales)))
+                }
+            })
         }
 
         /// Appends a network. `input_dim` is the width of its first layer's input.
@@ -429,18 +563,19 @@ pub mod write {
                 if out == 0 || l.weight.len() != out * in_dim {
                     return Err(WriteError::Shape { net, layer: i });
                 }
-                let weight = self.push_tensor(l.weight);
+                let (weight, weight_scale) = self.push_weight(net, i, l.weight, out)?;
                 let bias = self.push_tensor(l.bias);
                 let layer_norm = l.layer_norm.map(|(g, b)| LayerNormRef {
-                        gamma: self.push_tensor(g),
-                        beta: self.push_tensor(b),
-                    });
+                    gamma: self.push_tensor(g),
+                    beta: self.push_tensor(b),
+                });
                 specs
                     .push(LayerSpec {
                         out_dim: out as u16,
                         weight,
                         bias,
                         layer_norm,
+                        weight_scale,
                     })
                     .map_err(|_| WriteError::Capacity("layers"))?;
                 in_dim = out;

@@ -151,6 +151,8 @@ pub enum LoadError {
         layer: u8,
         /// Which parameter.
         param: Param,
+        /// What this parameter may be.
+        expected: &'static str,
         /// The dtype found.
         found: DType,
     },
@@ -297,10 +299,11 @@ impl fmt::Display for LoadError {
                 net,
                 layer,
                 param,
+                expected,
                 found,
             } => write!(
                 f,
-                "{net} layer {layer} {param}: dtype expected f32, found {found:?}"
+                "{net} layer {layer} {param}: dtype expected {expected}, found {found:?}"
             ),
             NonFiniteWeight {
                 net,

@@ -6,24 +6,58 @@
 /// LayerNorm epsilon (flax default).
 pub const LN_EPS: f32 = 1e-6;
 
-/// Lanes per accumulator block. 16 f32 lanes are one AVX-512 register, two AVX2 registers or
-/// four SSE registers, so LLVM vectorises the inner loop at every x86_64 level.
-const LANES: usize = 16;
+/// Lanes per accumulator block: 16 (four SSE registers: the x86_64 baseline, and plenty for
+/// Cortex-M's scalar FPU) or, when the build targets AVX2 or better, 32 (four AVX2 registers,
+/// so four independent add chains hide the add latency). 64 lanes on AVX-512 measured slower
+/// on the project machine (LLVM keeps 256-bit vectors there). Chosen by target features at
+/// compile time; the workspace builds with `target-cpu=native` (`.cargo/config.toml`).
+const LANES: usize = if cfg!(target_feature = "avx2") {
+    32
+} else {
+    16
+};
 
 /// `a . b` with `LANES` independent partial sums (a fixed, tree-shaped summation order).
 #[inline(always)]
 pub fn dot(a: &[f32], b: &[f32]) -> f32 {
-    let (ac, ar) = a.as_chunks::<LANES>();
-    let (bc, br) = b.as_chunks::<LANES>();
+    dot_with(a, b, |c| *c, |v| v)
+}
+
+/// `y = W x + b` with `W` row-major `[y.len()][x.len()]`, one row (one dot product) at a time.
+// Not inlined: inside the per-network loop LLVM vectorised the block loop only 2 wide.
+#[inline(never)]
+pub fn dense(w: &[f32], b: &[f32], x: &[f32], y: &mut [f32]) {
+    let n = x.len();
+    debug_assert_eq!(w.len(), n * y.len());
+    debug_assert_eq!(b.len(), y.len());
+    let rows = w.chunks_exact(n);
+    for ((yo, row), bo) in y.iter_mut().zip(rows).zip(b) {
+        *yo = dot(row, x) + bo;
+    }
+}
+
+/// `sum(conv(w[i]) * x[i])` with `LANES` partial sums, for weights stored in any type:
+/// `widen` turns one block of `LANES` weights into f32 (it must be branch-free to vectorise),
+/// `conv` one weight of the tail.
+#[inline(always)]
+fn dot_with<T: Copy>(
+    w: &[T],
+    x: &[f32],
+    widen: impl Fn(&[T; LANES]) -> [f32; LANES],
+    conv: impl Fn(T) -> f32,
+) -> f32 {
+    let (wc, wr) = w.as_chunks::<LANES>();
+    let (xc, xr) = x.as_chunks::<LANES>();
     let mut acc = [0.0f32; LANES];
-    for (x, y) in ac.iter().zip(bc) {
+    for (a, b) in wc.iter().zip(xc) {
+        let a = widen(a);
         for i in 0..LANES {
-            acc[i] += x[i] * y[i];
+            acc[i] += a[i] * b[i];
         }
     }
     let mut tail = 0.0f32;
-    for (x, y) in ar.iter().zip(br) {
-        tail += x * y;
+    for (a, b) in wr.iter().zip(xr) {
+        tail += conv(*a) * b;
     }
     let mut width = LANES;
     while width > 1 {
@@ -35,18 +69,119 @@ pub fn dot(a: &[f32], b: &[f32]) -> f32 {
     acc[0] + tail
 }
 
-/// `y = W x + b` with `W` row-major `[y.len()][x.len()]`.
-///
-/// Four rows share each load of `x`, which halves the loads per multiply-add.
-#[inline]
-pub fn dense(w: &[f32], b: &[f32], x: &[f32], y: &mut [f32]) {
-    let n = x.len();
-    debug_assert_eq!(w.len(), n * y.len());
-    debug_assert_eq!(b.len(), y.len());
-    let rows = w.chunks_exact(n);
-    for ((yo, row), bo) in y.iter_mut().zip(rows).zip(b) {
-        *yo = dot(row, x) + bo;
+/// Applies a per-element conversion to a block (LLVM vectorises the loop).
+#[inline(always)]
+fn widen_each<T: Copy>(a: &[T; LANES], conv: impl Fn(T) -> f32) -> [f32; LANES] {
+    let mut out = [0.0f32; LANES];
+    for i in 0..LANES {
+        out[i] = conv(a[i]);
     }
+    out
+}
+
+/// binary16 block -> f32 with the F16C instruction `vcvtph2ps` (8 values per instruction)
+/// when the build targets it (about 3x faster than the portable conversion on a 512 x 512 layer,
+/// measured on the project machine); the portable bit conversion otherwise.
+#[inline(always)]
+fn widen_f16(a: &[u16; LANES]) -> [f32; LANES] {
+    #[cfg(all(
+        target_arch = "x86_64",
+        target_feature = "f16c",
+        target_feature = "avx"
+    ))]
+    {
+        let mut out = [0.0f32; LANES];
+        for (o, h) in out
+            .as_chunks_mut::<8>()
+            .0
+            .iter_mut()
+            .zip(a.as_chunks::<8>().0)
+        {
+            #[allow(unsafe_code)]
+            // SAFETY: this code is compiled only when the whole build targets AVX and F16C
+            // (`cfg(target_feature)` above), so every CPU this binary runs on has them.
+            let v = unsafe { f16c::cvt8(*h) };
+            *o = v;
+        }
+        out
+    }
+    #[cfg(not(all(
+        target_arch = "x86_64",
+        target_feature = "f16c",
+        target_feature = "avx"
+    )))]
+    {
+        widen_each(a, f16_to_f32)
+    }
+}
+
+#[cfg(all(
+    target_arch = "x86_64",
+    target_feature = "f16c",
+    target_feature = "avx"
+))]
+mod f16c {
+    use core::arch::x86_64::{__m128i, __m256, _mm256_cvtph_ps};
+
+    /// Eight binary16 values to f32 (exact for every finite value, like [`super::f16_to_f32`]).
+    #[inline]
+    #[target_feature(enable = "avx,f16c")]
+    pub(super) fn cvt8(h: [u16; 8]) -> [f32; 8] {
+        let v: __m128i = bytemuck::cast(h);
+        bytemuck::cast::<__m256, [f32; 8]>(_mm256_cvtph_ps(v))
+    }
+}
+
+/// bfloat16 bits -> f32 (exact: bf16 is the top half of an f32).
+#[inline(always)]
+pub fn bf16_to_f32(h: u16) -> f32 {
+    f32::from_bits((h as u32) << 16)
+}
+
+/// IEEE binary16 bits -> f32, exact for every finite value (normal and subnormal) with two
+/// shifts and one multiply: sign, exponent and mantissa moved to their f32 places read as
+/// `±2^(e-127) * 1.m` (or an f32 subnormal when `e = 0`), and `2^112` rebiases the exponent from
+/// 15 to 127. Infinity and NaN are not handled: the loader rejects them.
+#[inline(always)]
+pub fn f16_to_f32(h: u16) -> f32 {
+    const REBIAS: f32 = f32::from_bits((112 + 127) << 23); // 2^112, exactly
+    let h = h as u32;
+    f32::from_bits(((h & 0x8000) << 16) | ((h & 0x7fff) << 13)) * REBIAS
+}
+
+/// [`dense`] for binary16 weights.
+// Not inlined: inside the per-network loop LLVM vectorised the block loop only 2 wide.
+#[inline(never)]
+pub fn dense_f16(w: &[u16], b: &[f32], x: &[f32], y: &mut [f32]) {
+    for ((yo, row), bo) in y.iter_mut().zip(w.chunks_exact(x.len())).zip(b) {
+        *yo = dot_with(row, x, widen_f16, f16_to_f32) + bo;
+    }
+}
+
+/// [`dense`] for bfloat16 weights.
+// Not inlined: inside the per-network loop LLVM vectorised the block loop only 2 wide.
+#[inline(never)]
+pub fn dense_bf16(w: &[u16], b: &[f32], x: &[f32], y: &mut [f32]) {
+    for ((yo, row), bo) in y.iter_mut().zip(w.chunks_exact(x.len())).zip(b) {
+        *yo = dot_with(row, x, |c| widen_each(c, bf16_to_f32), bf16_to_f32) + bo;
+    }
+}
+
+/// [`dense`] for symmetric int8 weights: `y[o] = scale[o] * (q[o] . x) + b[o]`.
+// Not inlined: inside the per-network loop LLVM vectorised the block loop only 2 wide.
+#[inline(never)]
+pub fn dense_i8(q: &[i8], scale: &[f32], b: &[f32], x: &[f32], y: &mut [f32]) {
+    let rows = q.chunks_exact(x.len());
+    for (((yo, row), s), bo) in y.iter_mut().zip(rows).zip(scale).zip(b) {
+        *yo = s * dot_with(row, x, |c| widen_each(c, |v| v as f32), |v| v as f32) + bo;
+    }
+}
+
+/// Index of the first element whose bits under `mask` are all ones (a non-finite f16/bf16
+/// when `mask` is the exponent field). Scans the whole slice.
+#[inline]
+pub fn first_all_ones(x: &[u16], mask: u16) -> Option<usize> {
+    x.iter().position(|&v| v & mask == mask)
 }
 
 /// `tanh` as a 13/6 rational function on [-7.9053, 7.9053] (saturating outside), the
@@ -170,6 +305,42 @@ mod tests {
         }
     }
 
+    #[test]
+    fn f16_conversion_is_exact_for_every_finite_value() {
+        for h in 0..=u16::MAX {
+            let want = half::f16::from_bits(h);
+            if want.is_finite() {
+                assert_eq!(
+                    f16_to_f32(h).to_bits(),
+                    f32::from(want).to_bits(),
+                    "bits {h:#06x}"
+                );
+            }
+        }
+    }
+
+    #[test]
+    fn bf16_conversion_is_exact_for_every_finite_value() {
+        for h in 0..=u16::MAX {
+            let want = half::bf16::from_bits(h);
+            if want.is_finite() {
+                assert_eq!(
+                    bf16_to_f32(h).to_bits(),
+                    f32::from(want).to_bits(),
+                    "bits {h:#06x}"
+                );
+            }
+        }
+    }
+
+    #[test]
+    fn non_finite_half_patterns_are_found() {
+        let v = [0x3c00u16, 0x0001, 0x7c00, 0xfe00];
+        assert_eq!(first_all_ones(&v, 0x7c00), Some(2));
+        assert_eq!(first_all_ones(&v[..2], 0x7c00), None);
+        assert_eq!(first_all_ones(&[0x7f80u16], 0x7f80), Some(0));
+    }
+
     proptest! {
         #[test]
         fn dense_matches_f64(
@@ -190,6 +361,47 @@ mod tests {
                     scale += (w[o * n + i] as f64 * x[i] as f64).abs();
                 }
                 prop_assert!((y[o] as f64 - r).abs() <= TOL * scale.max(1.0), "row {o}: {} vs {r}", y[o]);
+            }
+        }
+
+        #[test]
+        fn reduced_precision_dense_matches_f64_on_the_stored_values(
+            (n, m, w, b, x) in (1usize..80, 1usize..20).prop_flat_map(|(n, m)| (
+                Just(n), Just(m),
+                proptest::collection::vec(-1.0f32..1.0, n * m),
+                proptest::collection::vec(-1.0f32..1.0, m),
+                proptest::collection::vec(-3.0f32..3.0, n),
+            ))
+        ) {
+            // Each kernel against an f64 dot over the values its dtype actually stores.
+            let f16: std::vec::Vec<u16> = w.iter().map(|&v| half::f16::from_f32(v).to_bits()).collect();
+            let bf16: std::vec::Vec<u16> = w.iter().map(|&v| half::bf16::from_f32(v).to_bits()).collect();
+            let q: std::vec::Vec<i8> = w.iter().map(|&v| (v * 100.0).round() as i8).collect();
+            let scale: std::vec::Vec<f32> = (0..m).map(|o| 0.01 + o as f32 * 1e-3).collect();
+            let stored = |o: usize, i: usize, kind: u8| -> f64 {
+                let k = o * n + i;
+                match kind {
+                    0 => f32::from(half::f16::from_bits(f16[k])) as f64,
+                    1 => f32::from(half::bf16::from_bits(bf16[k])) as f64,
+                    _ => scale[o] as f64 * q[k] as f64,
+                }
+            };
+            for kind in 0u8..3 {
+                let mut y = [0.0f32; 20];
+                match kind {
+                    0 => dense_f16(&f16, &b, &x, &mut y[..m]),
+                    1 => dense_bf16(&bf16, &b, &x, &mut y[..m]),
+                    _ => dense_i8(&q, &scale, &b, &x, &mut y[..m]),
+                }
+                for o in 0..m {
+                    let mut r = b[o] as f64;
+                    let mut mag = b[o].abs() as f64;
+                    for i in 0..n {
+                        r += stored(o, i, kind) * x[i] as f64;
+                        mag += (stored(o, i, kind) * x[i] as f64).abs();
+                    }
+                    prop_assert!((y[o] as f64 - r).abs() <= TOL * mag.max(1.0), "kind {kind} row {o}: {} vs {r}", y[o]);
+                }
             }
         }
 

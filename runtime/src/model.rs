@@ -7,13 +7,49 @@ use crate::error::LoadError;
 use crate::kernels;
 use crate::names::{Net, Param};
 
+/// A weight matrix, row-major `[out][in]`, in its stored dtype.
+#[derive(Clone, Copy, Debug)]
+pub(crate) enum Weights<'a> {
+    F32(&'a [f32]),
+    /// IEEE binary16 bit patterns.
+    F16(&'a [u16]),
+    /// bfloat16 bit patterns.
+    Bf16(&'a [u16]),
+    /// Symmetric int8 with one f32 scale per output row.
+    I8 {
+        q: &'a [i8],
+        scale: &'a [f32],
+    },
+}
+
+impl Weights<'_> {
+    /// Elements (`out * in`).
+    pub(crate) fn len(&self) -> usize {
+        match self {
+            Weights::F32(w) => w.len(),
+            Weights::F16(w) | Weights::Bf16(w) => w.len(),
+            Weights::I8 { q, .. } => q.len(),
+        }
+    }
+
+    /// `y = W x + b` in this dtype's kernel.
+    #[inline]
+    pub(crate) fn dense(&self, b: &[f32], x: &[f32], y: &mut [f32]) {
+        match *self {
+            Weights::F32(w) => kernels::dense(w, b, x, y),
+            Weights::F16(w) => kernels::dense_f16(w, b, x, y),
+            Weights::Bf16(w) => kernels::dense_bf16(w, b, x, y),
+            Weights::I8 { q, scale } => kernels::dense_i8(q, scale, b, x, y),
+        }
+    }
+}
+
 /// One dense layer, ready for the kernels.
 #[derive(Clone, Copy, Debug)]
 pub(crate) struct Layer<'a> {
     pub(crate) in_dim: usize,
     pub(crate) out_dim: usize,
-    /// Row-major `[out][in]`.
-    pub(crate) weight: &'a [f32],
+    pub(crate) weight: Weights<'a>,
     pub(crate) bias: &'a [f32],
     pub(crate) layer_norm: Option<(&'a [f32], &'a [f32])>,
 }
@@ -225,9 +261,10 @@ impl<'a> Model<'a> {
         // The LAN value needs all three of its networks.
         let value_nets = [Net::Rep, Net::ValueState, Net::ValueGoal];
         if (has(Net::ValueState) || has(Net::ValueGoal))
-            && let Some(&net) = value_nets.iter().find(|&&n| !has(n)) {
-                return Err(LoadError::MissingNetwork { net });
-            }
+            && let Some(&net) = value_nets.iter().find(|&&n| !has(n))
+        {
+            return Err(LoadError::MissingNetwork { net });
+        }
         Ok(Model {
             header,
             kind,
@@ -236,7 +273,8 @@ impl<'a> Model<'a> {
         })
     }
 
-    fn tensor(
+    /// Checks a tensor's size, alignment and bounds; returns the f32 words that hold it.
+    fn span(
         net: Net,
         layer: usize,
         param: Param,
@@ -246,14 +284,6 @@ impl<'a> Model<'a> {
         data_len: usize,
     ) -> Result<&'a [f32], LoadError> {
         let layer_u8 = layer as u8;
-        if t.dtype != DType::F32 {
-            return Err(LoadError::UnsupportedDtype {
-                net,
-                layer: layer_u8,
-                param,
-                found: t.dtype,
-            });
-        }
         if t.len as usize != expected_len {
             return Err(LoadError::TensorSize {
                 net,
@@ -272,7 +302,7 @@ impl<'a> Model<'a> {
             });
         }
         let start = t.offset as usize;
-        let end = start + expected_len * 4;
+        let end = start + expected_len * t.dtype.size();
         if end > data_len {
             return Err(LoadError::TensorOutOfBounds {
                 net,
@@ -282,16 +312,105 @@ impl<'a> Model<'a> {
                 data_len,
             });
         }
-        let values = &data[start / 4..end / 4];
+        Ok(&data[start / 4..end.div_ceil(4)])
+    }
+
+    /// An f32 tensor (bias, LayerNorm, scales, or an f32 weight), checked finite.
+    fn tensor(
+        net: Net,
+        layer: usize,
+        param: Param,
+        t: &TensorRef,
+        expected_len: usize,
+        data: &'a [f32],
+        data_len: usize,
+    ) -> Result<&'a [f32], LoadError> {
+        if t.dtype != DType::F32 {
+            return Err(LoadError::UnsupportedDtype {
+                net,
+                layer: layer as u8,
+                param,
+                expected: "F32",
+                found: t.dtype,
+            });
+        }
+        let values = Self::span(net, layer, param, t, expected_len, data, data_len)?;
         if let Some(index) = kernels::first_non_finite(values) {
             return Err(LoadError::NonFiniteWeight {
                 net,
-                layer: layer_u8,
+                layer: layer as u8,
                 param,
                 index: index as u32,
             });
         }
         Ok(values)
+    }
+
+    /// A weight matrix in any dtype, checked finite, with its scales when it is `I8`.
+    fn weights(
+        net: Net,
+        layer: usize,
+        spec: &LayerSpec,
+        expected_len: usize,
+        data: &'a [f32],
+        data_len: usize,
+    ) -> Result<Weights<'a>, LoadError> {
+        let t = &spec.weight;
+        let bad_scale = |expected| LoadError::BadField {
+            field: "weight_scale",
+            expected,
+        };
+        if t.dtype != DType::I8 && spec.weight_scale.is_some() {
+            return Err(bad_scale("absent unless the weight is I8"));
+        }
+        if t.dtype != DType::F32 && cfg!(target_endian = "big") {
+            return Err(LoadError::UnsupportedDtype {
+                net,
+                layer: layer as u8,
+                param: Param::Weight,
+                expected: "F32 on a big-endian target",
+                found: t.dtype,
+            });
+        }
+        let non_finite = |index: usize| LoadError::NonFiniteWeight {
+            net,
+            layer: layer as u8,
+            param: Param::Weight,
+            index: index as u32,
+        };
+        match t.dtype {
+            DType::F32 => Self::tensor(net, layer, Param::Weight, t, expected_len, data, data_len)
+                .map(Weights::F32),
+            DType::F16 | DType::BF16 => {
+                let words = Self::span(net, layer, Param::Weight, t, expected_len, data, data_len)?;
+                let bits: &'a [u16] = &bytemuck::cast_slice(words)[..expected_len];
+                // All-ones exponent = infinity or NaN.
+                let exp_mask = if t.dtype == DType::F16 {
+                    0x7c00
+                } else {
+                    0x7f80
+                };
+                if let Some(i) = kernels::first_all_ones(bits, exp_mask) {
+                    return Err(non_finite(i));
+                }
+                Ok(if t.dtype == DType::F16 {
+                    Weights::F16(bits)
+                } else {
+                    Weights::Bf16(bits)
+                })
+            }
+            DType::I8 => {
+                let words = Self::span(net, layer, Param::Weight, t, expected_len, data, data_len)?;
+                let q: &'a [i8] = &bytemuck::cast_slice(words)[..expected_len];
+                let s = spec
+                    .weight_scale
+                    .as_ref()
+                    .ok_or(bad_scale("present for an I8 weight"))?;
+                let out = spec.out_dim as usize;
+                let scale = Self::tensor(net, layer, Param::WeightScale, s, out, data, data_len)?;
+                Ok(Weights::I8 { q, scale })
+            }
+        }
     }
 
     fn network(
@@ -330,15 +449,7 @@ impl<'a> Model<'a> {
                 });
             }
             let last = i + 1 == specs.len();
-            let weight = Self::tensor(
-                net,
-                i,
-                Param::Weight,
-                &s.weight,
-                out * in_dim,
-                data,
-                data_len,
-            )?;
+            let weight = Self::weights(net, i, s, out * in_dim, data, data_len)?;
             let bias = Self::tensor(net, i, Param::Bias, &s.bias, out, data, data_len)?;
             let layer_norm = match &s.layer_norm {
                 Some(_) if last => {

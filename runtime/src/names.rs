@@ -13,7 +13,9 @@ pub const TARGET_PREFIX: &str = "target.";
 pub const TRAIN_PREFIX: &str = "train.";
 
 /// The networks a checkpoint (and a blob) can hold.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord, Hash, serde::Serialize, serde::Deserialize)]
+#[derive(
+    Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord, Hash, serde::Serialize, serde::Deserialize,
+)]
 pub enum Net {
     /// `concat(obs, goal) -> subgoal mean`.
     HighActor,
@@ -75,10 +77,13 @@ pub enum Param {
     LnGamma,
     /// `[out]` LayerNorm shift.
     LnBeta,
+    /// `[out]` per-row scales of an `I8` weight. Blob only: never a checkpoint name, so it is
+    /// not in [`Param::ALL`] and [`TensorName::parse`] refuses it.
+    WeightScale,
 }
 
 impl Param {
-    /// Every parameter kind, in name order.
+    /// Every checkpoint parameter kind, in name order.
     pub const ALL: [Param; 4] = [Param::Weight, Param::Bias, Param::LnGamma, Param::LnBeta];
 
     /// The name suffix after `{net}.layers.{i}.`.
@@ -88,6 +93,7 @@ impl Param {
             Param::Bias => "bias",
             Param::LnGamma => "ln.gamma",
             Param::LnBeta => "ln.beta",
+            Param::WeightScale => "weight_scale",
         }
     }
 }

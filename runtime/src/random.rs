@@ -4,7 +4,7 @@ extern crate std;
 use std::vec::Vec;
 
 use crate::blob::write::{BlobWriter, LayerF32, WriteError};
-use crate::blob::{Activation, Header, Provenance};
+use crate::blob::{Activation, DType, Header, Provenance};
 use crate::names::Net;
 
 /// SplitMix64: tiny, seedable, good enough for test weights.
@@ -47,6 +47,8 @@ pub struct RandomArch {
     pub value: bool,
     /// A flat `actor` instead of `high_actor` + `low_actor`.
     pub flat: bool,
+    /// How the weight matrices are stored.
+    pub dtype: DType,
 }
 
 impl RandomArch {
@@ -61,6 +63,7 @@ impl RandomArch {
             hidden: std::vec![512, 512, 512],
             value: true,
             flat: false,
+            dtype: DType::F32,
         }
     }
 
@@ -83,8 +86,7 @@ impl RandomArch {
             subgoal_dim: 10,
             latent_dim: 16,
             hidden: std::vec![64, 64],
-            value: true,
-            flat: false,
+            ..Self::antmaze()
         }
     }
 
@@ -140,7 +142,7 @@ impl RandomArch {
             nets.push((Net::ValueState, o, l, true));
             nets.push((Net::ValueGoal, s, l, true));
         }
-        let mut w = BlobWriter::new(header);
+        let mut w = BlobWriter::new(header).with_dtype(self.dtype);
         for (net, input, output, ln) in nets {
             let params = random_mlp(&mut rng, input, &self.hidden, output, ln);
             let layers: Vec<LayerF32<'_>> = params

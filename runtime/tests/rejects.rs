@@ -2,7 +2,7 @@
 
 mod common;
 
-use common::{aligned, as_bytes, build};
+use common::{aligned, as_bytes, build, build_as};
 use lavl_runtime::blob::write::{assemble, assemble_raw, reseal};
 use lavl_runtime::blob::{self, DType, Header, MAX_BLOB_BYTES, MAX_DIM, PRELUDE_LEN};
 use lavl_runtime::names::{Net, Param};
@@ -259,16 +259,88 @@ fn rejects_misaligned_tensor() {
 
 #[test]
 fn rejects_unsupported_dtype() {
-    let b = with_header(|h| h.nets[2].layers[0].weight.dtype = DType::I8);
+    // Biases are always f32.
+    let b = with_header(|h| h.nets[2].layers[0].bias.dtype = DType::F16);
     assert_eq!(
         load(&b),
         Err(LoadError::UnsupportedDtype {
             net: Net::Rep,
             layer: 0,
-            param: Param::Weight,
-            found: DType::I8
+            param: Param::Bias,
+            expected: "F32",
+            found: DType::F16
         })
     );
+}
+
+#[test]
+fn rejects_i8_weight_without_scales() {
+    let b = with_header(|h| h.nets[2].layers[0].weight.dtype = DType::I8);
+    assert_eq!(
+        load(&b),
+        Err(LoadError::BadField {
+            field: "weight_scale",
+            expected: "present for an I8 weight"
+        })
+    );
+}
+
+#[test]
+fn rejects_scales_on_a_float_weight() {
+    let b = with_header(|h| {
+        let bias = h.nets[0].layers[0].bias;
+        h.nets[0].layers[0].weight_scale = Some(bias);
+    });
+    assert_eq!(
+        load(&b),
+        Err(LoadError::BadField {
+            field: "weight_scale",
+            expected: "absent unless the weight is I8"
+        })
+    );
+}
+
+#[test]
+fn rejects_wrong_length_i8_scales() {
+    let good = build_as(DType::I8, 21, 4, 2, &[16, 16], false, true).blob;
+    load(&good).unwrap();
+    let raw = blob::parse(&good).unwrap();
+    let mut h = raw.header.clone();
+    h.nets[1].layers[1].weight_scale.as_mut().unwrap().len = 15;
+    let b = assemble(&h, raw.data).unwrap();
+    assert_eq!(
+        load(&b),
+        Err(LoadError::TensorSize {
+            net: Net::LowActor,
+            layer: 1,
+            param: Param::WeightScale,
+            expected: 16,
+            found: 15
+        })
+    );
+}
+
+#[test]
+fn rejects_non_finite_half_precision_weights() {
+    for (dtype, bits) in [(DType::F16, 0x7c00u16), (DType::BF16, 0xffc0u16)] {
+        let mut b = build_as(dtype, 21, 4, 2, &[16, 16], false, true).blob;
+        load(&b).unwrap();
+        let raw = blob::parse(&b).unwrap();
+        let w = raw.header.nets[1].layers[0].weight;
+        let at = raw.data_offset + w.offset as usize + 2 * 7;
+        b[at..at + 2].copy_from_slice(&bits.to_le_bytes());
+        reseal(&mut b);
+        assert_eq!(
+            load(&b),
+            Err(LoadError::NonFiniteWeight {
+                net: Net::LowActor,
+                layer: 0,
+                param: Param::Weight,
+                index: 7
+            }),
+            "{dtype:?}"
+        );
+    }
 }
 
 #[test]

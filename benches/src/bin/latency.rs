@@ -12,6 +12,7 @@ use anyhow::{Context, Result, bail};
 use clap::Parser;
 use lavl_benches::{Subject, Summary, inputs};
 use lavl_runtime::Policy;
+use lavl_runtime::blob::DType;
 
 #[derive(Parser, Debug)]
 #[command(about = "Per-step latency of lavl-runtime")]
@@ -22,6 +23,9 @@ struct Args {
     /// A paper-sized random model instead: antmaze (obs 29, action 8) or humanoid (obs 69, action 21).
     #[arg(long)]
     random: Option<String>,
+    /// Weight dtype of the `--random` model (a `--policy` blob has its own).
+    #[arg(long, default_value = "f32")]
+    dtype: DType,
     /// Timed steps.
     #[arg(long, default_value_t = 1_000_000)]
     steps: usize,
@@ -42,9 +46,12 @@ struct Args {
 fn main() -> Result<()> {
     let args = Args::parse();
     let mut subject = match (&args.policy, &args.random) {
+        (Some(_), None) if args.dtype != DType::F32 => {
+            bail!("--dtype applies to --random; export the policy with lavl-export --dtype instead")
+        }
         (Some(p), None) => Subject::from_file(p)?,
-        (None, Some(r)) => Subject::random(r)?,
-        (None, None) => Subject::random("antmaze")?,
+        (None, Some(r)) => Subject::random(r, args.dtype)?,
+        (None, None) => Subject::random("antmaze", args.dtype)?,
         (Some(_), Some(_)) => bail!("give --policy or --random, not both"),
     };
     if args.steps == 0 {
@@ -94,7 +101,10 @@ fn main() -> Result<()> {
             .policy
             .as_ref()
             .map(|p| p.display().to_string())
-            .unwrap_or_else(|| format!("random {}", args.random.as_deref().unwrap_or("antmaze")));
+            .unwrap_or_else(|| {
+                let name = args.random.as_deref().unwrap_or("antmaze");
+                format!("random {name} {}", args.dtype)
+            });
         println!(
             "{which}: {} steps, pin {:?}, evict {} bytes, {} step params",
             s.steps,

@@ -207,7 +207,9 @@ pub unsafe extern "C" fn lavl_load(
         Some(b) => b,
         None => return LavlStatus::NullArgument,
     };
-    if handle_mem_len < size_of::<Handle>() || !(handle_mem as usize).is_multiple_of(align_of::<Handle>()) {
+    if handle_mem_len < size_of::<Handle>()
+        || !(handle_mem as usize).is_multiple_of(align_of::<Handle>())
+    {
         write_message(
             message,
             message_len,

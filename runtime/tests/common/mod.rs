@@ -2,7 +2,7 @@
 #![allow(dead_code)]
 
 use lavl_runtime::blob::write::{BlobWriter, LayerF32};
-use lavl_runtime::blob::{Activation, Header, Provenance};
+use lavl_runtime::blob::{Activation, DType, Header, Provenance};
 use lavl_runtime::names::Net;
 use lavl_runtime::random::{RandomLayer, SplitMix64, random_mlp};
 
@@ -84,6 +84,19 @@ pub fn build(
     flat: bool,
     value: bool,
 ) -> TestModel {
+    build_as(DType::F32, seed, obs, act, hidden, flat, value)
+}
+
+/// [`build`] with weight matrices stored as `dtype`.
+pub fn build_as(
+    dtype: DType,
+    seed: u64,
+    obs: usize,
+    act: usize,
+    hidden: &[usize],
+    flat: bool,
+    value: bool,
+) -> TestModel {
     let (sub, lat) = (10, 16);
     let mut rng = SplitMix64(seed);
     let mut nets = vec![];
@@ -104,7 +117,8 @@ pub fn build(
         act,
         if flat && !value { 0 } else { sub },
         if value { lat } else { 0 },
-    ));
+    ))
+    .with_dtype(dtype);
     for (net, input, output, ln) in spec {
         // Scale the output layer up so that action clipping is exercised.
         let mut layers = random_mlp(&mut rng, input, hidden, output, ln);
