@@ -396,9 +396,9 @@ mod tests {
                 for o in 0..m {
                     let mut r = b[o] as f64;
                     let mut mag = b[o].abs() as f64;
-                    for i in 0..n {
-                        r += stored(o, i, kind) * x[i] as f64;
-                        mag += (stored(o, i, kind) * x[i] as f64).abs();
+                    for (i, &xi) in x.iter().enumerate() {
+                        r += stored(o, i, kind) * xi as f64;
+                        mag += (stored(o, i, kind) * xi as f64).abs();
                     }
                     prop_assert!((y[o] as f64 - r).abs() <= TOL * mag.max(1.0), "kind {kind} row {o}: {} vs {r}", y[o]);
                 }
