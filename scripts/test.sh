@@ -1,0 +1,46 @@
+#!/usr/bin/env bash
+# Everything CI checks, from a fresh clone: set-up, format, lints, docs, tests (release profile,
+# so burn is built once), the no_std build for Cortex-M, and a short fuzz run when nightly exists.
+# Usage: scripts/test.sh            (README's test command; .ci/run calls it)
+#        LAVL_FUZZ_SECONDS=0 scripts/test.sh   to skip the fuzz smoke run
+set -euo pipefail
+cd "$(dirname "${BASH_SOURCE[0]}")/.."
+step() { printf '\n==> %s  (%s)\n' "$*" "$(date +%T)"; }
+
+step "set-up: MuJoCo library and OGBench agent models (PyPI wheels)"
+scripts/setup-mujoco.sh
+
+step "format"
+cargo fmt --all -- --check
+
+step "build and test (release profile)"
+cargo test --release --workspace --locked
+
+step "clippy"
+cargo clippy --release --workspace --all-targets --locked -- -D warnings
+
+step "docs"
+RUSTDOCFLAGS="-D warnings" cargo doc --release --workspace --no-deps --locked
+
+step "no_std build: lavl-runtime for thumbv7em-none-eabihf"
+if ! rustup target list --installed 2>/dev/null | grep -qx thumbv7em-none-eabihf; then
+    rustup target add thumbv7em-none-eabihf
+fi
+cargo build --release --locked -p lavl-runtime --target thumbv7em-none-eabihf
+
+step "fuzz smoke run of the blob loader"
+seconds="${LAVL_FUZZ_SECONDS:-30}"
+if [ "$seconds" = 0 ]; then
+    echo "skipped: LAVL_FUZZ_SECONDS=0"
+elif ! cargo +nightly --version >/dev/null 2>&1; then
+    echo "skipped: no nightly toolchain (cargo fuzz needs one); run: cd fuzz && cargo +nightly fuzz run load"
+else
+    command -v cargo-fuzz >/dev/null 2>&1 || cargo install cargo-fuzz --locked --version 0.13.2
+    # A copy of the corpus: libFuzzer adds what it finds to the directory it is given.
+    work="$(mktemp -d)"
+    cp fuzz/corpus/load/* "$work/"
+    (cd fuzz && cargo +nightly fuzz run load "$work" -- -max_total_time="$seconds")
+    rm -rf "$work"
+fi
+
+step "all checks passed"
