@@ -1,1 +1,3 @@
-//! Cross-crate integration tests live in `tests/`.
+//! Cross-crate integration tests live in `tests/` (run with `cargo test --release -p lavl-tests`):
+//! `parity.rs` checks that the trainer's forward pass on a checkpoint equals `lavl-runtime` on
+//! the blob `lavl-export` makes of it.
