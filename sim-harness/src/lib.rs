@@ -16,6 +16,8 @@ pub mod npy;
 pub mod plot;
 pub mod policy;
 pub mod replay;
+pub mod valueplot;
+pub mod values;
 
 pub use env::{Agent, DatasetKind, Env, EnvError, EnvSpec};
 pub use maze::{Maze, MazeSize};

@@ -1,0 +1,216 @@
+#!/usr/bin/env bash
+# Regenerates docs/results.md's table and the value-landscape PNGs from the project's own
+# commands (issue 5). For every dataset, agent and seed:
+#
+#   1. sim-harness generate --env DS --seed 0 --out data/DS-v0.npz      (OGBench's sizes; skipped
+#      when the file exists)
+#   2. lavl-train --dataset data/DS-v0.npz --agent A --preset DS --seed S --steps N
+#                 --out runs/DS/A/seedS [--resume when the run folder has a checkpoint]
+#   3. lavl-export runs/DS/A/seedS/checkpoint.safetensors --out runs/.../policy.bin
+#                 [--with-value for LAVL: HIQL/GCIVL checkpoints have no LAN value networks]
+#   4. sim-harness --policy runs/.../policy.bin --episodes 50 --seed 0 --json docs/results/NAME.eval.json
+#   5. value landscapes and Kendall order consistency:
+#        sim-harness value-states --env DS --task 1 --out runs/DS/states.npz
+#        sim-harness trajectories --env DS --episodes 10 --seed 0 --out runs/DS/traj.npz
+#        LAVL: sim-harness value --policy policy.bin --states ... --out ...   (the runtime's V)
+#        others: lavl-train value --checkpoint ... --states ... --out ...       (when it exists)
+#        sim-harness plot-values ... --out docs/results/DS--seedS.values.png   (LAVL | HIQL | GCIVL)
+#        scripts/results_table.py kendall --trajectories traj.npz --values V.npy --out ...
+#   6. scripts/results_table.py record ... --out docs/results/NAME.record.json
+# and finally scripts/results_table.py table --results docs/results --out docs/results.md.
+#
+# Every step is skipped when its output exists and is newer than its input, so the script can
+# be rerun after an interruption (training resumes from its checkpoint). Trainings run one after
+# the other; to use both cores, start two instances with disjoint --agents or --seeds (the
+# dataset and the value-states/trajectories files are made under a lock). The value-landscape
+# PNG holds the panels whose values exist when its instance reaches it: rerun once both are
+# done (or run --no-train) to get all of them in one figure.
+#
+# Usage: scripts/results.sh [options]
+#   --datasets a,b,...   default: antmaze-medium-navigate,pointmaze-giant-stitch,
+#                        antmaze-giant-navigate,pointmaze-medium-navigate (issue 5's order)
+#   --agents a,b,...     default: lavl,hiql,gcivl
+#   --seeds 0,1,...      training seeds (default 0)
+#   --steps N            gradient steps (default 1000000, the paper's)
+#   --episodes N         evaluation episodes per task (default 50, OGBench's)
+#   --config FILE        extra lavl-train config (TOML/JSON: batch_size, value_hidden, ...)
+#   --quick              smoke run: 20-episode datasets, 300 steps, batch 64, 2 x 64 nets,
+#                        2 evaluation episodes per task; everything under runs/quick/ (data,
+#                        runs, results, results.md), nothing under docs/
+#   --no-train           only evaluate and tabulate runs that already have a checkpoint
+#   --table-only         only regenerate the table from the records
+# Binaries: $SIM_HARNESS, $LAVL_TRAIN, $LAVL_EXPORT (default: built with cargo into
+# ${CARGO_TARGET_DIR:-target}/release). Folders: $DATA (data/), $RUNS (runs/), $RESULTS
+# (docs/results/), $RESULTS_MD (docs/results.md).
+set -euo pipefail
+cd "$(dirname "${BASH_SOURCE[0]}")/.."
+ROOT=$PWD
+
+DATASETS=antmaze-medium-navigate,pointmaze-giant-stitch,antmaze-giant-navigate,pointmaze-medium-navigate
+AGENTS=lavl,hiql,gcivl
+SEEDS=0
+STEPS=1000000
+EPISODES=50
+CONFIG=
+QUICK=0
+TRAIN=1
+TABLE_ONLY=0
+while [[ $# -gt 0 ]]; do
+    case "$1" in
+        --datasets) DATASETS=$2; shift 2 ;;
+        --agents) AGENTS=$2; shift 2 ;;
+        --seeds) SEEDS=$2; shift 2 ;;
+        --steps) STEPS=$2; shift 2 ;;
+        --episodes) EPISODES=$2; shift 2 ;;
+        --config) CONFIG=$(realpath "$2"); shift 2 ;;
+        --quick) QUICK=1; shift ;;
+        --no-train) TRAIN=0; shift ;;
+        --table-only) TABLE_ONLY=1; shift ;;
+        -h|--help) sed -n '2,/^set -euo/p' "$0" | sed '$d; s/^# \{0,1\}//'; exit 0 ;;
+        *) echo "results.sh: unknown option '$1' (see --help)" >&2; exit 2 ;;
+    esac
+done
+
+GEN_ARGS=()
+TRAJ_EPISODES=10
+if [[ $QUICK == 1 ]]; then
+    DATA=${DATA:-runs/quick/data}
+    RUNS=${RUNS:-runs/quick/runs}
+    RESULTS=${RESULTS:-runs/quick/results}
+    RESULTS_MD=${RESULTS_MD:-runs/quick/results.md}
+    [[ $STEPS == 1000000 ]] && STEPS=300
+    [[ $EPISODES == 50 ]] && EPISODES=2
+    GEN_ARGS=(--episodes 20)
+    TRAJ_EPISODES=1
+    if [[ -z $CONFIG ]]; then
+        mkdir -p "$RUNS"
+        CONFIG=$ROOT/$RUNS/quick-config.json
+        echo '{"batch_size": 64, "value_hidden": [64, 64], "actor_hidden": [64, 64], "log_interval": 50, "checkpoint_interval": 100}' > "$CONFIG"
+    fi
+fi
+DATA=${DATA:-data}
+RUNS=${RUNS:-runs}
+RESULTS=${RESULTS:-docs/results}
+RESULTS_MD=${RESULTS_MD:-docs/results.md}
+mkdir -p "$DATA" "$RUNS" "$RESULTS"
+
+log() { printf '\n==> %s  (%s)\n' "$*" "$(date +%T)"; }
+run() { printf '  $ %s\n' "$*"; "$@"; }
+# True when $1 is missing or older than any of the remaining files.
+stale() {
+    local out=$1; shift
+    [[ -e $out ]] || return 0
+    local f
+    for f in "$@"; do [[ $f -nt $out ]] && return 0; done
+    return 1
+}
+# A command as it is recorded: binaries by name, paths relative to the repository.
+show() {
+    local s="$*"
+    s=${s//$SIM_HARNESS/sim-harness}; s=${s//$LAVL_TRAIN/lavl-train}; s=${s//$LAVL_EXPORT/lavl-export}
+    printf '%s' "${s//$ROOT\//}"
+}
+table() { run python3 scripts/results_table.py table --results "$RESULTS" --out "$RESULTS_MD"; }
+
+if [[ $TABLE_ONLY == 1 ]]; then table; exit 0; fi
+
+BIN=${CARGO_TARGET_DIR:-target}/release
+build_if_missing() { # VAR package binary
+    local var=$1 pkg=$2 exe=$3
+    if [[ -z ${!var:-} ]]; then
+        if [[ ! -x $BIN/$exe ]]; then
+            log "building $pkg"
+            run cargo build --release -p "$pkg"
+        fi
+        printf -v "$var" '%s' "$(realpath "$BIN/$exe")"
+    fi
+}
+build_if_missing SIM_HARNESS sim-harness sim-harness
+build_if_missing LAVL_EXPORT lavl-exporter lavl-export
+[[ $TRAIN == 1 ]] && build_if_missing LAVL_TRAIN lavl-trainer lavl-train
+LAVL_TRAIN=${LAVL_TRAIN:-$BIN/lavl-train}
+# `lavl-train value` (V of a checkpoint on a states file) is the trainer's side of the contract
+# in sim-harness/README.md; without it only LAVL (through the runtime) gets values.
+HAVE_TRAIN_VALUE=0
+if [[ -x $LAVL_TRAIN ]] && "$LAVL_TRAIN" value --help > /dev/null 2>&1; then HAVE_TRAIN_VALUE=1; fi
+
+IFS=, read -ra DS_LIST <<< "$DATASETS"
+IFS=, read -ra AGENT_LIST <<< "$AGENTS"
+IFS=, read -ra SEED_LIST <<< "$SEEDS"
+
+for ds in "${DS_LIST[@]}"; do
+    data=$DATA/$ds-v0.npz
+    states=$RUNS/$ds/states.npz
+    traj=$RUNS/$ds/traj.npz
+    mkdir -p "$RUNS/$ds"
+    # Shared per-dataset files under a lock, so two instances (e.g. one per core with different
+    # --agents) do not make them at the same time.
+    exec 9> "$RUNS/$ds/.lock"
+    flock 9
+    if [[ ! -e $data ]]; then
+        log "dataset $ds"
+        run "$SIM_HARNESS" generate --env "$ds" --seed 0 "${GEN_ARGS[@]}" --quiet --out "$data"
+    fi
+    [[ -e $states ]] || run "$SIM_HARNESS" value-states --env "$ds" --task 1 --out "$states"
+    [[ -e $traj ]] || run "$SIM_HARNESS" trajectories --env "$ds" --episodes "$TRAJ_EPISODES" --seed 0 --quiet --out "$traj"
+    flock -u 9
+    for seed in "${SEED_LIST[@]}"; do
+        panels=()
+        for agent in "${AGENT_LIST[@]}"; do
+            name=$ds--$agent--seed$seed
+            dir=$RUNS/$ds/$agent/seed$seed
+            ck=$dir/checkpoint.safetensors
+            train_cmd=("$LAVL_TRAIN" --dataset "$data" --agent "$agent" --preset "$ds" --seed "$seed"
+                       --steps "$STEPS" --out "$dir" --no-progress)
+            [[ -n $CONFIG ]] && train_cmd+=(--config "$CONFIG")
+            # Recorded without --resume: the command that makes the run from nothing.
+            train_shown=$(show "${train_cmd[@]}")
+            [[ -e $ck ]] && train_cmd+=(--resume)
+            if [[ $TRAIN == 1 ]]; then
+                log "train $name"
+                run "${train_cmd[@]}"
+            fi
+            if [[ ! -e $ck ]]; then
+                echo "  no checkpoint at $ck: skipped" >&2
+                continue
+            fi
+            blob=$dir/policy.bin
+            export_cmd=("$LAVL_EXPORT" "$ck" --out "$blob")
+            [[ $agent == lavl ]] && export_cmd+=(--with-value)
+            if stale "$blob" "$ck"; then run "${export_cmd[@]}"; fi
+            eval_json=$RESULTS/$name.eval.json
+            eval_cmd=("$SIM_HARNESS" --policy "$blob" --episodes "$EPISODES" --seed 0 --quiet --json "$eval_json")
+            if stale "$eval_json" "$blob"; then log "evaluate $name"; run "${eval_cmd[@]}"; fi
+            # Values on the landscape grid and on the expert trajectories.
+            vgrid=$dir/values-grid.npy
+            vtraj=$dir/values-traj.npy
+            if [[ $agent == lavl ]]; then
+                value_cmd() { run "$SIM_HARNESS" value --policy "$blob" --states "$1" --out "$2"; }
+            elif [[ $HAVE_TRAIN_VALUE == 1 ]]; then
+                value_cmd() { run "$LAVL_TRAIN" value --checkpoint "$ck" --states "$1" --out "$2"; }
+            else
+                value_cmd() { echo "  lavl-train has no 'value' command yet: no $agent values for $(basename "$1")" >&2; return 1; }
+            fi
+            stale "$vgrid" "$ck" "$states" && { value_cmd "$states" "$vgrid" || rm -f "$vgrid"; }
+            [[ -e $vgrid ]] && panels+=(--values "$vgrid" --label "${agent^^}")
+            kendall=$dir/kendall.json
+            if stale "$vtraj" "$ck" "$traj"; then value_cmd "$traj" "$vtraj" || rm -f "$vtraj"; fi
+            if [[ -e $vtraj ]] && stale "$kendall" "$vtraj"; then
+                run python3 scripts/results_table.py kendall --trajectories "$traj" --values "$vtraj" --out "$kendall"
+            fi
+            record=(python3 scripts/results_table.py record --run "$dir" --eval "$eval_json"
+                    --dataset "$ds" --dataset-file "$data" --agent "$agent" --seed "$seed"
+                    --out "$RESULTS/$name.record.json"
+                    --command "$(show "$SIM_HARNESS" generate --env "$ds" --seed 0 "${GEN_ARGS[@]}" --out "$data")"
+                    --command "$train_shown" --command "$(show "${export_cmd[@]}")"
+                    --command "$(show "${eval_cmd[@]}")")
+            [[ -e $kendall ]] && record+=(--kendall "$kendall")
+            run "${record[@]}"
+        done
+        if [[ ${#panels[@]} -gt 0 ]]; then
+            run "$SIM_HARNESS" plot-values --states "$states" "${panels[@]}" --out "$RESULTS/$ds--seed$seed.values.png"
+        fi
+    done
+done
+log "table"
+table
