@@ -14,8 +14,9 @@ use crate::nn::{Layout, NetId, length_normalize, tensor2, unit_gaussian_log_prob
 use crate::sampler::{BatchIndices, BatchSpec, gather_actions, gather_obs};
 use burn::tensor::Device;
 
-/// LAN distance epsilon: `d = sqrt(sum (phi_S - phi_G)^2 + 1e-6)` (ogbench.md 5.1).
-pub const LAN_EPS: f64 = 1e-6;
+/// LAN distance epsilon: `d = sqrt(sum (phi_S - phi_G)^2 + 1e-6)` (ogbench.md 5.1), the runtime's
+/// constant so that trainer and runtime values agree.
+pub const LAN_EPS: f64 = lavl_runtime::LAN_EPS as f64;
 
 /// A batch on the device. Goal-like fields are observation rows.
 #[derive(Clone, Debug)]
@@ -374,7 +375,11 @@ impl Agent {
         let c = &self.config;
         let b = batch.size;
         let n = &self.layout.nets;
-        let (rep, vs, vg) = (&n[self.nets.rep], &n[self.nets.value_state], &n[self.nets.value_goal]);
+        let (rep, vs, vg) = (
+            &n[self.nets.rep],
+            &n[self.nets.value_state],
+            &n[self.nets.value_goal],
+        );
         let (high, low) = (&n[self.nets.high_actor], &n[self.nets.low_actor]);
         let tn = &self.target_layout.nets;
         let (t_rep, t_vs, t_vg) = (&tn[0], &tn[1], &tn[2]);
@@ -421,8 +426,15 @@ impl Agent {
         let v_plain = v.clone().inner();
         let v_mean = v_plain.clone().mean();
         let delta = match c.continuity {
-            Continuity::Official => ema_v.clone().mul_scalar(-(1.0 - c.discount)).add_scalar(1.0),
-            Continuity::Paper => v_mean.clone().abs().mul_scalar(1.0 - c.discount).add_scalar(1.0),
+            Continuity::Official => ema_v
+                .clone()
+                .mul_scalar(-(1.0 - c.discount))
+                .add_scalar(1.0),
+            Continuity::Paper => v_mean
+                .clone()
+                .abs()
+                .mul_scalar(1.0 - c.discount)
+                .add_scalar(1.0),
         };
         let excess = (v_rand_n - v_rand_s).square() - delta.clone().square().reshape([1, 1]);
         let continuity = match c.continuity {
@@ -443,12 +455,19 @@ impl Agent {
             rep_plain_in.push(high_targets);
         }
         let kp = rep_plain_in.len();
-        let reps_plain = split0(length_normalize(rep.forward(plain, cat0(rep_plain_in))), b, kp);
+        let reps_plain = split0(
+            length_normalize(rep.forward(plain, cat0(rep_plain_in))),
+            b,
+            kp,
+        );
         let rep_low_plain = match &rep_low_grad {
             Some(r) => r.clone().inner(),
             None => reps_plain[1].clone(),
         };
-        let pg = vg.forward(plain, cat0(vec![reps_plain[0].clone(), rep_low_plain.clone()]));
+        let pg = vg.forward(
+            plain,
+            cat0(vec![reps_plain[0].clone(), rep_low_plain.clone()]),
+        );
         let [pg_h, pg_l]: [Tensor<2>; 2] = split0(pg, b, 2).try_into().expect("2");
         let adv_high = lan_value(ps_tgt, pg_h.clone()) - lan_value(ps_s.clone(), pg_h);
         let adv_low = lan_value(ps_n, pg_l.clone()) - lan_value(ps_s, pg_l);
@@ -494,7 +513,13 @@ impl Agent {
     }
 
     /// Two-head value of an MLP critic on `input` with the heads' parameters `params`.
-    fn heads(&self, layout: &Layout, heads: [usize; 2], params: &[Tensor<2>], x: Tensor<2>) -> [Tensor<2>; 2] {
+    fn heads(
+        &self,
+        layout: &Layout,
+        heads: [usize; 2],
+        params: &[Tensor<2>],
+        x: Tensor<2>,
+    ) -> [Tensor<2>; 2] {
         [
             layout.nets[heads[0]].forward(params, x.clone()),
             layout.nets[heads[1]].forward(params, x),
@@ -546,7 +571,12 @@ impl Agent {
 
         // Online value with gradient into the heads and goal_rep.
         let rep_v = phi(online, s.clone(), batch.value_goals.clone());
-        let v = self.heads(&self.layout, self.nets.value, online, cat1(s.clone(), rep_v));
+        let v = self.heads(
+            &self.layout,
+            self.nets.value,
+            online,
+            cat1(s.clone(), rep_v),
+        );
 
         // Gradient-stopped goal_rep on every other (state, goal) pair, in one call.
         let states = cat0(vec![

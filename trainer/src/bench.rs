@@ -31,6 +31,10 @@ pub struct BenchResult {
     pub steps_per_s: f64,
     /// Steps per second of each window.
     pub windows: Vec<f64>,
+    /// Median over windows of steps per CPU-second of this process (all threads; Linux
+    /// `/proc/self/stat`, 10 ms resolution), which other load on the machine disturbs less than
+    /// wall time. `None` where that file is unavailable.
+    pub steps_per_cpu_s: Option<f64>,
     /// Steps per window.
     pub steps_per_window: usize,
     /// Worker threads (`RAYON_NUM_THREADS` or all cores).
@@ -74,7 +78,9 @@ pub fn run_bench(
         sync(m);
     }
     let mut rates = Vec::with_capacity(windows);
+    let mut cpu_rates = Vec::with_capacity(windows);
     for _ in 0..windows {
+        let cpu0 = process_cpu_seconds();
         let t = Instant::now();
         let mut last = None;
         for _ in 0..steps_per_window {
@@ -82,10 +88,12 @@ pub fn run_bench(
         }
         sync(last.expect("at least one step"));
         rates.push(steps_per_window as f64 / t.elapsed().as_secs_f64());
+        if let (Some(a), Some(b)) = (cpu0, process_cpu_seconds()) {
+            cpu_rates.push(steps_per_window as f64 / (b - a).max(0.01));
+        }
     }
-    let mut sorted = rates.clone();
-    sorted.sort_by(f64::total_cmp);
-    let median = sorted[sorted.len() / 2];
+    let median = median(&rates);
+    let steps_per_cpu_s = (cpu_rates.len() == rates.len()).then(|| self::median(&cpu_rates));
     let threads = std::env::var("RAYON_NUM_THREADS")
         .ok()
         .and_then(|v| v.parse().ok())
@@ -95,7 +103,26 @@ pub fn run_bench(
         size,
         steps_per_s: median,
         windows: rates,
+        steps_per_cpu_s,
         steps_per_window,
         threads,
     })
+}
+
+fn median(xs: &[f64]) -> f64 {
+    let mut sorted = xs.to_vec();
+    sorted.sort_by(f64::total_cmp);
+    sorted[sorted.len() / 2]
+}
+
+/// User + system CPU time of this process (all threads) from `/proc/self/stat`.
+fn process_cpu_seconds() -> Option<f64> {
+    let stat = std::fs::read_to_string("/proc/self/stat").ok()?;
+    // Fields after the parenthesised command name; utime and stime are fields 14 and 15.
+    let rest = &stat[stat.rfind(')')? + 2..];
+    let fields: Vec<&str> = rest.split_whitespace().collect();
+    let utime: f64 = fields.get(11)?.parse().ok()?;
+    let stime: f64 = fields.get(12)?.parse().ok()?;
+    // USER_HZ is 100 on every Linux ABI burn targets.
+    Some((utime + stime) / 100.0)
 }

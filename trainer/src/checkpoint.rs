@@ -98,7 +98,12 @@ pub fn trainer_revision() -> String {
 }
 
 /// Metadata of FORMAT.md section 1 for an agent.
-pub fn metadata(agent: &Agent, dataset: &str, step: u64, revision: &str) -> HashMap<String, String> {
+pub fn metadata(
+    agent: &Agent,
+    dataset: &str,
+    step: u64,
+    revision: &str,
+) -> HashMap<String, String> {
     let c = &agent.config;
     let mut m = HashMap::new();
     m.insert(meta::CHECKPOINT.into(), CHECKPOINT_VERSION.into());
@@ -203,7 +208,12 @@ pub fn to_bytes(
         RNG.into(),
         Dtype::U64,
         vec![4],
-        state.rng.state().iter().flat_map(|x| x.to_le_bytes()).collect(),
+        state
+            .rng
+            .state()
+            .iter()
+            .flat_map(|x| x.to_le_bytes())
+            .collect(),
     ));
     entries.push((
         STEP.into(),
@@ -237,6 +247,53 @@ pub fn save(
 ) -> Result<()> {
     let bytes = to_bytes(agent, state, dataset, revision)?;
     write_atomic(path, &bytes)
+}
+
+/// Writes a training checkpoint with random parameters in every tensor (see
+/// [`crate::nn::Layout::init_random`]) for `config`'s agent and networks, without any data or
+/// training: a quick fixture for parity tests (trainer forward pass versus an exported blob).
+/// Targets equal the online parameters, Adam moments are zero, the step is 0 and the dataset
+/// metadata is `random-init`.
+pub fn write_random_checkpoint_with_config(
+    path: &Path,
+    config: &Config,
+    obs_dim: usize,
+    action_dim: usize,
+) -> Result<()> {
+    config.validate()?;
+    if obs_dim == 0 || action_dim == 0 {
+        return Err(TrainerError::config(
+            "obs_dim/action_dim",
+            "> 0",
+            format!("{obs_dim}/{action_dim}"),
+        ));
+    }
+    let device = crate::train::default_device();
+    let agent = Agent::new(config.clone(), obs_dim, action_dim);
+    let mut state = TrainState::new(&agent, &device);
+    state.params = agent
+        .layout
+        .init_random(&mut Rng::new(config.seed ^ 0x7A4D_0111), &device);
+    state.target = agent.initial_targets(&state.params);
+    save(path, &agent, &state, "random-init", &trainer_revision())
+}
+
+/// [`write_random_checkpoint_with_config`] with the agent's default config (subgoal 10, latent
+/// 64), every value and actor MLP of hidden widths `hidden`, and `seed`. Returns the config used.
+pub fn write_random_checkpoint(
+    path: &Path,
+    agent: AgentKind,
+    obs_dim: usize,
+    action_dim: usize,
+    hidden: &[usize],
+    seed: u64,
+) -> Result<Config> {
+    let mut config = Config::defaults(agent);
+    config.value_hidden = hidden.to_vec();
+    config.actor_hidden = hidden.to_vec();
+    config.seed = seed;
+    write_random_checkpoint_with_config(path, &config, obs_dim, action_dim)?;
+    Ok(config)
 }
 
 /// A checkpoint read into host memory.
@@ -280,7 +337,11 @@ impl Checkpoint {
                         .collect();
                     u64s.insert(name, v);
                 }
-                other => return Err(err(format!("tensor `{name}`: expected F32 or U64, found {other:?}"))),
+                other => {
+                    return Err(err(format!(
+                        "tensor `{name}`: expected F32 or U64, found {other:?}"
+                    )));
+                }
             }
         }
         Ok(Checkpoint {
@@ -292,10 +353,13 @@ impl Checkpoint {
 
     /// The effective config stored under [`meta::CONFIG`].
     pub fn config(&self, path: &Path) -> Result<Config> {
-        let json = self.metadata.get(meta::CONFIG).ok_or_else(|| TrainerError::Checkpoint {
-            path: path.to_path_buf(),
-            message: format!("metadata key `{}` missing", meta::CONFIG),
-        })?;
+        let json = self
+            .metadata
+            .get(meta::CONFIG)
+            .ok_or_else(|| TrainerError::Checkpoint {
+                path: path.to_path_buf(),
+                message: format!("metadata key `{}` missing", meta::CONFIG),
+            })?;
         serde_json::from_str(json).map_err(|e| TrainerError::Checkpoint {
             path: path.to_path_buf(),
             message: format!("metadata `{}`: {e}", meta::CONFIG),
@@ -309,7 +373,10 @@ impl Checkpoint {
             .and_then(|v| v.parse().ok())
             .ok_or_else(|| TrainerError::Checkpoint {
                 path: path.to_path_buf(),
-                message: format!("metadata key `{key}`: expected an integer, found {:?}", self.metadata.get(key)),
+                message: format!(
+                    "metadata key `{key}`: expected an integer, found {:?}",
+                    self.metadata.get(key)
+                ),
             })
     }
 
@@ -320,10 +387,13 @@ impl Checkpoint {
         shape: [usize; 2],
         device: &Device,
     ) -> Result<Tensor<2>> {
-        let (s, v) = self.f32s.get(name).ok_or_else(|| TrainerError::Checkpoint {
-            path: path.to_path_buf(),
-            message: format!("tensor `{name}` missing"),
-        })?;
+        let (s, v) = self
+            .f32s
+            .get(name)
+            .ok_or_else(|| TrainerError::Checkpoint {
+                path: path.to_path_buf(),
+                message: format!("tensor `{name}` missing"),
+            })?;
         let expected = disk_shape(shape, name.ends_with(".weight"));
         if *s != expected {
             return Err(TrainerError::Checkpoint {
@@ -365,8 +435,16 @@ impl Checkpoint {
             path: path.to_path_buf(),
             message: format!("training-state tensor `{n}` missing (not a training checkpoint?)"),
         };
-        let step = *self.u64s.get(STEP).and_then(|s| s.first()).ok_or_else(|| missing(STEP))?;
-        let rng = self.u64s.get(RNG).filter(|r| r.len() == 4).ok_or_else(|| missing(RNG))?;
+        let step = *self
+            .u64s
+            .get(STEP)
+            .and_then(|s| s.first())
+            .ok_or_else(|| missing(STEP))?;
+        let rng = self
+            .u64s
+            .get(RNG)
+            .filter(|r| r.len() == 4)
+            .ok_or_else(|| missing(RNG))?;
         let ema = self.f32s.get(EMA_V).ok_or_else(|| missing(EMA_V))?;
         Ok(TrainState {
             params,

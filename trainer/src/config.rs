@@ -307,7 +307,10 @@ impl Config {
                 Err(TrainerError::config(field, "a probability in [0, 1]", p))
             }
         };
-        for (name, m) in [("value_goals", &self.value_goals), ("actor_goals", &self.actor_goals)] {
+        for (name, m) in [
+            ("value_goals", &self.value_goals),
+            ("actor_goals", &self.actor_goals),
+        ] {
             prob(&format!("{name}.p_cur"), m.p_cur)?;
             prob(&format!("{name}.p_traj"), m.p_traj)?;
             prob(&format!("{name}.p_rand"), m.p_rand)?;
@@ -321,7 +324,11 @@ impl Config {
             }
         }
         if !(self.discount > 0.0 && self.discount < 1.0) {
-            return Err(TrainerError::config("discount", "a value in (0, 1)", self.discount));
+            return Err(TrainerError::config(
+                "discount",
+                "a value in (0, 1)",
+                self.discount,
+            ));
         }
         if self.batch_size == 0 {
             return Err(TrainerError::config("batch_size", "> 0", self.batch_size));
@@ -334,7 +341,11 @@ impl Config {
             ));
         }
         if !(0.0..=1.0).contains(&self.expectile) {
-            return Err(TrainerError::config("expectile", "a value in [0, 1]", self.expectile));
+            return Err(TrainerError::config(
+                "expectile",
+                "a value in [0, 1]",
+                self.expectile,
+            ));
         }
         if self.log_interval == 0 || self.checkpoint_interval == 0 {
             return Err(TrainerError::config(

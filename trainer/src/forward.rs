@@ -33,10 +33,13 @@ pub struct ForwardModel {
 }
 
 fn bounds(ck: &Checkpoint, path: &Path, key: &str, dim: usize) -> Result<Vec<f32>> {
-    let raw = ck.metadata.get(key).ok_or_else(|| TrainerError::Checkpoint {
-        path: path.to_path_buf(),
-        message: format!("metadata key `{key}` missing"),
-    })?;
+    let raw = ck
+        .metadata
+        .get(key)
+        .ok_or_else(|| TrainerError::Checkpoint {
+            path: path.to_path_buf(),
+            message: format!("metadata key `{key}` missing"),
+        })?;
     let vals: std::result::Result<Vec<f32>, _> = raw.split(',').map(|v| v.trim().parse()).collect();
     let vals = vals.map_err(|_| TrainerError::Checkpoint {
         path: path.to_path_buf(),

@@ -18,5 +18,6 @@ pub mod sampler;
 pub mod synthetic;
 pub mod train;
 
+pub use checkpoint::{write_random_checkpoint, write_random_checkpoint_with_config};
 pub use error::{Result, TrainerError};
 pub use forward::{ForwardModel, ForwardOut, forward_checkpoint};

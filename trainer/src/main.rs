@@ -10,7 +10,11 @@ use lavl_trainer::data::Dataset;
 use lavl_trainer::train::{Trainer, checkpoint_path, default_device};
 
 #[derive(Parser)]
-#[command(name = "lavl-train", version, about = "Offline GCRL trainer (LAVL, HIQL, GCIVL)")]
+#[command(
+    name = "lavl-train",
+    version,
+    about = "Offline GCRL trainer (LAVL, HIQL, GCIVL)"
+)]
 #[command(args_conflicts_with_subcommands = true)]
 struct Cli {
     #[command(subcommand)]
@@ -98,7 +102,8 @@ struct TrainArgs {
 
 /// Reads a TOML or JSON config file into a JSON object.
 fn read_config_file(path: &Path) -> anyhow::Result<serde_json::Map<String, serde_json::Value>> {
-    let text = std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
+    let text =
+        std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
     let value: serde_json::Value = if path.extension().is_some_and(|e| e == "toml") {
         toml::from_str(&text).with_context(|| format!("parsing TOML {}", path.display()))?
     } else {
@@ -106,11 +111,17 @@ fn read_config_file(path: &Path) -> anyhow::Result<serde_json::Map<String, serde
     };
     match value {
         serde_json::Value::Object(m) => Ok(m),
-        other => bail!("{}: expected a table/object at top level, found {other}", path.display()),
+        other => bail!(
+            "{}: expected a table/object at top level, found {other}",
+            path.display()
+        ),
     }
 }
 
-fn take_str(m: &mut serde_json::Map<String, serde_json::Value>, key: &str) -> anyhow::Result<Option<String>> {
+fn take_str(
+    m: &mut serde_json::Map<String, serde_json::Value>,
+    key: &str,
+) -> anyhow::Result<Option<String>> {
     match m.remove(key) {
         None => Ok(None),
         Some(serde_json::Value::String(s)) => Ok(Some(s)),
@@ -126,7 +137,10 @@ fn resolve_config(args: &mut TrainArgs) -> anyhow::Result<Config> {
     };
     let preset = args.preset.clone().or(take_str(&mut file, "preset")?);
     let minimal = args.minimal_tuning
-        || matches!(file.remove("minimal_tuning"), Some(serde_json::Value::Bool(true)));
+        || matches!(
+            file.remove("minimal_tuning"),
+            Some(serde_json::Value::Bool(true))
+        );
     if args.dataset.is_none() {
         args.dataset = take_str(&mut file, "dataset")?.map(PathBuf::from);
     } else {
@@ -138,7 +152,9 @@ fn resolve_config(args: &mut TrainArgs) -> anyhow::Result<Config> {
         file.remove("out");
     }
     let file_agent = match file.get("agent") {
-        Some(v) => Some(serde_json::from_value::<AgentKind>(v.clone()).context("config field `agent`")?),
+        Some(v) => {
+            Some(serde_json::from_value::<AgentKind>(v.clone()).context("config field `agent`")?)
+        }
         None => None,
     };
     let agent = args.agent.or(file_agent).unwrap_or(AgentKind::Lavl);
@@ -152,11 +168,15 @@ fn resolve_config(args: &mut TrainArgs) -> anyhow::Result<Config> {
     };
     for (k, v) in file {
         if !merged.contains_key(&k) {
-            bail!("config field `{k}`: unknown (expected one of {})", merged.keys().cloned().collect::<Vec<_>>().join(", "));
+            bail!(
+                "config field `{k}`: unknown (expected one of {})",
+                merged.keys().cloned().collect::<Vec<_>>().join(", ")
+            );
         }
         merged.insert(k, v);
     }
-    let mut c: Config = serde_json::from_value(serde_json::Value::Object(merged)).context("config")?;
+    let mut c: Config =
+        serde_json::from_value(serde_json::Value::Object(merged)).context("config")?;
     c.agent = agent;
     if let Some(v) = args.steps {
         c.steps = v;
@@ -184,8 +204,14 @@ fn resolve_config(args: &mut TrainArgs) -> anyhow::Result<Config> {
 
 fn train(mut args: TrainArgs) -> anyhow::Result<()> {
     let config = resolve_config(&mut args)?;
-    let dataset = args.dataset.clone().context("--dataset is required (or `dataset` in --config)")?;
-    let out = args.out.clone().context("--out is required (or `out` in --config)")?;
+    let dataset = args
+        .dataset
+        .clone()
+        .context("--dataset is required (or `dataset` in --config)")?;
+    let out = args
+        .out
+        .clone()
+        .context("--out is required (or `out` in --config)")?;
     let data = Dataset::load_npz(&dataset)?;
     let val_path = Dataset::val_path(&dataset);
     let val = if val_path.exists() {
@@ -202,7 +228,11 @@ fn train(mut args: TrainArgs) -> anyhow::Result<()> {
         // Stored config, with the flags that may change on resume applied.
         let stored = lavl_trainer::checkpoint::Checkpoint::read(&ck)?.config(&ck)?;
         if args.agent.is_some_and(|a| a != stored.agent) {
-            bail!("--resume: checkpoint agent is {}, --agent says {}", stored.agent.as_str(), args.agent.map_or("", |a| a.as_str()));
+            bail!(
+                "--resume: checkpoint agent is {}, --agent says {}",
+                stored.agent.as_str(),
+                args.agent.map_or("", |a| a.as_str())
+            );
         }
         let mut c = stored;
         if let Some(s) = args.steps {
@@ -237,14 +267,19 @@ fn main() -> anyhow::Result<()> {
                 println!("{}", serde_json::to_string(&r)?);
             } else {
                 println!(
-                    "{} {:?}: {:.3} steps/s (median of {} windows of {} steps; {} threads; windows {:?})",
+                    "{} {:?}: {:.3} steps/s, {} steps per CPU-second (medians of {} windows of {} steps; {} threads; windows {:?})",
                     r.agent.as_str(),
                     r.size,
                     r.steps_per_s,
+                    r.steps_per_cpu_s
+                        .map_or("n/a".to_string(), |c| format!("{c:.3}")),
                     r.windows.len(),
                     r.steps_per_window,
                     r.threads,
-                    r.windows.iter().map(|w| format!("{w:.3}")).collect::<Vec<_>>()
+                    r.windows
+                        .iter()
+                        .map(|w| format!("{w:.3}"))
+                        .collect::<Vec<_>>()
                 );
             }
             Ok(())

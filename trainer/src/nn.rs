@@ -5,15 +5,15 @@
 //! and checkpointing simple loops, and lets autodiff be switched on per step by wrapping the
 //! leaves (`autodiff().require_grad()`) without rebuilding any module.
 
-use burn::tensor::activation::gelu_approximate;
+use burn::tensor::activation::sigmoid;
 use burn::tensor::module::{layer_norm, linear};
 use burn::tensor::{Device, Gradients, Tensor, TensorData};
 use lavl_runtime::names::{Net, Param, TARGET_PREFIX, TRAIN_PREFIX, TensorName};
 
 use crate::rng::Rng;
 
-/// LayerNorm epsilon (flax default).
-pub const LN_EPS: f64 = 1e-6;
+/// LayerNorm epsilon (flax default 1e-6), the runtime's constant.
+pub const LN_EPS: f64 = lavl_runtime::kernels::LN_EPS as f64;
 
 /// Which network a [`NetLayout`] describes: one the runtime knows, or a training-only one.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -106,7 +106,7 @@ impl NetLayout {
             k += 2;
             x = linear(x, w, Some(b));
             if l + 1 < layers {
-                x = gelu_approximate(x);
+                x = gelu_tanh(x);
                 if self.layer_norm {
                     let g = p[k].clone().reshape([out]);
                     let beta = p[k + 1].clone().reshape([out]);
@@ -178,21 +178,64 @@ impl Layout {
             let layers = net.num_layers();
             for (layer, param, shape) in net.tensors() {
                 let n = shape[0] * shape[1];
-                let values: Vec<f32> = match param {
-                    Param::Weight => {
-                        let scale = if layer + 1 == layers { net.head_scale } else { 1.0 };
-                        let fan_avg = (shape[0] + shape[1]) as f64 / 2.0;
-                        let limit = (3.0 * scale / fan_avg).sqrt();
-                        (0..n).map(|_| rng.symmetric(limit)).collect()
-                    }
-                    Param::Bias | Param::LnBeta => vec![0.0; n],
-                    Param::LnGamma => vec![1.0; n],
+                // `tensors()` yields only weight, bias, ln.gamma and ln.beta; an if-chain rather
+                // than a match keeps this independent of blob-only `Param` kinds.
+                let values: Vec<f32> = if param == Param::Weight {
+                    let scale = if layer + 1 == layers {
+                        net.head_scale
+                    } else {
+                        1.0
+                    };
+                    let fan_avg = (shape[0] + shape[1]) as f64 / 2.0;
+                    let limit = (3.0 * scale / fan_avg).sqrt();
+                    (0..n).map(|_| rng.symmetric(limit)).collect()
+                } else if param == Param::LnGamma {
+                    vec![1.0; n]
+                } else {
+                    vec![0.0; n]
                 };
                 out.push(tensor2(values, shape, device));
             }
         }
         out
     }
+}
+
+impl Layout {
+    /// Random values in every tensor (Glorot-uniform weights, heads included; biases and LN shifts
+    /// uniform in `[-0.5, 0.5)`; LN scales in `[0.5, 1.5)`), so that a forward-pass comparison
+    /// exercises every parameter. For parity tests only: training starts from [`Layout::init`].
+    pub fn init_random(&self, rng: &mut Rng, device: &Device) -> Vec<Tensor<2>> {
+        let mut out = Vec::with_capacity(self.num_tensors());
+        for net in &self.nets {
+            for (_, param, shape) in net.tensors() {
+                let n = shape[0] * shape[1];
+                let values: Vec<f32> = if param == Param::Weight {
+                    let limit = (6.0 / (shape[0] + shape[1]) as f64).sqrt();
+                    (0..n).map(|_| rng.symmetric(limit)).collect()
+                } else if param == Param::LnGamma {
+                    (0..n).map(|_| 1.0 + rng.symmetric(0.5)).collect()
+                } else {
+                    (0..n).map(|_| rng.symmetric(0.5)).collect()
+                };
+                out.push(tensor2(values, shape, device));
+            }
+        }
+        out
+    }
+}
+
+/// tanh-approximate GELU, `0.5 x (1 + tanh(u))` with `u = sqrt(2/pi) (x + 0.044715 x^3)`, computed
+/// as the identical `x * sigmoid(2u)`: on `flex`, burn's `gelu_approximate` costs a scalar `powf`
+/// and `tanhf` per element (most of a small-size step); this form needs one `exp`.
+pub fn gelu_tanh(x: Tensor<2>) -> Tensor<2> {
+    // 2 * sqrt(2 / pi)
+    const TWO_SQRT_2_OVER_PI: f64 = 1.595_769_121_605_730_7;
+    let x2 = x.clone() * x.clone();
+    let u = x.clone()
+        * x2.mul_scalar(0.044715 * TWO_SQRT_2_OVER_PI)
+            .add_scalar(TWO_SQRT_2_OVER_PI);
+    x * sigmoid(u)
 }
 
 /// A `[r, c]` tensor from row-major values.
@@ -293,7 +336,8 @@ impl Adam {
         for (i, g) in grads.into_iter().enumerate() {
             let m = self.m[i].clone().mul_scalar(Self::B1) + g.clone().mul_scalar(1.0 - Self::B1);
             let v = self.v[i].clone().mul_scalar(Self::B2) + g.square().mul_scalar(1.0 - Self::B2);
-            let update = m.clone().mul_scalar(c1) / (v.clone().mul_scalar(c2).sqrt().add_scalar(Self::EPS));
+            let update =
+                m.clone().mul_scalar(c1) / (v.clone().mul_scalar(c2).sqrt().add_scalar(Self::EPS));
             out.push(params[i].clone() - update.mul_scalar(self.lr));
             self.m[i] = m;
             self.v[i] = v;
@@ -320,7 +364,11 @@ pub fn length_normalize(x: Tensor<2>) -> Tensor<2> {
 pub fn unit_gaussian_log_prob(mean: Tensor<2>, x: Tensor<2>) -> Tensor<2> {
     let d = mean.dims()[1] as f64;
     let c = 0.5 * d * (2.0 * std::f64::consts::PI).ln();
-    (x - mean).square().sum_dim(1).mul_scalar(-0.5).sub_scalar(c)
+    (x - mean)
+        .square()
+        .sum_dim(1)
+        .mul_scalar(-0.5)
+        .sub_scalar(c)
 }
 
 /// Small conveniences on 2-D tensors.

@@ -71,7 +71,11 @@ impl Rng {
         }
         let u = 1.0 - self.uniform(); // (0, 1]
         let k = (u.ln() / (1.0 - p).ln()).ceil();
-        if k < 1.0 { 1 } else { k.min(usize::MAX as f64 / 2.0) as usize }
+        if k < 1.0 {
+            1
+        } else {
+            k.min(usize::MAX as f64 / 2.0) as usize
+        }
     }
 
     /// Uniform in `[-limit, limit)` as f32.

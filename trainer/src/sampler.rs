@@ -1,6 +1,7 @@
 //! Goal samplers and batch index sampling (ogbench.md 4.2 and 5.2).
 //!
-//! Everything here works on row indices; [`GatheredBatch`] turns them into row-major buffers.
+//! Everything here works on row indices; [`gather_obs`] and [`gather_actions`] turn them into
+//! row-major buffers (see [`crate::agent::DeviceBatch::upload`]).
 
 use serde::{Deserialize, Serialize};
 
@@ -144,8 +145,11 @@ impl BatchIndices {
             let g = sampler.mixture(idx, &spec.value_mix, rng);
             b.value_goals.push(g);
             let success = if g == idx { 1.0 } else { 0.0 };
-            b.rewards
-                .push(if spec.gc_negative { success - 1.0 } else { success });
+            b.rewards.push(if spec.gc_negative {
+                success - 1.0
+            } else {
+                success
+            });
             b.masks.push(1.0 - success);
             let last = data.final_valid_row[idx] as usize;
             if spec.hierarchical {

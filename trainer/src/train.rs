@@ -47,7 +47,12 @@ pub struct Trainer {
 
 impl Trainer {
     /// A fresh trainer.
-    pub fn new(config: Config, data: Dataset, val: Option<Dataset>, device: Device) -> Result<Trainer> {
+    pub fn new(
+        config: Config,
+        data: Dataset,
+        val: Option<Dataset>,
+        device: Device,
+    ) -> Result<Trainer> {
         config.validate()?;
         let agent = Agent::new(config, data.obs_dim, data.action_dim);
         let state = TrainState::new(&agent, &device);
@@ -149,7 +154,8 @@ impl Trainer {
     /// and checkpointing into `out_dir`.
     pub fn run(&mut self, out_dir: &Path, progress: bool, stop_at: Option<u64>) -> Result<()> {
         std::fs::create_dir_all(out_dir).map_err(|e| TrainerError::io(out_dir, e))?;
-        let config_json = serde_json::to_string_pretty(&self.agent.config).expect("config serialises");
+        let config_json =
+            serde_json::to_string_pretty(&self.agent.config).expect("config serialises");
         checkpoint::write_atomic(&out_dir.join(CONFIG_FILE), config_json.as_bytes())?;
         let metrics_path = out_dir.join(METRICS_FILE);
         truncate_metrics_after(&metrics_path, self.state.step)?;
@@ -183,7 +189,7 @@ impl Trainer {
             let step = self.state.step;
             bar.set_position(step);
             let c = &self.agent.config;
-            if step % c.log_interval == 0 || step == end {
+            if step.is_multiple_of(c.log_interval) || step == end {
                 let elapsed = window_start.0.elapsed().as_secs_f64();
                 let rate = (step - window_start.1) as f64 / elapsed.max(1e-9);
                 window_start = (Instant::now(), step);
@@ -211,8 +217,14 @@ impl Trainer {
                     .flush()
                     .map_err(|e| TrainerError::io(&metrics_path, e))?;
             }
-            if step % c.checkpoint_interval == 0 || step == end {
-                checkpoint::save(&ck_path, &self.agent, &self.state, &self.data.source, &revision)?;
+            if step.is_multiple_of(c.checkpoint_interval) || step == end {
+                checkpoint::save(
+                    &ck_path,
+                    &self.agent,
+                    &self.state,
+                    &self.data.source,
+                    &revision,
+                )?;
             }
         }
         bar.finish();

@@ -2,6 +2,7 @@
 
 mod common;
 
+use burn::tensor::Tensor;
 use common::{RefLayer, assert_close, log_prob, normalize, ref_mlp};
 use lavl_runtime::names::Net;
 use lavl_trainer::agent::{Agent, DeviceBatch, LossOut};
@@ -9,7 +10,6 @@ use lavl_trainer::checkpoint::TrainState;
 use lavl_trainer::config::{AgentKind, Config, Continuity};
 use lavl_trainer::nn::{Layout, NetId, scalar, tensor2, to_vec};
 use lavl_trainer::train::default_device;
-use burn::tensor::Tensor;
 
 const B: usize = 3;
 const OD: usize = 2;
@@ -27,7 +27,11 @@ fn tiny_config(agent: AgentKind) -> Config {
 
 /// Reference layers of network `id` in a flat parameter list.
 fn ref_net(layout: &Layout, params: &[Tensor<2>], id: NetId) -> Vec<RefLayer> {
-    let net = layout.nets.iter().find(|n| n.id == id).expect("net present");
+    let net = layout
+        .nets
+        .iter()
+        .find(|n| n.id == id)
+        .expect("net present");
     let mut k = net.offset;
     let mut out = Vec::new();
     for l in 0..net.num_layers() {
@@ -39,12 +43,17 @@ fn ref_net(layout: &Layout, params: &[Tensor<2>], id: NetId) -> Vec<RefLayer> {
             let g = to_vec(params[k].clone());
             let be = to_vec(params[k + 1].clone());
             k += 2;
-            Some((g.iter().map(|&v| v as f64).collect(), be.iter().map(|&v| v as f64).collect()))
+            Some((
+                g.iter().map(|&v| v as f64).collect(),
+                be.iter().map(|&v| v as f64).collect(),
+            ))
         } else {
             None
         };
         out.push(RefLayer {
-            w: (0..i).map(|r| (0..o).map(|c| w[r * o + c] as f64).collect()).collect(),
+            w: (0..i)
+                .map(|r| (0..o).map(|c| w[r * o + c] as f64).collect())
+                .collect(),
             b: b.iter().map(|&v| v as f64).collect(),
             ln,
         });
@@ -81,7 +90,10 @@ fn rows() -> Rows {
 }
 
 fn t2<const W: usize>(rows: &[[f64; W]]) -> Tensor<2> {
-    let v = rows.iter().flat_map(|r| r.iter().map(|&x| x as f32)).collect();
+    let v = rows
+        .iter()
+        .flat_map(|r| r.iter().map(|&x| x as f32))
+        .collect();
     tensor2(v, [rows.len(), W], &default_device())
 }
 
@@ -104,7 +116,14 @@ fn batch(r: &Rows) -> DeviceBatch {
 }
 
 fn metric(out: &LossOut, name: &str) -> f64 {
-    scalar(out.metrics.iter().find(|(n, _)| *n == name).unwrap_or_else(|| panic!("metric {name}")).1.clone()) as f64
+    scalar(
+        out.metrics
+            .iter()
+            .find(|(n, _)| *n == name)
+            .unwrap_or_else(|| panic!("metric {name}"))
+            .1
+            .clone(),
+    ) as f64
 }
 
 fn cat(a: &[f64], b: &[f64]) -> Vec<f64> {
@@ -134,7 +153,12 @@ fn awr(adv: &[f64], alpha: f64, normalize_adv: bool) -> Vec<f64> {
 fn lavl_state(agent: &Agent) -> (Vec<Tensor<2>>, Vec<Tensor<2>>) {
     let d = default_device();
     let mut params = TrainState::new(agent, &d).params;
-    let vs = agent.layout.nets.iter().find(|n| n.id == NetId::Runtime(Net::ValueState)).unwrap();
+    let vs = agent
+        .layout
+        .nets
+        .iter()
+        .find(|n| n.id == NetId::Runtime(Net::ValueState))
+        .unwrap();
     let last_w = vs.offset + 2 * (vs.num_layers() - 1) + 2 * (vs.num_layers() - 1);
     params[last_w] = params[last_w].clone().mul_scalar(100.0);
     let mut other_cfg = agent.config.clone();
@@ -155,7 +179,13 @@ fn check_lavl(continuity: Continuity, high_alpha: f64, normalize_adv: bool) {
     let (params, target) = lavl_state(&agent);
     let ema_v = -7.0;
     let r = rows();
-    let out = agent.loss(&params, &params, &target, &Tensor::from_floats([ema_v as f32], &default_device()), &batch(&r));
+    let out = agent.loss(
+        &params,
+        &params,
+        &target,
+        &Tensor::from_floats([ema_v as f32], &default_device()),
+        &batch(&r),
+    );
 
     let l = &agent.layout;
     let tl = &agent.target_layout;
@@ -200,38 +230,87 @@ fn check_lavl(continuity: Continuity, high_alpha: f64, normalize_adv: bool) {
         })
         .collect();
     let pen = mean(&pen);
-    assert!(pen > 1e-3, "continuity term inactive in the test batch ({pen})");
-    let adv_h: Vec<f64> = (0..B).map(|i| v(&r.tgt[i], &r.high[i]) - v(&r.obs[i], &r.high[i])).collect();
-    let adv_l: Vec<f64> = (0..B).map(|i| v(&r.next[i], &r.low[i]) - v(&r.obs[i], &r.low[i])).collect();
+    assert!(
+        pen > 1e-3,
+        "continuity term inactive in the test batch ({pen})"
+    );
+    let adv_h: Vec<f64> = (0..B)
+        .map(|i| v(&r.tgt[i], &r.high[i]) - v(&r.obs[i], &r.high[i]))
+        .collect();
+    let adv_l: Vec<f64> = (0..B)
+        .map(|i| v(&r.next[i], &r.low[i]) - v(&r.obs[i], &r.low[i]))
+        .collect();
     if high_alpha > 100.0 {
-        assert!(adv_h.iter().any(|a| a * high_alpha > 100f64.ln()), "clip not exercised: {adv_h:?}");
+        assert!(
+            adv_h.iter().any(|a| a * high_alpha > 100f64.ln()),
+            "clip not exercised: {adv_h:?}"
+        );
     }
     let e_h = awr(&adv_h, c.high_alpha, normalize_adv);
     let e_l = awr(&adv_l, c.low_alpha, normalize_adv);
-    let high: f64 = -mean(&(0..B)
-        .map(|i| {
-            let m = ref_mlp(&hi, &cat(&r.obs[i], &r.high[i]));
-            e_h[i] * log_prob(&m, &normalize(&ref_mlp(&rep, &r.tgt[i])))
-        })
-        .collect::<Vec<_>>());
-    let low: f64 = -mean(&(0..B)
-        .map(|i| {
-            let w = normalize(&ref_mlp(&rep, &r.low[i]));
-            let m = ref_mlp(&lo, &cat(&r.obs[i], &w));
-            e_l[i] * log_prob(&m, &r.act[i])
-        })
-        .collect::<Vec<_>>());
+    let high: f64 = -mean(
+        &(0..B)
+            .map(|i| {
+                let m = ref_mlp(&hi, &cat(&r.obs[i], &r.high[i]));
+                e_h[i] * log_prob(&m, &normalize(&ref_mlp(&rep, &r.tgt[i])))
+            })
+            .collect::<Vec<_>>(),
+    );
+    let low: f64 = -mean(
+        &(0..B)
+            .map(|i| {
+                let w = normalize(&ref_mlp(&rep, &r.low[i]));
+                let m = ref_mlp(&lo, &cat(&r.obs[i], &w));
+                e_l[i] * log_prob(&m, &r.act[i])
+            })
+            .collect::<Vec<_>>(),
+    );
     let tol = 2e-4;
     assert_close("value/ivl_loss", metric(&out, "value/ivl_loss"), ivl, tol);
     assert_close("value/delta", metric(&out, "value/delta"), delta, tol);
-    assert_close("value/continuity_loss", metric(&out, "value/continuity_loss"), pen, tol);
-    assert_close("value/loss", metric(&out, "value/loss"), ivl + 10.0 * pen, tol);
-    assert_close("value/v_mean", metric(&out, "value/v_mean"), mean(&vs_batch), tol);
-    assert_close("high_actor/adv_mean", metric(&out, "high_actor/adv_mean"), mean(&adv_h), tol);
-    assert_close("low_actor/adv_mean", metric(&out, "low_actor/adv_mean"), mean(&adv_l), tol);
-    assert_close("high_actor/loss", metric(&out, "high_actor/loss"), high, tol);
+    assert_close(
+        "value/continuity_loss",
+        metric(&out, "value/continuity_loss"),
+        pen,
+        tol,
+    );
+    assert_close(
+        "value/loss",
+        metric(&out, "value/loss"),
+        ivl + 10.0 * pen,
+        tol,
+    );
+    assert_close(
+        "value/v_mean",
+        metric(&out, "value/v_mean"),
+        mean(&vs_batch),
+        tol,
+    );
+    assert_close(
+        "high_actor/adv_mean",
+        metric(&out, "high_actor/adv_mean"),
+        mean(&adv_h),
+        tol,
+    );
+    assert_close(
+        "low_actor/adv_mean",
+        metric(&out, "low_actor/adv_mean"),
+        mean(&adv_l),
+        tol,
+    );
+    assert_close(
+        "high_actor/loss",
+        metric(&out, "high_actor/loss"),
+        high,
+        tol,
+    );
     assert_close("low_actor/loss", metric(&out, "low_actor/loss"), low, tol);
-    assert_close("total_loss", metric(&out, "total_loss"), ivl + 10.0 * pen + high + low, tol);
+    assert_close(
+        "total_loss",
+        metric(&out, "total_loss"),
+        ivl + 10.0 * pen + high + low,
+        tol,
+    );
 }
 
 #[test]
@@ -245,13 +324,11 @@ fn lavl_losses_paper_form_with_clipped_advantages() {
     check_lavl(Continuity::Paper, 400.0, false);
 }
 
+/// A reference value head `(head, s, g) -> V`.
+type HeadValue<'a> = dyn Fn(usize, &[f64], &[f64]) -> f64 + 'a;
+
 /// Reference two-head value: `heads(input(s, g))`.
-fn two_head_loss(
-    c: &Config,
-    r: &Rows,
-    v: &dyn Fn(usize, &[f64], &[f64]) -> f64,
-    vt: &dyn Fn(usize, &[f64], &[f64]) -> f64,
-) -> f64 {
+fn two_head_loss(c: &Config, r: &Rows, v: &HeadValue<'_>, vt: &HeadValue<'_>) -> f64 {
     let mut total = 0.0;
     for head in 0..2 {
         let mut terms = Vec::new();
@@ -262,7 +339,9 @@ fn two_head_loss(
             let vt_s = (vt(0, &r.obs[i], &r.goal[i]) + vt(1, &r.obs[i], &r.goal[i])) / 2.0;
             let adv = q - vt_s;
             let qh = r.rew[i] + c.discount * r.mask[i] * if head == 0 { n1 } else { n2 };
-            terms.push(expectile_w(adv, c.expectile) * (qh - v(head, &r.obs[i], &r.goal[i])).powi(2));
+            terms.push(
+                expectile_w(adv, c.expectile) * (qh - v(head, &r.obs[i], &r.goal[i])).powi(2),
+            );
         }
         total += mean(&terms);
     }
@@ -280,7 +359,13 @@ fn gcivl_losses() {
     let other = Agent::new(oc, OD, AD);
     let target = other.initial_targets(&TrainState::new(&other, &d).params);
     let r = rows();
-    let out = agent.loss(&params, &params, &target, &Tensor::from_floats([0.0], &d), &batch(&r));
+    let out = agent.loss(
+        &params,
+        &params,
+        &target,
+        &Tensor::from_floats([0.0], &d),
+        &batch(&r),
+    );
     let heads = [
         ref_net(&agent.layout, &params, NetId::TrainOnly("value.0")),
         ref_net(&agent.layout, &params, NetId::TrainOnly("value.1")),
@@ -294,15 +379,29 @@ fn gcivl_losses() {
     let value_loss = two_head_loss(&c, &r, &v, &vt);
     let actor = ref_net(&agent.layout, &params, NetId::Runtime(Net::Actor));
     let vm = |s: &[f64], g: &[f64]| (v(0, s, g) + v(1, s, g)) / 2.0;
-    let adv: Vec<f64> = (0..B).map(|i| vm(&r.next[i], &r.high[i]) - vm(&r.obs[i], &r.high[i])).collect();
+    let adv: Vec<f64> = (0..B)
+        .map(|i| vm(&r.next[i], &r.high[i]) - vm(&r.obs[i], &r.high[i]))
+        .collect();
     let e = awr(&adv, c.alpha, false);
-    let actor_loss = -mean(&(0..B)
-        .map(|i| e[i] * log_prob(&ref_mlp(&actor, &cat(&r.obs[i], &r.high[i])), &r.act[i]))
-        .collect::<Vec<_>>());
+    let actor_loss = -mean(
+        &(0..B)
+            .map(|i| e[i] * log_prob(&ref_mlp(&actor, &cat(&r.obs[i], &r.high[i])), &r.act[i]))
+            .collect::<Vec<_>>(),
+    );
     assert_close("value/loss", metric(&out, "value/loss"), value_loss, 2e-4);
-    assert_close("actor/adv_mean", metric(&out, "actor/adv_mean"), mean(&adv), 2e-4);
+    assert_close(
+        "actor/adv_mean",
+        metric(&out, "actor/adv_mean"),
+        mean(&adv),
+        2e-4,
+    );
     assert_close("actor/loss", metric(&out, "actor/loss"), actor_loss, 2e-4);
-    assert_close("total_loss", metric(&out, "total_loss"), value_loss + actor_loss, 2e-4);
+    assert_close(
+        "total_loss",
+        metric(&out, "total_loss"),
+        value_loss + actor_loss,
+        2e-4,
+    );
 }
 
 #[test]
@@ -316,10 +415,19 @@ fn hiql_losses() {
     let other = Agent::new(oc, OD, AD);
     let target = other.initial_targets(&TrainState::new(&other, &d).params);
     let r = rows();
-    let out = agent.loss(&params, &params, &target, &Tensor::from_floats([0.0], &d), &batch(&r));
+    let out = agent.loss(
+        &params,
+        &params,
+        &target,
+        &Tensor::from_floats([0.0], &d),
+        &batch(&r),
+    );
     let l = &agent.layout;
     let goal_rep = ref_net(l, &params, NetId::TrainOnly("goal_rep"));
-    let heads = [ref_net(l, &params, NetId::TrainOnly("value.0")), ref_net(l, &params, NetId::TrainOnly("value.1"))];
+    let heads = [
+        ref_net(l, &params, NetId::TrainOnly("value.0")),
+        ref_net(l, &params, NetId::TrainOnly("value.1")),
+    ];
     let t_heads = [
         ref_net(&agent.target_layout, &target, NetId::TrainOnly("value.0")),
         ref_net(&agent.target_layout, &target, NetId::TrainOnly("value.1")),
@@ -330,20 +438,50 @@ fn hiql_losses() {
     let vt = |h: usize, s: &[f64], g: &[f64]| ref_mlp(&t_heads[h], &cat(s, &phi(s, g)))[0];
     let value_loss = two_head_loss(&c, &r, &v, &vt);
     let vm = |s: &[f64], g: &[f64]| (v(0, s, g) + v(1, s, g)) / 2.0;
-    let adv_l: Vec<f64> = (0..B).map(|i| vm(&r.next[i], &r.low[i]) - vm(&r.obs[i], &r.low[i])).collect();
-    let adv_h: Vec<f64> = (0..B).map(|i| vm(&r.tgt[i], &r.high[i]) - vm(&r.obs[i], &r.high[i])).collect();
+    let adv_l: Vec<f64> = (0..B)
+        .map(|i| vm(&r.next[i], &r.low[i]) - vm(&r.obs[i], &r.low[i]))
+        .collect();
+    let adv_h: Vec<f64> = (0..B)
+        .map(|i| vm(&r.tgt[i], &r.high[i]) - vm(&r.obs[i], &r.high[i]))
+        .collect();
     let e_l = awr(&adv_l, c.low_alpha, false);
     let e_h = awr(&adv_h, c.high_alpha, false);
     let lo = ref_net(l, &params, NetId::Runtime(Net::LowActor));
     let hi = ref_net(l, &params, NetId::Runtime(Net::HighActor));
-    let low = -mean(&(0..B)
-        .map(|i| e_l[i] * log_prob(&ref_mlp(&lo, &cat(&r.obs[i], &phi(&r.obs[i], &r.low[i]))), &r.act[i]))
-        .collect::<Vec<_>>());
-    let high = -mean(&(0..B)
-        .map(|i| e_h[i] * log_prob(&ref_mlp(&hi, &cat(&r.obs[i], &r.high[i])), &phi(&r.obs[i], &r.tgt[i])))
-        .collect::<Vec<_>>());
+    let low = -mean(
+        &(0..B)
+            .map(|i| {
+                e_l[i]
+                    * log_prob(
+                        &ref_mlp(&lo, &cat(&r.obs[i], &phi(&r.obs[i], &r.low[i]))),
+                        &r.act[i],
+                    )
+            })
+            .collect::<Vec<_>>(),
+    );
+    let high = -mean(
+        &(0..B)
+            .map(|i| {
+                e_h[i]
+                    * log_prob(
+                        &ref_mlp(&hi, &cat(&r.obs[i], &r.high[i])),
+                        &phi(&r.obs[i], &r.tgt[i]),
+                    )
+            })
+            .collect::<Vec<_>>(),
+    );
     assert_close("value/loss", metric(&out, "value/loss"), value_loss, 2e-4);
     assert_close("low_actor/loss", metric(&out, "low_actor/loss"), low, 2e-4);
-    assert_close("high_actor/loss", metric(&out, "high_actor/loss"), high, 2e-4);
-    assert_close("total_loss", metric(&out, "total_loss"), value_loss + low + high, 2e-4);
+    assert_close(
+        "high_actor/loss",
+        metric(&out, "high_actor/loss"),
+        high,
+        2e-4,
+    );
+    assert_close(
+        "total_loss",
+        metric(&out, "total_loss"),
+        value_loss + low + high,
+        2e-4,
+    );
 }

@@ -44,7 +44,9 @@ fn expect_field(r: Result<Dataset, TrainerError>, field: &str) -> String {
     match r {
         Err(e @ TrainerError::Dataset { .. }) => {
             let msg = e.to_string();
-            let TrainerError::Dataset { field: f, .. } = &e else { unreachable!() };
+            let TrainerError::Dataset { field: f, .. } = &e else {
+                unreachable!()
+            };
             assert_eq!(f, field, "wrong field in: {msg}");
             msg
         }
@@ -79,7 +81,13 @@ fn loads_with_compact_semantics_and_ignores_extra_arrays() {
 fn rejects_missing_observations() {
     let dir = tempdir::Dir::new("missing");
     let (_, act, term) = good_arrays();
-    let p = write_with(&dir, vec![Arr::F32("actions", vec![7, 1], act), Arr::Bool("terminals", vec![7], term)]);
+    let p = write_with(
+        &dir,
+        vec![
+            Arr::F32("actions", vec![7, 1], act),
+            Arr::Bool("terminals", vec![7], term),
+        ],
+    );
     let msg = expect_field(Dataset::load_npz(&p), "observations");
     assert!(msg.contains("missing"), "{msg}");
 }
@@ -91,7 +99,11 @@ fn rejects_float64_observations() {
     let p = write_with(
         &dir,
         vec![
-            Arr::F64("observations", vec![7, 2], obs.iter().map(|&v| v as f64).collect()),
+            Arr::F64(
+                "observations",
+                vec![7, 2],
+                obs.iter().map(|&v| v as f64).collect(),
+            ),
             Arr::F32("actions", vec![7, 1], act),
             Arr::Bool("terminals", vec![7], term),
         ],
@@ -141,7 +153,11 @@ fn rejects_non_bool_terminals() {
         vec![
             Arr::F32("observations", vec![7, 2], obs),
             Arr::F32("actions", vec![7, 1], act),
-            Arr::F32("terminals", vec![7], term.iter().map(|&t| t as u8 as f32).collect()),
+            Arr::F32(
+                "terminals",
+                vec![7],
+                term.iter().map(|&t| t as u8 as f32).collect(),
+            ),
         ],
     );
     let msg = expect_field(Dataset::load_npz(&p), "terminals");

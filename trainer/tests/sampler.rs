@@ -31,9 +31,15 @@ const N: usize = 100_000;
 #[test]
 fn geometric_future_has_mean_one_over_p_and_stops_at_the_last_valid_row() {
     let d = episodes(&[5001]);
-    let s = GoalSampler { data: &d, discount: 0.99 };
+    let s = GoalSampler {
+        data: &d,
+        discount: 0.99,
+    };
     let mut rng = Rng::new(1);
-    let mean = (0..N).map(|_| s.geometric_future(0, &mut rng) as f64).sum::<f64>() / N as f64;
+    let mean = (0..N)
+        .map(|_| s.geometric_future(0, &mut rng) as f64)
+        .sum::<f64>()
+        / N as f64;
     assert!((mean - 100.0).abs() < 2.0, "mean offset {mean}");
     // Near the end everything is clipped to F = 4999, never the invalid row 5000.
     for _ in 0..1000 {
@@ -46,7 +52,10 @@ fn geometric_future_has_mean_one_over_p_and_stops_at_the_last_valid_row() {
 #[test]
 fn uniform_future_is_uniform_on_idx_plus_one_to_final() {
     let d = episodes(&[11, 21]);
-    let s = GoalSampler { data: &d, discount: 0.99 };
+    let s = GoalSampler {
+        data: &d,
+        discount: 0.99,
+    };
     let mut rng = Rng::new(2);
     // Row 12 (second episode, F = 30): goals uniform on 13..=30, with the rounding halving ends.
     let mut counts = [0usize; 32];
@@ -55,7 +64,12 @@ fn uniform_future_is_uniform_on_idx_plus_one_to_final() {
     }
     assert_eq!(counts[..13].iter().sum::<usize>(), 0);
     assert_eq!(counts[31], 0, "the invalid last row is never a goal");
-    let mean: f64 = counts.iter().enumerate().map(|(i, &c)| i as f64 * c as f64).sum::<f64>() / N as f64;
+    let mean: f64 = counts
+        .iter()
+        .enumerate()
+        .map(|(i, &c)| i as f64 * c as f64)
+        .sum::<f64>()
+        / N as f64;
     assert!((mean - 21.5).abs() < 0.1, "mean {mean}");
     // Interior values are equally likely (each ~ 1/17 of the mass).
     for &c in &counts[14..30] {
@@ -69,7 +83,10 @@ fn uniform_future_is_uniform_on_idx_plus_one_to_final() {
 #[test]
 fn random_goals_are_uniform_over_valid_rows() {
     let d = episodes(&[3, 4]);
-    let s = GoalSampler { data: &d, discount: 0.99 };
+    let s = GoalSampler {
+        data: &d,
+        discount: 0.99,
+    };
     let mut rng = Rng::new(3);
     let mut counts = [0usize; 7];
     for _ in 0..N {
@@ -85,9 +102,17 @@ fn random_goals_are_uniform_over_valid_rows() {
 #[test]
 fn mixture_matches_its_probabilities() {
     let d = episodes(&[2001, 2001]);
-    let s = GoalSampler { data: &d, discount: 0.99 };
+    let s = GoalSampler {
+        data: &d,
+        discount: 0.99,
+    };
     let mut rng = Rng::new(4);
-    let mix = GoalMix { p_cur: 0.2, p_traj: 0.5, p_rand: 0.3, geom: true };
+    let mix = GoalMix {
+        p_cur: 0.2,
+        p_traj: 0.5,
+        p_rand: 0.3,
+        geom: true,
+    };
     let (mut cur, mut same_traj, mut other) = (0, 0, 0);
     for _ in 0..N {
         let g = s.mixture(500, &mix, &mut rng);
@@ -102,9 +127,22 @@ fn mixture_matches_its_probabilities() {
     let f = |c: usize| c as f64 / N as f64;
     // Random goals land in the same episode after row 500 with probability ~0.375.
     assert!((f(cur) - 0.2).abs() < 0.01, "cur {}", f(cur));
-    assert!((f(same_traj) - (0.5 + 0.3 * 1499.0 / 4000.0)).abs() < 0.01, "traj {}", f(same_traj));
-    assert!((f(other) - 0.3 * 2501.0 / 4000.0).abs() < 0.01, "other {}", f(other));
-    let always_cur = GoalMix { p_cur: 1.0, p_traj: 0.0, p_rand: 0.0, geom: false };
+    assert!(
+        (f(same_traj) - (0.5 + 0.3 * 1499.0 / 4000.0)).abs() < 0.01,
+        "traj {}",
+        f(same_traj)
+    );
+    assert!(
+        (f(other) - 0.3 * 2501.0 / 4000.0).abs() < 0.01,
+        "other {}",
+        f(other)
+    );
+    let always_cur = GoalMix {
+        p_cur: 1.0,
+        p_traj: 0.0,
+        p_rand: 0.0,
+        geom: false,
+    };
     assert_eq!(s.mixture(7, &always_cur, &mut rng), 7);
 }
 
@@ -113,8 +151,18 @@ fn hierarchical_batch_targets_rewards_and_random_goals() {
     let d = episodes(&[101, 51, 201]);
     let spec = BatchSpec {
         batch_size: 20_000,
-        value_mix: GoalMix { p_cur: 0.2, p_traj: 0.5, p_rand: 0.3, geom: true },
-        actor_mix: GoalMix { p_cur: 0.0, p_traj: 0.5, p_rand: 0.5, geom: false },
+        value_mix: GoalMix {
+            p_cur: 0.2,
+            p_traj: 0.5,
+            p_rand: 0.3,
+            geom: true,
+        },
+        actor_mix: GoalMix {
+            p_cur: 0.0,
+            p_traj: 0.5,
+            p_rand: 0.5,
+            geom: false,
+        },
         discount: 0.99,
         subgoal_steps: 25,
         gc_negative: true,
@@ -157,8 +205,18 @@ fn same_seed_same_batch() {
     let d = episodes(&[101, 51]);
     let spec = BatchSpec {
         batch_size: 64,
-        value_mix: GoalMix { p_cur: 0.2, p_traj: 0.5, p_rand: 0.3, geom: true },
-        actor_mix: GoalMix { p_cur: 0.0, p_traj: 1.0, p_rand: 0.0, geom: false },
+        value_mix: GoalMix {
+            p_cur: 0.2,
+            p_traj: 0.5,
+            p_rand: 0.3,
+            geom: true,
+        },
+        actor_mix: GoalMix {
+            p_cur: 0.0,
+            p_traj: 1.0,
+            p_rand: 0.0,
+            geom: false,
+        },
         discount: 0.99,
         subgoal_steps: 10,
         gc_negative: true,
@@ -171,9 +229,10 @@ fn same_seed_same_batch() {
     assert_eq!(a, b);
     assert_ne!(a, c);
     // Uniform future goals: strictly after the row, except at the last valid row itself.
-    assert!(a
-        .actor_goals
-        .iter()
-        .zip(&a.obs)
-        .all(|(&g, &i)| g > i || (g == i && d.final_valid_row[i] as usize == i)));
+    assert!(
+        a.actor_goals
+            .iter()
+            .zip(&a.obs)
+            .all(|(&g, &i)| g > i || (g == i && d.final_valid_row[i] as usize == i))
+    );
 }

@@ -35,7 +35,11 @@ fn metric_series(dir: &std::path::Path, key: &str) -> Vec<f64> {
     std::fs::read_to_string(dir.join(METRICS_FILE))
         .unwrap()
         .lines()
-        .map(|l| serde_json::from_str::<serde_json::Value>(l).unwrap()[key].as_f64().unwrap())
+        .map(|l| {
+            serde_json::from_str::<serde_json::Value>(l).unwrap()[key]
+                .as_f64()
+                .unwrap()
+        })
         .collect()
 }
 
@@ -53,8 +57,15 @@ fn lavl_learns_an_ordered_value_on_a_point_line() {
     let loss = metric_series(&dir, "value/ivl_loss");
     let first = loss[..2].iter().sum::<f64>() / 2.0;
     let last = loss[loss.len() - 2..].iter().sum::<f64>() / 2.0;
-    assert!(last < 0.5 * first, "value loss did not fall: {first} -> {last}");
-    assert!(metric_series(&dir, "val/value/ivl_loss").iter().all(|v| v.is_finite()));
+    assert!(
+        last < 0.5 * first,
+        "value loss did not fall: {first} -> {last}"
+    );
+    assert!(
+        metric_series(&dir, "val/value/ivl_loss")
+            .iter()
+            .all(|v| v.is_finite())
+    );
 
     // An optimal trajectory from x = 0 to the goal x = 10: V should increase along it.
     let d = default_device();
@@ -66,7 +77,10 @@ fn lavl_learns_an_ordered_value_on_a_point_line() {
         tensor2(goal, [51, 2], &d),
     ));
     let k = kendall_order_consistency(&v);
-    assert!(k > 0.8, "Kendall order consistency {k} (chance is 0.5); values {v:?}");
+    assert!(
+        k > 0.8,
+        "Kendall order consistency {k} (chance is 0.5); values {v:?}"
+    );
 
     let out = forward_checkpoint(&checkpoint_path(&dir), &[0.0, 0.0], &[10.0, 0.0]).unwrap();
     assert_eq!(out.subgoal.len(), 10);
@@ -74,7 +88,11 @@ fn lavl_learns_an_ordered_value_on_a_point_line() {
     assert!((n - 10f32.sqrt()).abs() < 1e-4, "subgoal norm {n}");
     assert!(out.action.iter().all(|a| (-1.0..=1.0).contains(a)));
     let value = out.value.unwrap();
-    assert!((value - v[0]).abs() < 1e-4, "forward value {value} vs trainer {}", v[0]);
+    assert!(
+        (value - v[0]).abs() < 1e-4,
+        "forward value {value} vs trainer {}",
+        v[0]
+    );
     let _ = std::fs::remove_dir_all(&dir);
 }
 
@@ -104,14 +122,19 @@ fn resume_matches_uninterrupted(agent: AgentKind) {
     // Simulate the kill: restore the step-20 checkpoint from a third run that stopped there.
     let mut at20 = Trainer::new(c.clone(), data.clone(), None, d.clone()).unwrap();
     at20.run(&dir, false, Some(20)).unwrap();
-    let restored = Trainer::from_checkpoint(&checkpoint_path(&dir), None, data.clone(), None, d.clone()).unwrap();
+    let restored =
+        Trainer::from_checkpoint(&checkpoint_path(&dir), None, data.clone(), None, d.clone())
+            .unwrap();
     assert_eq!(restored.state.step, 20);
     assert_eq!(restored.state.rng, at20.state.rng);
     assert_eq!(flat(&restored.state.params), flat(&at20.state.params));
     assert_eq!(flat(&restored.state.target), flat(&at20.state.target));
     assert_eq!(flat(&restored.state.adam.m), flat(&at20.state.adam.m));
     assert_eq!(flat(&restored.state.adam.v), flat(&at20.state.adam.v));
-    assert_eq!(to_vec(restored.state.ema_v.clone()), to_vec(at20.state.ema_v.clone()));
+    assert_eq!(
+        to_vec(restored.state.ema_v.clone()),
+        to_vec(at20.state.ema_v.clone())
+    );
     assert_eq!(restored.agent.config, c);
 
     let mut resumed = restored;
@@ -119,10 +142,18 @@ fn resume_matches_uninterrupted(agent: AgentKind) {
     assert_eq!(resumed.state.step, 40);
     assert_eq!(resumed.state.rng, full.state.rng);
     let (a, b) = (flat(&resumed.state.params), flat(&full.state.params));
-    let max_diff = a.iter().zip(&b).map(|(x, y)| (x - y).abs()).fold(0f32, f32::max);
+    let max_diff = a
+        .iter()
+        .zip(&b)
+        .map(|(x, y)| (x - y).abs())
+        .fold(0f32, f32::max);
     assert!(max_diff < 1e-5, "resumed params differ by {max_diff}");
     let (a, b) = (flat(&resumed.state.target), flat(&full.state.target));
-    let max_diff = a.iter().zip(&b).map(|(x, y)| (x - y).abs()).fold(0f32, f32::max);
+    let max_diff = a
+        .iter()
+        .zip(&b)
+        .map(|(x, y)| (x - y).abs())
+        .fold(0f32, f32::max);
     assert!(max_diff < 1e-5, "resumed targets differ by {max_diff}");
     // Metric lines after the checkpoint are replaced, not duplicated.
     let steps = metric_series(&dir, "step");
@@ -172,7 +203,10 @@ fn checkpoint_has_format_names_and_metadata() {
         if name.starts_with("target.") || name.starts_with("train.") {
             continue;
         }
-        assert!(TensorName::parse(name).is_some(), "non-canonical name {name}");
+        assert!(
+            TensorName::parse(name).is_some(),
+            "non-canonical name {name}"
+        );
         model += 1;
     }
     assert!(ck.f32s.contains_key("target.rep.layers.0.weight"));
@@ -198,7 +232,11 @@ fn checkpoint_has_format_names_and_metadata() {
         (meta::DATASET, "synthetic-point-line"),
         (meta::TRAIN_STEPS, "2"),
     ] {
-        assert_eq!(ck.metadata.get(k).map(String::as_str), Some(v), "metadata {k}");
+        assert_eq!(
+            ck.metadata.get(k).map(String::as_str),
+            Some(v),
+            "metadata {k}"
+        );
     }
     assert!(ck.metadata.contains_key(meta::TRAINER_REVISION));
     assert_eq!(ck.config(&checkpoint_path(&dir)).unwrap(), t.agent.config);

@@ -18,22 +18,46 @@ pub fn write_npz(path: &Path, arrays: Vec<Arr<'_>>) {
     for a in arrays {
         match a {
             Arr::F32(name, shape, data) => {
-                let mut w = npz.array::<f32>(name, Default::default()).unwrap().default_dtype().shape(&shape).begin_nd().unwrap();
+                let mut w = npz
+                    .array::<f32>(name, Default::default())
+                    .unwrap()
+                    .default_dtype()
+                    .shape(&shape)
+                    .begin_nd()
+                    .unwrap();
                 w.extend(data).unwrap();
                 w.finish().unwrap();
             }
             Arr::F64(name, shape, data) => {
-                let mut w = npz.array::<f64>(name, Default::default()).unwrap().default_dtype().shape(&shape).begin_nd().unwrap();
+                let mut w = npz
+                    .array::<f64>(name, Default::default())
+                    .unwrap()
+                    .default_dtype()
+                    .shape(&shape)
+                    .begin_nd()
+                    .unwrap();
                 w.extend(data).unwrap();
                 w.finish().unwrap();
             }
             Arr::Bool(name, shape, data) => {
-                let mut w = npz.array::<bool>(name, Default::default()).unwrap().default_dtype().shape(&shape).begin_nd().unwrap();
+                let mut w = npz
+                    .array::<bool>(name, Default::default())
+                    .unwrap()
+                    .default_dtype()
+                    .shape(&shape)
+                    .begin_nd()
+                    .unwrap();
                 w.extend(data).unwrap();
                 w.finish().unwrap();
             }
             Arr::U8(name, shape, data) => {
-                let mut w = npz.array::<u8>(name, Default::default()).unwrap().default_dtype().shape(&shape).begin_nd().unwrap();
+                let mut w = npz
+                    .array::<u8>(name, Default::default())
+                    .unwrap()
+                    .default_dtype()
+                    .shape(&shape)
+                    .begin_nd()
+                    .unwrap();
                 w.extend(data).unwrap();
                 w.finish().unwrap();
             }
@@ -58,11 +82,10 @@ pub struct RefLayer {
 pub fn ref_mlp(layers: &[RefLayer], x: &[f64]) -> Vec<f64> {
     let mut h = x.to_vec();
     for (l, layer) in layers.iter().enumerate() {
-        let out = layer.b.len();
         let mut y = layer.b.clone();
-        for (i, xi) in h.iter().enumerate() {
-            for o in 0..out {
-                y[o] += xi * layer.w[i][o];
+        for (xi, row) in h.iter().zip(&layer.w) {
+            for (yo, wo) in y.iter_mut().zip(row) {
+                *yo += xi * wo;
             }
         }
         if l + 1 < layers.len() {
@@ -91,7 +114,11 @@ pub fn normalize(x: &[f64]) -> Vec<f64> {
 
 pub fn log_prob(mean: &[f64], x: &[f64]) -> f64 {
     let d = mean.len() as f64;
-    -0.5 * mean.iter().zip(x).map(|(m, v)| (v - m).powi(2)).sum::<f64>()
+    -0.5 * mean
+        .iter()
+        .zip(x)
+        .map(|(m, v)| (v - m).powi(2))
+        .sum::<f64>()
         - 0.5 * d * (2.0 * std::f64::consts::PI).ln()
 }
 

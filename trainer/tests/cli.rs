@@ -1,0 +1,148 @@
+//! The `lavl-train` binary end to end: config file, run folder, metrics, `--resume`.
+
+mod common;
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+use common::{Arr, write_npz};
+use lavl_trainer::checkpoint::Checkpoint;
+use lavl_trainer::synthetic::point_line;
+
+const ROWS_PER_EPISODE: usize = 41;
+
+fn write_dataset(path: &Path, episodes: usize, seed: u64) {
+    let d = point_line(episodes, ROWS_PER_EPISODE, 5.0, seed);
+    let rows = d.rows() as u64;
+    let term = (0..d.rows())
+        .map(|i| (i + 1) % ROWS_PER_EPISODE == 0)
+        .collect();
+    write_npz(
+        path,
+        vec![
+            Arr::F32("observations", vec![rows, 2], d.observations),
+            Arr::F32("actions", vec![rows, 2], d.actions),
+            Arr::Bool("terminals", vec![rows], term),
+            Arr::F32("qpos", vec![rows, 2], vec![0.0; 2 * rows as usize]),
+        ],
+    );
+}
+
+fn train(args: &[&str]) -> std::process::Output {
+    let out = Command::new(env!("CARGO_BIN_EXE_lavl-train"))
+        .args(args)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "lavl-train {args:?} failed:\n{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    out
+}
+
+fn steps(dir: &Path) -> Vec<u64> {
+    std::fs::read_to_string(dir.join("metrics.jsonl"))
+        .unwrap()
+        .lines()
+        .map(|l| {
+            serde_json::from_str::<serde_json::Value>(l).unwrap()["step"]
+                .as_u64()
+                .unwrap()
+        })
+        .collect()
+}
+
+#[test]
+fn config_file_run_folder_and_resume() {
+    let root: PathBuf = std::env::temp_dir().join(format!("lavl-cli-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&root);
+    std::fs::create_dir_all(&root).unwrap();
+    let data = root.join("line.npz");
+    write_dataset(&data, 8, 1);
+    write_dataset(&root.join("line-val.npz"), 2, 2);
+    let out = root.join("run");
+    let config = root.join("config.toml");
+    std::fs::write(
+        &config,
+        format!(
+            "preset = \"pointmaze-medium-navigate\"\ndataset = \"{}\"\nvalue_hidden = [16, 16]\n\
+             actor_hidden = [16]\nbatch_size = 32\nval_batch_size = 16\nlog_interval = 5\n\
+             checkpoint_interval = 10\nseed = 3\n",
+            data.display()
+        ),
+    )
+    .unwrap();
+    let out_s = out.to_str().unwrap();
+    let config_s = config.to_str().unwrap();
+    train(&[
+        "--config",
+        config_s,
+        "--out",
+        out_s,
+        "--steps",
+        "20",
+        "--no-progress",
+    ]);
+    assert_eq!(steps(&out), vec![5, 10, 15, 20]);
+    let line: serde_json::Value = serde_json::from_str(
+        std::fs::read_to_string(out.join("metrics.jsonl"))
+            .unwrap()
+            .lines()
+            .next()
+            .unwrap(),
+    )
+    .unwrap();
+    for key in [
+        "value/ivl_loss",
+        "value/delta",
+        "high_actor/adv_mean",
+        "grad_norm",
+        "val/value/loss",
+        "steps_per_s",
+    ] {
+        assert!(line[key].is_number(), "metrics line lacks {key}: {line}");
+    }
+    let effective: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("config.json")).unwrap()).unwrap();
+    assert_eq!(effective["value_hidden"], serde_json::json!([16, 16]));
+    assert_eq!(effective["lr"], serde_json::json!(1e-4), "the preset's lr");
+    assert_eq!(
+        effective["steps"],
+        serde_json::json!(20),
+        "the flag overrides"
+    );
+
+    train(&[
+        "--dataset",
+        data.to_str().unwrap(),
+        "--out",
+        out_s,
+        "--resume",
+        "--steps",
+        "30",
+        "--no-progress",
+    ]);
+    assert_eq!(steps(&out), vec![5, 10, 15, 20, 25, 30]);
+    let ck = Checkpoint::read(&out.join("checkpoint.safetensors")).unwrap();
+    assert_eq!(ck.u64s["train.step"], vec![30]);
+    assert_eq!(ck.config(&out).unwrap().value_hidden, vec![16, 16]);
+
+    // Unknown config fields are refused by name.
+    std::fs::write(&config, "value_hiden = [4]\n").unwrap();
+    let bad = Command::new(env!("CARGO_BIN_EXE_lavl-train"))
+        .args([
+            "--config",
+            config_s,
+            "--dataset",
+            data.to_str().unwrap(),
+            "--out",
+            out_s,
+        ])
+        .output()
+        .unwrap();
+    assert!(!bad.status.success());
+    let err = String::from_utf8_lossy(&bad.stderr);
+    assert!(err.contains("value_hiden"), "{err}");
+    let _ = std::fs::remove_dir_all(&root);
+}

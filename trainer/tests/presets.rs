@@ -1,0 +1,267 @@
+//! Presets against the published tables (lavl.md "Task hyperparameters", ogbench.md 4.8 and 5.3).
+
+use lavl_trainer::config::{AgentKind, Config, DATASETS};
+use lavl_trainer::sampler::GoalMix;
+
+fn lavl(name: &str) -> Config {
+    Config::preset(AgentKind::Lavl, name, false).unwrap()
+}
+
+/// (dataset, discount, w_c, beta_h, beta_l, k, kappa, lr, rep grads).
+type TaskRow = (&'static str, f64, f64, f64, f64, usize, f64, f64, bool);
+
+#[test]
+fn lavl_presets_follow_the_task_table() {
+    // (dataset, discount, w_c, beta_h, beta_l, k, kappa, lr, rep grads)
+    let rows: [TaskRow; 12] = [
+        (
+            "pointmaze-medium-navigate",
+            0.999,
+            10.0,
+            2.0,
+            3.0,
+            25,
+            0.9,
+            1e-4,
+            true,
+        ),
+        (
+            "pointmaze-giant-navigate",
+            0.999,
+            10.0,
+            1.0,
+            3.0,
+            25,
+            0.9,
+            1e-4,
+            true,
+        ),
+        (
+            "pointmaze-large-stitch",
+            0.999,
+            10.0,
+            0.5,
+            3.0,
+            25,
+            0.9,
+            1e-4,
+            true,
+        ),
+        (
+            "antmaze-large-navigate",
+            0.999,
+            10.0,
+            1.0,
+            3.0,
+            25,
+            0.9,
+            3e-4,
+            true,
+        ),
+        (
+            "antmaze-giant-stitch",
+            0.999,
+            10.0,
+            1.0,
+            3.0,
+            25,
+            0.9,
+            3e-4,
+            true,
+        ),
+        (
+            "humanoidmaze-medium-stitch",
+            0.999,
+            0.0,
+            2.0,
+            3.0,
+            100,
+            0.9,
+            3e-4,
+            true,
+        ),
+        (
+            "humanoidmaze-giant-navigate",
+            0.999,
+            0.0,
+            1.0,
+            3.0,
+            100,
+            0.9,
+            3e-4,
+            true,
+        ),
+        (
+            "cube-single-play",
+            0.99,
+            0.0,
+            0.5,
+            10.0,
+            10,
+            0.7,
+            3e-4,
+            false,
+        ),
+        (
+            "cube-double-play",
+            0.99,
+            0.0,
+            1.0,
+            10.0,
+            10,
+            0.7,
+            3e-4,
+            false,
+        ),
+        (
+            "cube-triple-play",
+            0.99,
+            0.0,
+            0.5,
+            10.0,
+            10,
+            0.7,
+            3e-4,
+            false,
+        ),
+        ("scene-play", 0.998, 10.0, 1.0, 3.0, 10, 0.7, 3e-4, false),
+        (
+            "pointmaze-large-navigate-v0",
+            0.999,
+            10.0,
+            1.0,
+            3.0,
+            25,
+            0.9,
+            1e-4,
+            true,
+        ),
+    ];
+    for (name, gamma, wc, bh, bl, k, kappa, lr, grads) in rows {
+        let c = lavl(name);
+        assert_eq!(
+            (
+                c.discount,
+                c.smoothness_weight,
+                c.high_alpha,
+                c.low_alpha,
+                c.subgoal_steps,
+                c.expectile,
+                c.lr
+            ),
+            (gamma, wc, bh, bl, k, kappa, lr),
+            "{name}"
+        );
+        assert_eq!(
+            (c.high_actor_rep_grad, c.low_actor_rep_grad),
+            (grads, grads),
+            "{name}"
+        );
+        assert_eq!(c.grad_clip, Some(1000.0), "{name}");
+        assert!(c.normalize_adv, "{name}");
+        assert_eq!(
+            c.actor_goals,
+            GoalMix {
+                p_cur: 0.0,
+                p_traj: 0.5,
+                p_rand: 0.5,
+                geom: false
+            }
+        );
+        c.validate().unwrap();
+    }
+}
+
+#[test]
+fn lavl_stitch_value_goals_are_the_intended_mixture() {
+    let stitch = GoalMix {
+        p_cur: 0.2,
+        p_traj: 0.3,
+        p_rand: 0.5,
+        geom: false,
+    };
+    let default = GoalMix {
+        p_cur: 0.2,
+        p_traj: 0.5,
+        p_rand: 0.3,
+        geom: true,
+    };
+    assert_eq!(lavl("antmaze-medium-stitch").value_goals, stitch);
+    assert_eq!(lavl("humanoidmaze-giant-stitch").value_goals, stitch);
+    assert_eq!(lavl("pointmaze-giant-stitch").value_goals, default);
+    assert_eq!(lavl("antmaze-large-navigate").value_goals, default);
+}
+
+#[test]
+fn minimal_tuning_overrides_betas_and_kappa() {
+    for name in DATASETS {
+        let c = Config::preset(AgentKind::Lavl, name, true).unwrap();
+        assert_eq!(
+            (c.high_alpha, c.low_alpha, c.expectile),
+            (1.0, 3.0, 0.7),
+            "{name}"
+        );
+    }
+}
+
+#[test]
+fn baseline_presets_follow_ogbench_flags() {
+    for (name, gamma, k) in [
+        ("pointmaze-medium-navigate", 0.99, 25),
+        ("pointmaze-giant-stitch", 0.995, 25),
+        ("antmaze-giant-navigate", 0.995, 25),
+        ("humanoidmaze-medium-navigate", 0.995, 100),
+        ("cube-triple-play", 0.99, 10),
+        ("scene-play", 0.99, 10),
+    ] {
+        let h = Config::preset(AgentKind::Hiql, name, false).unwrap();
+        assert_eq!(
+            (
+                h.discount,
+                h.subgoal_steps,
+                h.high_alpha,
+                h.low_alpha,
+                h.expectile
+            ),
+            (gamma, k, 3.0, 3.0, 0.7),
+            "{name}"
+        );
+        let g = Config::preset(AgentKind::Gcivl, name, false).unwrap();
+        assert_eq!(
+            (g.discount, g.alpha, g.expectile),
+            (gamma, 10.0, 0.9),
+            "{name}"
+        );
+        assert_eq!(g.grad_clip, None);
+        let actor = if name.contains("stitch") {
+            (0.5, 0.5)
+        } else {
+            (1.0, 0.0)
+        };
+        assert_eq!(
+            (h.actor_goals.p_traj, h.actor_goals.p_rand),
+            actor,
+            "{name}"
+        );
+    }
+}
+
+#[test]
+fn unknown_preset_is_a_config_error_naming_the_field() {
+    let err = Config::preset(AgentKind::Lavl, "antmaze-huge-navigate", false).unwrap_err();
+    let msg = err.to_string();
+    assert!(
+        msg.contains("`preset`") && msg.contains("antmaze-huge-navigate"),
+        "{msg}"
+    );
+}
+
+#[test]
+fn config_round_trips_through_json_and_rejects_unknown_fields() {
+    let c = lavl("antmaze-medium-navigate");
+    let json = serde_json::to_string(&c).unwrap();
+    assert_eq!(serde_json::from_str::<Config>(&json).unwrap(), c);
+    let mut v: serde_json::Value = serde_json::from_str(&json).unwrap();
+    v["expectiles"] = 0.5.into();
+    assert!(serde_json::from_value::<Config>(v).is_err());
+}
