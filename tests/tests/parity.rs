@@ -44,7 +44,10 @@ fn perturb(path: &Path, seed: u64) {
 
 fn max_err(a: &[f32], b: &[f32]) -> f32 {
     assert_eq!(a.len(), b.len());
-    a.iter().zip(b).map(|(x, y)| (x - y).abs()).fold(0.0, f32::max)
+    a.iter()
+        .zip(b)
+        .map(|(x, y)| (x - y).abs())
+        .fold(0.0, f32::max)
 }
 
 fn check(agent: AgentKind, obs_dim: usize, action_dim: usize, seed: u64) {
@@ -88,7 +91,10 @@ fn check(agent: AgentKind, obs_dim: usize, action_dim: usize, seed: u64) {
         }
     }
     assert!(worst <= TOLERANCE, "{agent:?}: max abs error {worst:e}");
-    assert!(moved > 1e-3, "{agent:?}: actions all ~0, the comparison proves little");
+    assert!(
+        moved > 1e-3,
+        "{agent:?}: actions all ~0, the comparison proves little"
+    );
 }
 
 #[test]
