@@ -8,10 +8,13 @@ use burn::tensor::Tensor;
 use burn::tensor::activation::{relu, softplus};
 use lavl_runtime::names::Net;
 
-use crate::config::{AgentKind, Config, Continuity};
+use crate::config::{AgentKind, Config, Continuity, ValueArch};
 use crate::data::Dataset;
-use crate::nn::{Layout, NetId, length_normalize, tensor2, unit_gaussian_log_prob};
+use crate::nn::{
+    Layout, MatrixInit, NetId, NetLayout, length_normalize, tensor2, unit_gaussian_log_prob,
+};
 use crate::sampler::{BatchIndices, BatchSpec, gather_actions, gather_obs};
+use crate::value_arch::{IQE_COMPONENT_DIM, bilinear_value, dot_value, iqe_value, mrn_value};
 use burn::tensor::Device;
 
 /// LAN distance epsilon: `d = sqrt(sum (phi_S - phi_G)^2 + 1e-6)` (ogbench.md 5.1), the runtime's
@@ -105,8 +108,13 @@ struct Nets {
     low_actor: usize,
     actor: usize,
     rep: usize,
-    value_state: usize,
-    value_goal: usize,
+    /// LAVL's value-side state encoder (`phi_S`, or the shared `psi` of the metric variants).
+    value_state: Option<usize>,
+    /// LAVL's value-side goal encoder (`phi_G`, or the shared `psi`).
+    value_goal: Option<usize>,
+    /// LAVL's value head with parameters of its own (the `mlp` and `similarity` nets, bilinear
+    /// `W`, IQE alpha).
+    value_head: Option<usize>,
     goal_rep: usize,
     value: [usize; 2],
 }
@@ -140,6 +148,14 @@ fn mean_std_min_max(x: &Tensor<2>) -> [Tensor<1>; 4] {
     let mean = x.clone().mean();
     let var = (x.clone() - mean.clone().reshape([1, 1])).square().mean();
     [mean, var.sqrt(), x.clone().min(), x.clone().max()]
+}
+
+/// Which parameter set a value computation reads: the online layout (with online or plain
+/// parameters) or the EMA targets.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum Set {
+    Online,
+    Target,
 }
 
 /// `-sqrt(sum (a - b)^2 + eps)` per row.
@@ -220,19 +236,62 @@ impl Agent {
                     c.layer_norm,
                     1.0,
                 );
-                nets.value_state = layout.add(
-                    NetId::Runtime(Net::ValueState),
-                    dims(obs_dim, &c.value_hidden, c.latent_dim),
-                    c.layer_norm,
-                    1.0,
-                );
-                nets.value_goal = layout.add(
-                    NetId::Runtime(Net::ValueGoal),
-                    dims(c.subgoal_dim, &c.value_hidden, c.latent_dim),
-                    c.layer_norm,
-                    1.0,
-                );
-                targets.extend([nets.rep, nets.value_state, nets.value_goal]);
+                let mlp = |layout: &mut Layout, id, input, output| {
+                    layout.add(id, dims(input, &c.value_hidden, output), c.layer_norm, 1.0)
+                };
+                // Only LAN uses the runtime's names: the other variants live under `train.`, so
+                // that `lavl-export` (without --with-value) still exports their policies.
+                let (state_id, goal_id) = match c.value_arch {
+                    ValueArch::Lan => (
+                        NetId::Runtime(Net::ValueState),
+                        NetId::Runtime(Net::ValueGoal),
+                    ),
+                    _ => (
+                        NetId::TrainOnly("value.state"),
+                        NetId::TrainOnly("value.goal"),
+                    ),
+                };
+                let latent = c.latent_dim;
+                match c.value_arch {
+                    ValueArch::Lan
+                    | ValueArch::Dot
+                    | ValueArch::Bilinear
+                    | ValueArch::Similarity => {
+                        nets.value_state = Some(mlp(&mut layout, state_id, obs_dim, latent));
+                        nets.value_goal = Some(mlp(&mut layout, goal_id, c.subgoal_dim, latent));
+                        if c.value_arch == ValueArch::Bilinear {
+                            nets.value_head = Some(layout.add_matrix(
+                                NetId::TrainOnly("value.w"),
+                                [latent, latent],
+                                MatrixInit::GlorotUniform,
+                            ));
+                        }
+                        if c.value_arch == ValueArch::Similarity {
+                            let id = NetId::TrainOnly("value.similarity");
+                            nets.value_head = Some(mlp(&mut layout, id, 2 * latent, 1));
+                        }
+                    }
+                    ValueArch::Iqe | ValueArch::Mrn | ValueArch::Hilbert => {
+                        let psi = NetId::TrainOnly("value.psi");
+                        let psi = mlp(&mut layout, psi, c.subgoal_dim, latent);
+                        nets.value_state = Some(psi);
+                        nets.value_goal = Some(psi);
+                        if c.value_arch == ValueArch::Iqe {
+                            nets.value_head = Some(layout.add_matrix(
+                                NetId::TrainOnly("value.alpha_logit"),
+                                [1, 1],
+                                MatrixInit::Zeros,
+                            ));
+                        }
+                    }
+                    ValueArch::Mlp => {
+                        let id = NetId::TrainOnly("value.mlp");
+                        nets.value_head = Some(mlp(&mut layout, id, obs_dim + c.subgoal_dim, 1));
+                    }
+                }
+                // EMA targets of rep and of every value network (for LAN: rep, value_state,
+                // value_goal, in that order).
+                targets.extend(nets.rep..layout.nets.len());
             }
             AgentKind::Hiql => {
                 nets.high_actor = layout.add(
@@ -284,7 +343,7 @@ impl Agent {
         let mut target_layout = Layout::default();
         for &src in &targets {
             let n = &layout.nets[src];
-            target_layout.add(n.id, n.dims.clone(), n.layer_norm, n.head_scale);
+            target_layout.add_copy(n);
         }
         Agent {
             config,
@@ -356,12 +415,87 @@ impl Agent {
         length_normalize(self.layout.nets[self.nets.rep].forward(params, goals))
     }
 
-    /// LAN value V(s, g) with online parameters.
+    /// LAVL's value V(s, g) (of its `value_arch`) with online parameters.
     pub fn lavl_value(&self, params: &[Tensor<2>], obs: Tensor<2>, goals: Tensor<2>) -> Tensor<2> {
-        let n = &self.layout.nets;
-        let phi_s = n[self.nets.value_state].forward(params, obs);
-        let phi_g = n[self.nets.value_goal].forward(params, self.lavl_rep(params, goals));
-        lan_value(phi_s, phi_g)
+        let set = Set::Online;
+        let a = self.enc_state(set, params, obs);
+        let b = self.enc_goal(set, params, self.rep_of(set, params, goals));
+        self.combine(set, params, a, b)
+    }
+
+    /// V(s, g) `[B, 1]` of any agent with online parameters `params`: LAVL's value of its
+    /// `value_arch`; for HIQL and GCIVL the mean of the two value heads, the value their actor
+    /// losses take advantages of (ogbench.md 4.3, 4.4; HIQL with `phi([s; g])`).
+    pub fn value(&self, params: &[Tensor<2>], obs: Tensor<2>, goals: Tensor<2>) -> Tensor<2> {
+        match self.config.agent {
+            AgentKind::Lavl => self.lavl_value(params, obs, goals),
+            AgentKind::Hiql => {
+                let goal_rep = &self.layout.nets[self.nets.goal_rep];
+                let rep = length_normalize(goal_rep.forward(params, cat1(obs.clone(), goals)));
+                let [v1, v2] = self.heads(&self.layout, self.nets.value, params, cat1(obs, rep));
+                (v1 + v2).mul_scalar(0.5)
+            }
+            AgentKind::Gcivl => {
+                let [v1, v2] = self.heads(&self.layout, self.nets.value, params, cat1(obs, goals));
+                (v1 + v2).mul_scalar(0.5)
+            }
+        }
+    }
+
+    /// Network `online` (an index into [`Agent::layout`]) of the set `set`.
+    fn net(&self, set: Set, online: usize) -> &NetLayout {
+        match set {
+            Set::Online => &self.layout.nets[online],
+            Set::Target => {
+                let j = self
+                    .target_sources
+                    .iter()
+                    .position(|&s| s == online)
+                    .expect("LAVL's value networks all have targets");
+                &self.target_layout.nets[j]
+            }
+        }
+    }
+
+    /// phi(x), length-normalised, with the rep of `set`.
+    fn rep_of(&self, set: Set, p: &[Tensor<2>], x: Tensor<2>) -> Tensor<2> {
+        length_normalize(self.net(set, self.nets.rep).forward(p, x))
+    }
+
+    /// The value-side encoding of raw states: `phi_S(s)` (LAN, dot, bilinear, similarity), `psi(phi(s))`
+    /// (IQE, MRN, Hilbert) or `s` itself (MLP).
+    fn enc_state(&self, set: Set, p: &[Tensor<2>], s: Tensor<2>) -> Tensor<2> {
+        let Some(enc) = self.nets.value_state else {
+            return s;
+        };
+        match self.config.value_arch {
+            ValueArch::Iqe | ValueArch::Mrn | ValueArch::Hilbert => {
+                self.net(set, enc).forward(p, self.rep_of(set, p, s))
+            }
+            _ => self.net(set, enc).forward(p, s),
+        }
+    }
+
+    /// The value-side encoding of goal representations `phi(g)`: `phi_G(phi(g))`,
+    /// `psi(phi(g))` or `phi(g)` itself (MLP).
+    fn enc_goal(&self, set: Set, p: &[Tensor<2>], rep_g: Tensor<2>) -> Tensor<2> {
+        match self.nets.value_goal {
+            Some(enc) => self.net(set, enc).forward(p, rep_g),
+            None => rep_g,
+        }
+    }
+
+    /// V from row-aligned encodings of [`Agent::enc_state`] and [`Agent::enc_goal`].
+    fn combine(&self, set: Set, p: &[Tensor<2>], a: Tensor<2>, b: Tensor<2>) -> Tensor<2> {
+        let head = || self.net(set, self.nets.value_head.expect("value head"));
+        match self.config.value_arch {
+            ValueArch::Lan | ValueArch::Hilbert => lan_value(a, b),
+            ValueArch::Dot => dot_value(a, b),
+            ValueArch::Bilinear => bilinear_value(a, head().matrix(p), b),
+            ValueArch::Mrn => mrn_value(a, b),
+            ValueArch::Iqe => iqe_value(a, b, head().matrix(p), IQE_COMPONENT_DIM),
+            ValueArch::Mlp | ValueArch::Similarity => head().forward(p, cat1(a, b)),
+        }
     }
 
     fn lavl_loss(
@@ -375,14 +509,9 @@ impl Agent {
         let c = &self.config;
         let b = batch.size;
         let n = &self.layout.nets;
-        let (rep, vs, vg) = (
-            &n[self.nets.rep],
-            &n[self.nets.value_state],
-            &n[self.nets.value_goal],
-        );
+        let rep = &n[self.nets.rep];
+        let (on, tg) = (Set::Online, Set::Target);
         let (high, low) = (&n[self.nets.high_actor], &n[self.nets.low_actor]);
-        let tn = &self.target_layout.nets;
-        let (t_rep, t_vs, t_vg) = (&tn[0], &tn[1], &tn[2]);
         let random_goals = req(&batch.random_goals, "random_goals");
         let low_goals = req(&batch.low_goals, "low_goals");
         let high_goals = req(&batch.high_goals, "high_goals");
@@ -390,7 +519,7 @@ impl Agent {
 
         // Online calls with gradient, batched per network.
         let s_both = cat0(vec![batch.obs.clone(), batch.next_obs.clone()]);
-        let phi_s = vs.forward(online, s_both.clone());
+        let phi_s = self.enc_state(on, online, s_both.clone());
         let [phi_s_s, phi_s_n]: [Tensor<2>; 2] = split0(phi_s.clone(), b, 2).try_into().expect("2");
         let mut rep_in = vec![batch.value_goals.clone(), random_goals];
         if c.low_actor_rep_grad {
@@ -403,21 +532,22 @@ impl Agent {
         let reps = split0(length_normalize(rep.forward(online, cat0(rep_in))), b, k);
         let rep_low_grad = c.low_actor_rep_grad.then(|| reps[2].clone());
         let rep_tgt_grad = c.high_actor_rep_grad.then(|| reps[k - 1].clone());
-        let phi_g = vg.forward(online, cat0(vec![reps[0].clone(), reps[1].clone()]));
+        let phi_g = self.enc_goal(on, online, cat0(vec![reps[0].clone(), reps[1].clone()]));
         let [phi_g_v, phi_g_r]: [Tensor<2>; 2] = split0(phi_g, b, 2).try_into().expect("2");
-        let v = lan_value(phi_s_s.clone(), phi_g_v);
-        let v_rand_s = lan_value(phi_s_s, phi_g_r.clone());
-        let v_rand_n = lan_value(phi_s_n, phi_g_r);
+        let v = self.combine(on, online, phi_s_s.clone(), phi_g_v);
+        let v_rand_s = self.combine(on, online, phi_s_s, phi_g_r.clone());
+        let v_rand_n = self.combine(on, online, phi_s_n, phi_g_r);
 
         // Targets (no gradient).
-        let t_phi_s = t_vs.forward(target, s_both);
+        let t_phi_s = self.enc_state(tg, target, s_both);
         let [t_s, t_n]: [Tensor<2>; 2] = split0(t_phi_s, b, 2).try_into().expect("2");
-        let t_phi_g = t_vg.forward(
+        let t_phi_g = self.enc_goal(
+            tg,
             target,
-            length_normalize(t_rep.forward(target, batch.value_goals.clone())),
+            self.rep_of(tg, target, batch.value_goals.clone()),
         );
-        let vt_s = lan_value(t_s, t_phi_g.clone());
-        let vt_n = lan_value(t_n, t_phi_g);
+        let vt_s = self.combine(tg, target, t_s, t_phi_g.clone());
+        let vt_n = self.combine(tg, target, t_n, t_phi_g);
         let q = batch.rewards.clone() + batch.masks.clone() * vt_n.mul_scalar(c.discount);
         let adv = q.clone() - vt_s;
         let weight = expectile_weight(adv, c.expectile);
@@ -446,7 +576,7 @@ impl Agent {
         // Advantages from the current online value, gradient-stopped.
         let phi_s_plain = phi_s.inner();
         let [ps_s, ps_n]: [Tensor<2>; 2] = split0(phi_s_plain, b, 2).try_into().expect("2");
-        let ps_tgt = vs.forward(plain, high_targets.clone());
+        let ps_tgt = self.enc_state(on, plain, high_targets.clone());
         let mut rep_plain_in = vec![high_goals.clone()];
         if !c.low_actor_rep_grad {
             rep_plain_in.push(low_goals.clone());
@@ -464,13 +594,15 @@ impl Agent {
             Some(r) => r.clone().inner(),
             None => reps_plain[1].clone(),
         };
-        let pg = vg.forward(
+        let pg = self.enc_goal(
+            on,
             plain,
             cat0(vec![reps_plain[0].clone(), rep_low_plain.clone()]),
         );
         let [pg_h, pg_l]: [Tensor<2>; 2] = split0(pg, b, 2).try_into().expect("2");
-        let adv_high = lan_value(ps_tgt, pg_h.clone()) - lan_value(ps_s.clone(), pg_h);
-        let adv_low = lan_value(ps_n, pg_l.clone()) - lan_value(ps_s, pg_l);
+        let vp = |a: Tensor<2>, g: Tensor<2>| self.combine(on, plain, a, g);
+        let adv_high = vp(ps_tgt, pg_h.clone()) - vp(ps_s.clone(), pg_h);
+        let adv_low = vp(ps_n, pg_l.clone()) - vp(ps_s, pg_l);
 
         let tgt_rep = rep_tgt_grad.unwrap_or_else(|| reps_plain[kp - 1].clone());
         let mean_h = high.forward(online, cat1(batch.obs.clone(), high_goals));

@@ -38,12 +38,48 @@ pub enum Continuity {
     Paper,
 }
 
-/// Value architecture inside LAVL (ablations). Only `lan` is implemented so far.
+/// Value architecture inside LAVL (the paper's ablations; formulas in [`crate::value_arch`]).
+///
+/// `phi` is LAVL's goal-only representation (length-normalised), `phi_S`/`phi_G` separate
+/// state and goal MLPs to `latent_dim`, `psi` one MLP `subgoal_dim -> latent_dim` shared by both
+/// sides. Only `lan` can be exported with the value (`lavl-export --with-value`): the runtime
+/// evaluates the LAN value only, and every other variant keeps its value networks under `train.`.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
 #[serde(rename_all = "lowercase")]
 pub enum ValueArch {
-    /// `V = -||phi_S(s) - phi_G(phi(g))||`.
+    /// LAN: `V = -sqrt(||phi_S(s) - phi_G(phi(g))||^2 + 1e-6)`.
     Lan,
+    /// MLP: `V = f([s; phi(g)])`, one head of `value_hidden` widths.
+    Mlp,
+    /// IQE, maxmean reduction with learnable alpha, on `psi(phi(s))`, `psi(phi(g))`.
+    Iqe,
+    /// MRN on `psi(phi(s))`, `psi(phi(g))` (first half of the latent symmetric, rest asymmetric).
+    Mrn,
+    /// Hilbert / metric: `V = -sqrt(||psi(phi(s)) - psi(phi(g))||^2 + 1e-6)`.
+    Hilbert,
+    /// Dot product: `V = phi_S(s) . phi_G(phi(g))`.
+    Dot,
+    /// Bilinear: `V = phi_S(s)^T W phi_G(phi(g))`, `W` `[latent_dim, latent_dim]`.
+    Bilinear,
+    /// Learned similarity: `V = f([phi_S(s); phi_G(phi(g))])`, `f` an MLP of `value_hidden`
+    /// widths to 1.
+    Similarity,
+}
+
+impl ValueArch {
+    /// The config name.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            ValueArch::Lan => "lan",
+            ValueArch::Mlp => "mlp",
+            ValueArch::Iqe => "iqe",
+            ValueArch::Mrn => "mrn",
+            ValueArch::Hilbert => "hilbert",
+            ValueArch::Dot => "dot",
+            ValueArch::Bilinear => "bilinear",
+            ValueArch::Similarity => "similarity",
+        }
+    }
 }
 
 /// Every hyperparameter of a run. Serialised as the effective config (run folder and checkpoint).
@@ -345,6 +381,30 @@ impl Config {
                 "expectile",
                 "a value in [0, 1]",
                 self.expectile,
+            ));
+        }
+        if self.value_arch != ValueArch::Lan && self.agent != AgentKind::Lavl {
+            return Err(TrainerError::config(
+                "value_arch",
+                "`lan` for hiql and gcivl (the variants exist inside lavl only)",
+                self.value_arch.as_str(),
+            ));
+        }
+        let iqe_dim = crate::value_arch::IQE_COMPONENT_DIM;
+        if self.value_arch == ValueArch::Iqe
+            && (self.latent_dim == 0 || !self.latent_dim.is_multiple_of(iqe_dim))
+        {
+            return Err(TrainerError::config(
+                "latent_dim",
+                format!("a positive multiple of {iqe_dim} for value_arch iqe"),
+                self.latent_dim,
+            ));
+        }
+        if self.value_arch == ValueArch::Mrn && self.latent_dim < 2 {
+            return Err(TrainerError::config(
+                "latent_dim",
+                "at least 2 for value_arch mrn",
+                self.latent_dim,
             ));
         }
         if self.log_interval == 0 || self.checkpoint_interval == 0 {

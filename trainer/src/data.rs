@@ -28,7 +28,7 @@ pub struct Dataset {
     pub source: String,
 }
 
-fn dataset_err(
+pub(crate) fn dataset_err(
     path: &Path,
     field: &str,
     expected: impl Into<String>,
@@ -239,7 +239,7 @@ fn check_present(path: &Path, field: &str, names: &[String]) -> Result<()> {
 
 type Archive = NpzArchive<std::io::BufReader<std::fs::File>>;
 
-fn read_f32(
+pub(crate) fn read_f32(
     archive: &mut Archive,
     path: &Path,
     field: &str,

@@ -17,6 +17,19 @@ pub enum TrainerError {
         /// What was found.
         found: String,
     },
+    /// An input file other than a dataset (e.g. the states file of `lavl-train value`) is
+    /// malformed; names the array, what was expected and what was found.
+    #[error("{path}: array `{field}`: expected {expected}, found {found}")]
+    Input {
+        /// The file.
+        path: PathBuf,
+        /// The array that is wrong.
+        field: String,
+        /// What was expected.
+        expected: String,
+        /// What was found.
+        found: String,
+    },
     /// A checkpoint is malformed or inconsistent with the config.
     #[error("checkpoint {path}: {message}")]
     Checkpoint {

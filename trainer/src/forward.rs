@@ -5,7 +5,7 @@ use std::path::Path;
 use burn::tensor::Device;
 use lavl_runtime::names::{Net, meta};
 
-use crate::agent::{Agent, lan_value};
+use crate::agent::Agent;
 use crate::checkpoint::Checkpoint;
 use crate::config::AgentKind;
 use crate::error::{Result, TrainerError};
@@ -18,8 +18,9 @@ pub struct ForwardOut {
     pub subgoal: Vec<f32>,
     /// Low-actor (or flat actor) mean clipped to the action bounds.
     pub action: Vec<f32>,
-    /// LAN value `-sqrt(sum (phi_S(s) - phi_G(phi(g)))^2 + 1e-6)` (LAVL only; epsilon as in
-    /// ogbench.md 5.1, see [`crate::agent::LAN_EPS`]).
+    /// LAVL's value (LAVL only): for `value_arch` `lan`
+    /// `-sqrt(sum (phi_S(s) - phi_G(phi(g)))^2 + 1e-6)` (epsilon as in ogbench.md 5.1, see
+    /// [`crate::agent::LAN_EPS`]), otherwise the variant's value ([`crate::value_arch`]).
     pub value: Option<f32>,
 }
 
@@ -114,10 +115,7 @@ impl ForwardModel {
                 let w = length_normalize(net(Net::HighActor).forward(p, s.clone().cat1(g.clone())));
                 let a = net(Net::LowActor).forward(p, s.clone().cat1(w.clone()));
                 let value = if self.agent.config.agent == AgentKind::Lavl {
-                    let phi_s = net(Net::ValueState).forward(p, s);
-                    let rep = length_normalize(net(Net::Rep).forward(p, g));
-                    let phi_g = net(Net::ValueGoal).forward(p, rep);
-                    Some(to_vec(lan_value(phi_s, phi_g))[0])
+                    Some(to_vec(self.agent.lavl_value(p, s, g))[0])
                 } else {
                     None
                 };
@@ -130,6 +128,48 @@ impl ForwardModel {
         }
     }
 }
+
+impl ForwardModel {
+    /// The agent (config and layouts) of the checkpoint.
+    pub fn agent(&self) -> &Agent {
+        &self.agent
+    }
+
+    /// V(s, g) for `n` row-major observations and goals (`obs` and `goals` `[n, obs_dim]`),
+    /// in batches of [`VALUE_BATCH`] rows: LAVL's value of its `value_arch`, for HIQL and GCIVL
+    /// the mean of the two online value heads ([`Agent::value`]).
+    pub fn values(&self, obs: &[f32], goals: &[f32]) -> Result<Vec<f32>> {
+        let d = self.agent.obs_dim;
+        if !obs.len().is_multiple_of(d) {
+            return Err(TrainerError::Shape {
+                what: "observations (a multiple of obs_dim)".into(),
+                expected: obs.len() / d * d,
+                found: obs.len(),
+            });
+        }
+        if goals.len() != obs.len() {
+            return Err(TrainerError::Shape {
+                what: "goals (one per observation)".into(),
+                expected: obs.len(),
+                found: goals.len(),
+            });
+        }
+        let mut out = Vec::with_capacity(obs.len() / d);
+        for (o, g) in obs
+            .chunks(VALUE_BATCH * d)
+            .zip(goals.chunks(VALUE_BATCH * d))
+        {
+            let rows = o.len() / d;
+            let s = tensor2(o.to_vec(), [rows, d], &self.device);
+            let g = tensor2(g.to_vec(), [rows, d], &self.device);
+            out.extend(to_vec(self.agent.value(&self.params, s, g)));
+        }
+        Ok(out)
+    }
+}
+
+/// Rows per forward call of [`ForwardModel::values`].
+pub const VALUE_BATCH: usize = 4096;
 
 /// Loads `path` and runs [`ForwardModel::forward`] once.
 ///

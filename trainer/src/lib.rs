@@ -17,6 +17,8 @@ pub mod rng;
 pub mod sampler;
 pub mod synthetic;
 pub mod train;
+pub mod value_arch;
+pub mod values;
 
 pub use checkpoint::{write_random_checkpoint, write_random_checkpoint_with_config};
 pub use error::{Result, TrainerError};

@@ -4,8 +4,9 @@ use std::path::{Path, PathBuf};
 
 use anyhow::{Context, bail};
 use clap::{Args, Parser, Subcommand};
+use lavl_trainer::ForwardModel;
 use lavl_trainer::bench::{BenchSize, run_bench};
-use lavl_trainer::config::{AgentKind, Config, Continuity};
+use lavl_trainer::config::{AgentKind, Config, Continuity, ValueArch};
 use lavl_trainer::data::Dataset;
 use lavl_trainer::train::{Trainer, checkpoint_path, default_device};
 
@@ -27,6 +28,22 @@ struct Cli {
 enum Command {
     /// Training throughput on a synthetic antmaze-shaped dataset.
     Bench(BenchArgs),
+    /// V(s, g) of a checkpoint (lavl, hiql or gcivl) for every row of a states file.
+    Value(ValueArgs),
+}
+
+#[derive(Args)]
+struct ValueArgs {
+    /// Checkpoint (`checkpoint.safetensors` of a run folder).
+    #[arg(long)]
+    checkpoint: PathBuf,
+    /// `sim-harness value-states` file (`observations` n x D, one `goal` of D) or `sim-harness
+    /// trajectories` file (`observations` and row-aligned `goals`, both n x D), float32.
+    #[arg(long)]
+    states: PathBuf,
+    /// Output `.npy`, float32 of shape (n,): row k = V(observation k, goal of row k).
+    #[arg(long)]
+    out: PathBuf,
 }
 
 #[derive(Args)]
@@ -89,6 +106,9 @@ struct TrainArgs {
     /// Continuity regulariser form (LAVL).
     #[arg(long, value_enum)]
     continuity: Option<Continuity>,
+    /// Value architecture (LAVL ablations; only `lan` exports with --with-value).
+    #[arg(long, value_enum)]
+    value_arch: Option<ValueArch>,
     /// Steps between metric lines.
     #[arg(long)]
     log_interval: Option<u64>,
@@ -193,6 +213,9 @@ fn resolve_config(args: &mut TrainArgs) -> anyhow::Result<Config> {
     if let Some(v) = args.continuity {
         c.continuity = v;
     }
+    if let Some(v) = args.value_arch {
+        c.value_arch = v;
+    }
     if let Some(v) = args.log_interval {
         c.log_interval = v;
     }
@@ -234,6 +257,13 @@ fn train(mut args: TrainArgs) -> anyhow::Result<()> {
                 args.agent.map_or("", |a| a.as_str())
             );
         }
+        if args.value_arch.is_some_and(|v| v != stored.value_arch) {
+            bail!(
+                "--resume: checkpoint value_arch is {}, --value-arch says {}",
+                stored.value_arch.as_str(),
+                args.value_arch.map_or("", |v| v.as_str())
+            );
+        }
         let mut c = stored;
         if let Some(s) = args.steps {
             c.steps = s;
@@ -251,6 +281,39 @@ fn train(mut args: TrainArgs) -> anyhow::Result<()> {
         Trainer::new(config, data, val, device)?
     };
     trainer.run(&out, !args.no_progress, None)?;
+    Ok(())
+}
+
+fn value(a: ValueArgs) -> anyhow::Result<()> {
+    let model = ForwardModel::load(&a.checkpoint)?;
+    let rows = lavl_trainer::values::ValueRows::read(&a.states, model.obs_dim())?;
+    let v = model.values(&rows.observations, &rows.goals)?;
+    if let Some(i) = v.iter().position(|x| !x.is_finite()) {
+        bail!(
+            "{}: V is {} at row {i} of {}",
+            a.checkpoint.display(),
+            v[i],
+            a.states.display()
+        );
+    }
+    lavl_trainer::values::write_npy_f32(&a.out, &v)?;
+    let c = &model.agent().config;
+    eprintln!(
+        "wrote {} values ({} {}, {}) to {}",
+        v.len(),
+        c.agent.as_str(),
+        if c.agent == AgentKind::Lavl {
+            c.value_arch.as_str()
+        } else {
+            "mean of two heads"
+        },
+        if rows.per_row_goals {
+            "a goal per row"
+        } else {
+            "one goal for all rows"
+        },
+        a.out.display()
+    );
     Ok(())
 }
 
@@ -284,6 +347,7 @@ fn main() -> anyhow::Result<()> {
             }
             Ok(())
         }
+        Some(Command::Value(a)) => value(a),
         None => train(cli.train),
     }
 }

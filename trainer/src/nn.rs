@@ -50,12 +50,32 @@ impl NetId {
     }
 }
 
-/// One MLP: `dims = [in, hidden..., out]`; hidden layers are `Dense -> tanh-GELU -> LN?`, the last
-/// layer is linear.
+/// Initial value of a [`NetKind::Matrix`].
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum MatrixInit {
+    /// All zeros (e.g. IQE's alpha logit, so that alpha starts at sigmoid(0) = 0.5).
+    Zeros,
+    /// Glorot uniform, as a dense kernel of the same shape.
+    GlorotUniform,
+}
+
+/// What a [`NetLayout`] holds.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum NetKind {
+    /// An MLP: hidden layers `Dense -> tanh-GELU -> LN?`, the last layer linear.
+    Mlp,
+    /// One bare `[dims[0], dims[1]]` parameter matrix without bias (stored as
+    /// `{prefix}.layers.0.weight`), e.g. the bilinear value's `W` or IQE's alpha logit.
+    Matrix(MatrixInit),
+}
+
+/// One network: an MLP with `dims = [in, hidden..., out]`, or a bare matrix (see [`NetKind`]).
 #[derive(Clone, Debug, PartialEq)]
 pub struct NetLayout {
     /// Which network.
     pub id: NetId,
+    /// MLP or bare matrix.
+    pub kind: NetKind,
     /// Layer widths including input and output.
     pub dims: Vec<usize>,
     /// Hidden layers have a LayerNorm.
@@ -74,6 +94,9 @@ impl NetLayout {
 
     /// Number of tensors of this network.
     pub fn num_tensors(&self) -> usize {
+        if let NetKind::Matrix(_) = self.kind {
+            return 1;
+        }
         let layers = self.num_layers();
         let ln = if self.layer_norm { 2 * (layers - 1) } else { 0 };
         2 * layers + ln
@@ -81,6 +104,9 @@ impl NetLayout {
 
     /// `(name suffix param, layer, shape)` of every tensor in flat order.
     pub fn tensors(&self) -> Vec<(usize, Param, [usize; 2])> {
+        if let NetKind::Matrix(_) = self.kind {
+            return vec![(0, Param::Weight, [self.dims[0], self.dims[1]])];
+        }
         let mut out = Vec::with_capacity(self.num_tensors());
         for l in 0..self.num_layers() {
             let (i, o) = (self.dims[l], self.dims[l + 1]);
@@ -94,8 +120,17 @@ impl NetLayout {
         out
     }
 
-    /// Forward pass with the parameters of the whole set `params`.
+    /// The matrix of a [`NetKind::Matrix`] network in the parameter set `params`.
+    pub fn matrix(&self, params: &[Tensor<2>]) -> Tensor<2> {
+        debug_assert!(matches!(self.kind, NetKind::Matrix(_)));
+        params[self.offset].clone()
+    }
+
+    /// Forward pass with the parameters of the whole set `params` (`x W` for a matrix).
     pub fn forward(&self, params: &[Tensor<2>], mut x: Tensor<2>) -> Tensor<2> {
+        if let NetKind::Matrix(_) = self.kind {
+            return x.matmul(self.matrix(params));
+        }
         let p = &params[self.offset..self.offset + self.num_tensors()];
         let mut k = 0;
         let layers = self.num_layers();
@@ -132,12 +167,27 @@ impl Layout {
         let offset = self.num_tensors();
         self.nets.push(NetLayout {
             id,
+            kind: NetKind::Mlp,
             dims,
             layer_norm,
             head_scale,
             offset,
         });
         self.nets.len() - 1
+    }
+
+    /// Appends a bare `[rows, cols]` matrix and returns its index.
+    pub fn add_matrix(&mut self, id: NetId, shape: [usize; 2], init: MatrixInit) -> usize {
+        let i = self.add(id, shape.to_vec(), false, 1.0);
+        self.nets[i].kind = NetKind::Matrix(init);
+        i
+    }
+
+    /// Appends a copy of `net` (same id, kind, widths and init) and returns its index.
+    pub fn add_copy(&mut self, net: &NetLayout) -> usize {
+        let i = self.add(net.id, net.dims.clone(), net.layer_norm, net.head_scale);
+        self.nets[i].kind = net.kind;
+        i
     }
 
     /// Total number of tensors.
@@ -180,7 +230,9 @@ impl Layout {
                 let n = shape[0] * shape[1];
                 // `tensors()` yields only weight, bias, ln.gamma and ln.beta; an if-chain rather
                 // than a match keeps this independent of blob-only `Param` kinds.
-                let values: Vec<f32> = if param == Param::Weight {
+                let values: Vec<f32> = if net.kind == NetKind::Matrix(MatrixInit::Zeros) {
+                    vec![0.0; n]
+                } else if param == Param::Weight {
                     let scale = if layer + 1 == layers {
                         net.head_scale
                     } else {

@@ -129,3 +129,33 @@ pub fn assert_close(name: &str, got: f64, want: f64, tol: f64) {
         "{name}: got {got}, want {want} (tol {tol})"
     );
 }
+
+/// The layers of the MLP stored under `prefix` (e.g. `rep`, `train.value.psi`), read by name
+/// (`{prefix}.layers.{i}.{weight,bias,ln.gamma,ln.beta}`, weights `[in, out]`).
+pub fn ref_net_named(ck: &lavl_trainer::checkpoint::Checkpoint, prefix: &str) -> Vec<RefLayer> {
+    let get = |layer: usize, suffix: &str| {
+        ck.f32s
+            .get(&format!("{prefix}.layers.{layer}.{suffix}"))
+            .map(|(shape, v)| {
+                (
+                    shape.clone(),
+                    v.iter().map(|&x| x as f64).collect::<Vec<_>>(),
+                )
+            })
+    };
+    let mut out = Vec::new();
+    let mut layer = 0;
+    while let Some((shape, w)) = get(layer, "weight") {
+        let o = shape[1];
+        let (_, b) = get(layer, "bias").expect("bias");
+        let ln = get(layer, "ln.gamma").map(|(_, g)| (g, get(layer, "ln.beta").expect("beta").1));
+        out.push(RefLayer {
+            w: w.chunks(o).map(<[f64]>::to_vec).collect(),
+            b,
+            ln,
+        });
+        layer += 1;
+    }
+    assert!(!out.is_empty(), "net {prefix} missing");
+    out
+}
