@@ -13,8 +13,11 @@ scripts/setup-mujoco.sh
 step "format"
 cargo fmt --all -- --check
 
-step "build and test (release profile)"
-cargo test --release --workspace --locked
+step "build (release profile; also the C static library the C example test links)"
+cargo build --release --workspace --locked
+
+step "test (release profile)"
+cargo test --release --workspace --locked --no-fail-fast
 
 step "clippy"
 cargo clippy --release --workspace --all-targets --locked -- -D warnings

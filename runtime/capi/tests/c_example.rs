@@ -1,5 +1,8 @@
 //! Compiles `examples/controller.c` with gcc against the static library, runs it on a random
 //! blob, and checks its actions and values against the Rust API on the same inputs.
+//!
+//! `cargo test` builds this crate as an rlib only: build the static library first with
+//! `cargo build --release -p lavl-capi` (scripts/test.sh does).
 
 use std::path::{Path, PathBuf};
 use std::process::Command;
@@ -16,7 +19,11 @@ fn profile_dir() -> PathBuf {
 fn compile(out: &Path) {
     let manifest = Path::new(env!("CARGO_MANIFEST_DIR"));
     let lib = profile_dir().join("liblavl.a");
-    assert!(lib.exists(), "{} not built", lib.display());
+    assert!(
+        lib.exists(),
+        "{} not built: run cargo build --release -p lavl-capi first",
+        lib.display()
+    );
     let status = Command::new("gcc")
         .args([
             "-O2",
