@@ -152,7 +152,7 @@ def cmd_record(a):
     if os.path.exists(cfg_path):
         with open(cfg_path) as f:
             cfg = json.load(f)
-    # The step actually reached: the last metrics line (the config's `steps` is the target).
+    # The step actually reached (the config's `steps` is the target).
     trained = None
     metrics = os.path.join(a.run, "metrics.jsonl")
     if os.path.exists(metrics):
@@ -164,6 +164,15 @@ def cmd_record(a):
                         trained = json.loads(line).get("step", trained)
                     except json.JSONDecodeError:
                         pass
+    # The checkpoint's own step count wins: metrics lines are only written every log interval.
+    ck = os.path.join(a.run, "checkpoint.safetensors")
+    if os.path.exists(ck):
+        with open(ck, "rb") as f:
+            n = int.from_bytes(f.read(8), "little")
+            header = json.loads(f.read(n))
+        steps = header.get("__metadata__", {}).get("train_steps")
+        if steps is not None:
+            trained = int(steps)
     rec = {
         "dataset": a.dataset,
         "agent": a.agent,

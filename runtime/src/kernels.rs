@@ -320,6 +320,20 @@ mod tests {
     }
 
     #[test]
+    fn block_f16_conversion_equals_the_portable_one() {
+        // Covers the F16C path when the build targets it (x86-64-v3 in this workspace).
+        let finite: std::vec::Vec<u16> = (0..=u16::MAX)
+            .filter(|&h| half::f16::from_bits(h).is_finite())
+            .collect();
+        for block in finite.chunks_exact(LANES) {
+            let got = widen_f16(block.try_into().unwrap());
+            for (g, &h) in got.iter().zip(block) {
+                assert_eq!(g.to_bits(), f16_to_f32(h).to_bits(), "bits {h:#06x}");
+            }
+        }
+    }
+
+    #[test]
     fn bf16_conversion_is_exact_for_every_finite_value() {
         for h in 0..=u16::MAX {
             let want = half::bf16::from_bits(h);
