@@ -432,24 +432,24 @@ impl Metadata<'_> {
         Ok(d as u16)
     }
 
-    /// One number for every dimension, or a comma-separated list of `dim` numbers.
-    fn bounds(&self, key: &'static str, dim: usize) -> Result<Vec<f32>, ExportError> {
+    /// One number for every dimension, or a comma-separated list of `dim` numbers
+    /// ([`meta::parse_bounds`], the one parser of this format).
+    fn bounds(
+        &self,
+        key: &'static str,
+        dim: usize,
+    ) -> Result<heapless::Vec<f32, { blob::MAX_ACTION_DIM }>, ExportError> {
         let raw = self.required(key, "one number or a comma-separated list")?;
-        let bad = |expected: String| ExportError::BadMetadata {
+        meta::parse_bounds(raw, dim).map_err(|e| ExportError::BadMetadata {
             key,
-            expected,
+            expected: match e {
+                meta::BoundsError::NotANumber => "numbers separated by commas".into(),
+                meta::BoundsError::Count { found } => {
+                    format!("1 or {dim} numbers (action_dim), got {found}")
+                }
+            },
             found: raw.into(),
-        };
-        let values: Vec<f32> = raw
-            .split(',')
-            .map(|v| v.trim().parse::<f32>())
-            .collect::<Result<_, _>>()
-            .map_err(|_| bad("numbers separated by commas".into()))?;
-        match values.len() {
-            1 => Ok(vec![values[0]; dim]),
-            n if n == dim => Ok(values),
-            n => Err(bad(format!("1 or {dim} numbers (action_dim), got {n}"))),
-        }
+        })
     }
 }
 
@@ -483,14 +483,6 @@ fn header_from_metadata(md: &Metadata<'_>, with_value: bool) -> Result<Header, E
             found: discount.to_string(),
         });
     }
-    let fixed_bounds = |key| -> Result<heapless::Vec<f32, { blob::MAX_ACTION_DIM }>, ExportError> {
-        let v = md.bounds(key, action_dim as usize)?;
-        heapless::Vec::from_slice(&v).map_err(|_| ExportError::BadMetadata {
-            key,
-            expected: format!("at most {} action dimensions", blob::MAX_ACTION_DIM),
-            found: v.len().to_string(),
-        })
-    };
     Ok(Header {
         env_id: to_fixed(
             meta::ENV_ID,
@@ -508,8 +500,8 @@ fn header_from_metadata(md: &Metadata<'_>, with_value: bool) -> Result<Header, E
         subgoal_steps: md.parse(meta::SUBGOAL_STEPS, "a positive integer")?,
         discount,
         activation: Activation::GeluTanh,
-        action_low: fixed_bounds(meta::ACTION_LOW)?,
-        action_high: fixed_bounds(meta::ACTION_HIGH)?,
+        action_low: md.bounds(meta::ACTION_LOW, action_dim as usize)?,
+        action_high: md.bounds(meta::ACTION_HIGH, action_dim as usize)?,
         provenance: Provenance {
             agent: to_fixed(
                 meta::AGENT,

@@ -172,6 +172,46 @@ pub mod meta {
     pub const ACTION_LOW: &str = "action_low";
     /// Action upper bound(s).
     pub const ACTION_HIGH: &str = "action_high";
+
+    /// Why an [`ACTION_LOW`] / [`ACTION_HIGH`] value does not parse.
+    #[derive(Clone, Copy, Debug, PartialEq, Eq)]
+    pub enum BoundsError {
+        /// An item is not a number.
+        NotANumber,
+        /// Neither one number nor `dim` numbers (`found` items).
+        Count {
+            /// How many numbers the value holds.
+            found: usize,
+        },
+    }
+
+    /// Parses an action-bounds value: one number for every dimension, or a comma-separated
+    /// list of exactly `dim` numbers (at most [`crate::blob::MAX_ACTION_DIM`]).
+    pub fn parse_bounds(
+        raw: &str,
+        dim: usize,
+    ) -> Result<heapless::Vec<f32, { crate::blob::MAX_ACTION_DIM }>, BoundsError> {
+        let mut values = heapless::Vec::<f32, { crate::blob::MAX_ACTION_DIM }>::new();
+        let mut found = 0;
+        for item in raw.split(',') {
+            let v: f32 = item.trim().parse().map_err(|_| BoundsError::NotANumber)?;
+            found += 1;
+            // Past capacity only the count matters (it is then wrong anyway).
+            let _ = values.push(v);
+        }
+        if found == 1 && dim <= values.capacity() {
+            let v = values[0];
+            values.clear();
+            for _ in 0..dim {
+                let _ = values.push(v);
+            }
+            return Ok(values);
+        }
+        if found != dim || found > values.capacity() {
+            return Err(BoundsError::Count { found });
+        }
+        Ok(values)
+    }
     /// Hidden activation; only [`ACTIVATION_GELU_TANH`] in version 1.
     pub const ACTIVATION: &str = "activation";
     /// The one activation version 1 knows.
@@ -216,5 +256,34 @@ mod tests {
         ] {
             assert_eq!(TensorName::parse(bad), None, "{bad}");
         }
+    }
+}
+
+#[cfg(test)]
+mod bounds_tests {
+    extern crate std;
+    use super::meta::{BoundsError, parse_bounds};
+
+    #[test]
+    fn bounds_are_one_number_or_one_per_dimension() {
+        assert_eq!(
+            parse_bounds("-1", 3).unwrap().as_slice(),
+            &[-1.0, -1.0, -1.0]
+        );
+        assert_eq!(
+            parse_bounds(" 0.5, -2 ", 2).unwrap().as_slice(),
+            &[0.5, -2.0]
+        );
+        assert_eq!(
+            parse_bounds("1,2,3", 2),
+            Err(BoundsError::Count { found: 3 })
+        );
+        assert_eq!(parse_bounds("1,x", 2), Err(BoundsError::NotANumber));
+        assert_eq!(parse_bounds("", 2), Err(BoundsError::NotANumber));
+        let many = ["1"; 65].join(",");
+        assert_eq!(
+            parse_bounds(&many, 65),
+            Err(BoundsError::Count { found: 65 })
+        );
     }
 }

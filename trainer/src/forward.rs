@@ -41,19 +41,20 @@ fn bounds(ck: &Checkpoint, path: &Path, key: &str, dim: usize) -> Result<Vec<f32
             path: path.to_path_buf(),
             message: format!("metadata key `{key}` missing"),
         })?;
-    let vals: std::result::Result<Vec<f32>, _> = raw.split(',').map(|v| v.trim().parse()).collect();
-    let vals = vals.map_err(|_| TrainerError::Checkpoint {
-        path: path.to_path_buf(),
-        message: format!("metadata `{key}`: expected numbers, found {raw:?}"),
-    })?;
-    match vals.len() {
-        1 => Ok(vec![vals[0]; dim]),
-        n if n == dim => Ok(vals),
-        n => Err(TrainerError::Checkpoint {
+    // The one parser of this metadata format (the exporter uses it too).
+    meta::parse_bounds(raw, dim)
+        .map(|v| v.to_vec())
+        .map_err(|e| TrainerError::Checkpoint {
             path: path.to_path_buf(),
-            message: format!("metadata `{key}`: expected 1 or {dim} values, found {n}"),
-        }),
-    }
+            message: match e {
+                meta::BoundsError::NotANumber => {
+                    format!("metadata `{key}`: expected numbers, found {raw:?}")
+                }
+                meta::BoundsError::Count { found } => {
+                    format!("metadata `{key}`: expected 1 or {dim} values, found {found}")
+                }
+            },
+        })
 }
 
 impl ForwardModel {
