@@ -26,10 +26,12 @@ step "docs"
 RUSTDOCFLAGS="-D warnings" cargo doc --release --workspace --no-deps --locked
 
 step "no_std build: lavl-runtime for thumbv7em-none-eabihf"
-if ! rustup target list --installed 2>/dev/null | grep -qx thumbv7em-none-eabihf; then
-    rustup target add thumbv7em-none-eabihf
+if rustup target list --installed 2>/dev/null | grep -qx thumbv7em-none-eabihf \
+    || rustup target add thumbv7em-none-eabihf; then
+    cargo build --release --locked -p lavl-runtime --target thumbv7em-none-eabihf
+else
+    echo "SKIPPED: the thumbv7em-none-eabihf standard library is not installed and rustup could not fetch it"
 fi
-cargo build --release --locked -p lavl-runtime --target thumbv7em-none-eabihf
 
 step "fuzz smoke run of the blob loader"
 seconds="${LAVL_FUZZ_SECONDS:-30}"
@@ -38,12 +40,15 @@ if [ "$seconds" = 0 ]; then
 elif ! cargo +nightly --version >/dev/null 2>&1; then
     echo "skipped: no nightly toolchain (cargo fuzz needs one); run: cd fuzz && cargo +nightly fuzz run load"
 else
-    command -v cargo-fuzz >/dev/null 2>&1 || cargo install cargo-fuzz --locked --version 0.13.2
-    # A copy of the corpus: libFuzzer adds what it finds to the directory it is given.
-    work="$(mktemp -d)"
-    cp fuzz/corpus/load/* "$work/"
-    (cd fuzz && cargo +nightly fuzz run load "$work" -- -max_total_time="$seconds")
-    rm -rf "$work"
+    if command -v cargo-fuzz >/dev/null 2>&1 || cargo install cargo-fuzz --locked --version 0.13.2; then
+        # A copy of the corpus: libFuzzer adds what it finds to the directory it is given.
+        work="$(mktemp -d)"
+        cp fuzz/corpus/load/* "$work/"
+        (cd fuzz && cargo +nightly fuzz run load "$work" -- -max_total_time="$seconds")
+        rm -rf "$work"
+    else
+        echo "SKIPPED: cargo-fuzz is not installed and could not be installed"
+    fi
 fi
 
 step "all checks passed"
