@@ -314,6 +314,33 @@ fn bar(len: u64, quiet: bool, msg: &str) -> ProgressBar {
     pb
 }
 
+/// A policy blob read from a file plus the weight storage its `Model` borrows: the one place
+/// the commands below read and validate `--policy`.
+struct PolicyFile {
+    path: PathBuf,
+    blob: Vec<u8>,
+    storage: Vec<f32>,
+}
+
+impl PolicyFile {
+    fn read(path: &std::path::Path) -> Result<PolicyFile> {
+        let blob =
+            std::fs::read(path).with_context(|| format!("reading policy {}", path.display()))?;
+        let n = lavl_runtime::Model::weights_len(&blob)
+            .map_err(|e| anyhow::anyhow!("policy {}: {e}", path.display()))?;
+        Ok(PolicyFile {
+            path: path.to_path_buf(),
+            blob,
+            storage: vec![0.0; n],
+        })
+    }
+
+    fn model(&mut self) -> Result<lavl_runtime::Model<'_>> {
+        lavl_runtime::Model::load_into(&self.blob, &mut self.storage)
+            .map_err(|e| anyhow::anyhow!("policy {}: {e}", self.path.display()))
+    }
+}
+
 fn run_eval(a: EvalArgs) -> Result<()> {
     if a.policy.is_none() && !a.expert {
         bail!("nothing to evaluate: pass --policy FILE or --expert (or a subcommand; see --help)");
@@ -327,27 +354,8 @@ fn run_eval(a: EvalArgs) -> Result<()> {
         bail!("--rate must be a positive number of Hz, found {r}");
     }
     let assets = a.assets.clone().unwrap_or_else(default_assets_dir);
-    let blob = match &a.policy {
-        Some(p) => {
-            Some(std::fs::read(p).with_context(|| format!("reading policy {}", p.display()))?)
-        }
-        None => None,
-    };
-    let mut storage: Vec<f32> = Vec::new();
-    let model = match &blob {
-        Some(b) => {
-            let n = lavl_runtime::Model::weights_len(b).map_err(|e| {
-                anyhow::anyhow!("policy {}: {e}", a.policy.as_ref().unwrap().display())
-            })?;
-            storage.resize(n, 0.0);
-            Some(
-                lavl_runtime::Model::load_into(b, &mut storage).map_err(|e| {
-                    anyhow::anyhow!("policy {}: {e}", a.policy.as_ref().unwrap().display())
-                })?,
-            )
-        }
-        None => None,
-    };
+    let mut file = a.policy.as_deref().map(PolicyFile::read).transpose()?;
+    let model = file.as_mut().map(PolicyFile::model).transpose()?;
     let env_id = match (&a.env, &model) {
         (Some(e), _) => e.clone(),
         (None, Some(m)) => m.meta().env_id().to_string(),
@@ -606,11 +614,8 @@ fn run_plot_values(a: PlotValuesArgs) -> Result<()> {
 }
 
 fn run_value_map(a: ValueMapArgs) -> Result<()> {
-    let blob = std::fs::read(&a.policy)
-        .with_context(|| format!("reading policy {}", a.policy.display()))?;
-    let ctx = |e: lavl_runtime::LoadError| anyhow::anyhow!("policy {}: {e}", a.policy.display());
-    let mut storage = vec![0.0f32; lavl_runtime::Model::weights_len(&blob).map_err(ctx)?];
-    let model = lavl_runtime::Model::load_into(&blob, &mut storage).map_err(ctx)?;
+    let mut file = PolicyFile::read(&a.policy)?;
+    let model = file.model()?;
     let meta = model.meta();
     if !meta.has_value {
         bail!(
@@ -712,11 +717,8 @@ fn run_trajectories(a: TrajArgs) -> Result<()> {
 }
 
 fn run_value(a: ValueArgs) -> Result<()> {
-    let blob = std::fs::read(&a.policy)
-        .with_context(|| format!("reading policy {}", a.policy.display()))?;
-    let ctx = |e: lavl_runtime::LoadError| anyhow::anyhow!("policy {}: {e}", a.policy.display());
-    let mut storage = vec![0.0f32; lavl_runtime::Model::weights_len(&blob).map_err(ctx)?];
-    let model = lavl_runtime::Model::load_into(&blob, &mut storage).map_err(ctx)?;
+    let mut file = PolicyFile::read(&a.policy)?;
+    let model = file.model()?;
     let meta = model.meta();
     if !meta.has_value {
         bail!(
