@@ -523,11 +523,11 @@ fn header_from_metadata(md: &Metadata<'_>, with_value: bool) -> Result<Header, E
 
 /// A human-readable description of a blob, or the loader's reason for rejecting it.
 pub fn inspect(blob: &[u8]) -> Result<String, LoadError> {
-    validate(blob)?;
-    let raw = blob::parse(blob)?;
-    let h = &raw.header;
+    // Loading validates everything; the framing is parsed again only for its offsets.
     let mut storage = vec![0.0f32; Model::weights_len(blob)?];
     let model = Model::load_into(blob, &mut storage)?;
+    let raw = blob::parse(blob)?;
+    let h = &raw.header;
     let mut s = String::new();
     let _ = writeln!(
         s,
