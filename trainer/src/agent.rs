@@ -216,20 +216,24 @@ impl Agent {
         let mut nets = Nets::default();
         let head = 0.01;
         let mut targets = Vec::new();
+        // The hierarchical agents share their actors (first in the layout, so the parameter
+        // order of checkpoints is that of the actors, then the agent's value networks).
+        if c.agent != AgentKind::Gcivl {
+            nets.high_actor = layout.add(
+                NetId::Runtime(Net::HighActor),
+                dims(2 * obs_dim, &c.actor_hidden, c.subgoal_dim),
+                false,
+                head,
+            );
+            nets.low_actor = layout.add(
+                NetId::Runtime(Net::LowActor),
+                dims(obs_dim + c.subgoal_dim, &c.actor_hidden, action_dim),
+                false,
+                head,
+            );
+        }
         match c.agent {
             AgentKind::Lavl => {
-                nets.high_actor = layout.add(
-                    NetId::Runtime(Net::HighActor),
-                    dims(2 * obs_dim, &c.actor_hidden, c.subgoal_dim),
-                    false,
-                    head,
-                );
-                nets.low_actor = layout.add(
-                    NetId::Runtime(Net::LowActor),
-                    dims(obs_dim + c.subgoal_dim, &c.actor_hidden, action_dim),
-                    false,
-                    head,
-                );
                 nets.rep = layout.add(
                     NetId::Runtime(Net::Rep),
                     dims(obs_dim, &c.value_hidden, c.subgoal_dim),
@@ -294,18 +298,6 @@ impl Agent {
                 targets.extend(nets.rep..layout.nets.len());
             }
             AgentKind::Hiql => {
-                nets.high_actor = layout.add(
-                    NetId::Runtime(Net::HighActor),
-                    dims(2 * obs_dim, &c.actor_hidden, c.subgoal_dim),
-                    false,
-                    head,
-                );
-                nets.low_actor = layout.add(
-                    NetId::Runtime(Net::LowActor),
-                    dims(obs_dim + c.subgoal_dim, &c.actor_hidden, action_dim),
-                    false,
-                    head,
-                );
                 nets.goal_rep = layout.add(
                     NetId::TrainOnly("goal_rep"),
                     dims(2 * obs_dim, &c.value_hidden, c.subgoal_dim),
