@@ -6,74 +6,157 @@
 /// LayerNorm epsilon (flax default).
 pub const LN_EPS: f32 = 1e-6;
 
-/// Lanes per accumulator block: 16 (four SSE registers: the x86_64 baseline, and plenty for
-/// Cortex-M's scalar FPU) or, when the build targets AVX2 or better, 32 (four AVX2 registers,
-/// so four independent add chains hide the add latency). 64 lanes on AVX-512 measured slower
-/// on the project machine (LLVM keeps 256-bit vectors there). Chosen by target features at
-/// compile time; the workspace builds with `target-cpu=native` (`.cargo/config.toml`).
-const LANES: usize = if cfg!(target_feature = "avx2") {
-    32
-} else {
-    16
-};
-
-/// `a . b` with `LANES` independent partial sums (a fixed, tree-shaped summation order).
+/// `a . b` over the common length, with `BLOCK` partial sums added in a fixed tree order (the
+/// dense kernels' per-row summation).
 #[inline(always)]
 pub fn dot(a: &[f32], b: &[f32]) -> f32 {
-    dot_with(a, b, |c| *c, |v| v)
+    let n = a.len().min(b.len());
+    let mut y = [0.0f32];
+    rows_with::<1, f32>(&a[..n], &b[..n], &mut y, 0, |c| *c, |v| v, |_, d| d);
+    y[0]
 }
 
-/// `y = W x + b` with `W` row-major `[y.len()][x.len()]`, one row (one dot product) at a time.
+/// `y = W x + b` with `W` row-major `[y.len()][x.len()]`.
 // Not inlined: inside the per-network loop LLVM vectorised the block loop only 2 wide.
 #[inline(never)]
 pub fn dense(w: &[f32], b: &[f32], x: &[f32], y: &mut [f32]) {
-    let n = x.len();
-    debug_assert_eq!(w.len(), n * y.len());
+    debug_assert_eq!(w.len(), x.len() * y.len());
     debug_assert_eq!(b.len(), y.len());
-    let rows = w.chunks_exact(n);
-    for ((yo, row), bo) in y.iter_mut().zip(rows).zip(b) {
-        *yo = dot(row, x) + bo;
+    dense_with(w, x, y, |c| *c, |v| v, |o, d| d + b[o]);
+}
+
+/// Rows computed together by the dense kernels: each block of `x` is loaded once for all of
+/// them, and their `ROWS x BLOCK` partial sums are independent add chains. 4 x 16 lanes fill 8 of
+/// the 16 AVX2 registers; with the FMA multiply-add this took the antmaze step from 173 to 154 us
+/// (f32), 95 to 77 (f16), 104 to 82 (bf16) and 99 to 70 (i8) against one row of 32 lanes
+/// (`latency --random antmaze --dtype D --steps 60000 --pin 1`, project machine; 8 x 8 and
+/// 2 x 32 were within noise of 4 x 16). Without AVX2 (SSE, Cortex-M) one row at a time, since
+/// 64 partial sums would not fit in registers.
+const ROWS: usize = if cfg!(target_feature = "avx2") { 4 } else { 1 };
+
+/// Lanes per partial-sum block in the dense kernels: 16 (two AVX2 or four SSE registers).
+const BLOCK: usize = 16;
+
+/// `y[o] = finish(o, sum_i conv(w[o][i]) * x[i])` for every row `o`, `ROWS` rows at a time; each
+/// row's sum has `BLOCK` partial sums added in a fixed tree order plus a sequential tail, so
+/// a row's result does not depend on which rows it was computed with.
+#[inline(always)]
+fn dense_with<T: Copy>(
+    w: &[T],
+    x: &[f32],
+    y: &mut [f32],
+    widen: impl Fn(&[T; BLOCK]) -> [f32; BLOCK] + Copy,
+    conv: impl Fn(T) -> f32 + Copy,
+    finish: impl Fn(usize, f32) -> f32 + Copy,
+) {
+    let n = x.len();
+    let (groups, rest) = y.as_chunks_mut::<ROWS>();
+    let mut o = 0;
+    for ys in groups {
+        rows_with::<ROWS, T>(&w[o * n..(o + ROWS) * n], x, ys, o, widen, conv, finish);
+        o += ROWS;
+    }
+    for yo in rest {
+        rows_with::<1, T>(
+            &w[o * n..(o + 1) * n],
+            x,
+            core::slice::from_mut(yo),
+            o,
+            widen,
+            conv,
+            finish,
+        );
+        o += 1;
     }
 }
 
-/// `sum(conv(w[i]) * x[i])` with `LANES` partial sums, for weights stored in any type:
-/// `widen` turns one block of `LANES` weights into f32 (it must be branch-free to vectorise),
-/// `conv` one weight of the tail.
+/// `R` consecutive rows (`w` holds exactly `R` rows of `x.len()`), the first being row `o0`.
 #[inline(always)]
-fn dot_with<T: Copy>(
+fn rows_with<const R: usize, T: Copy>(
     w: &[T],
     x: &[f32],
-    widen: impl Fn(&[T; LANES]) -> [f32; LANES],
+    ys: &mut [f32],
+    o0: usize,
+    widen: impl Fn(&[T; BLOCK]) -> [f32; BLOCK],
     conv: impl Fn(T) -> f32,
-) -> f32 {
-    let (wc, wr) = w.as_chunks::<LANES>();
-    let (xc, xr) = x.as_chunks::<LANES>();
-    let mut acc = [0.0f32; LANES];
-    for (a, b) in wc.iter().zip(xc) {
-        let a = widen(a);
-        for i in 0..LANES {
-            acc[i] += a[i] * b[i];
+    finish: impl Fn(usize, f32) -> f32,
+) {
+    let n = x.len();
+    let (xc, xr) = x.as_chunks::<BLOCK>();
+    // Each row's blocks, cut to exactly xc.len() so the indexing below needs no bounds checks.
+    let rows: [&[T]; R] = core::array::from_fn(|r| &w[r * n..(r + 1) * n]);
+    let blocks: [&[[T; BLOCK]]; R] = core::array::from_fn(|r| {
+        let c = rows[r].as_chunks::<BLOCK>().0;
+        &c[..xc.len().min(c.len())]
+    });
+    let mut acc = [[0.0f32; BLOCK]; R];
+    for (k, xb) in xc.iter().enumerate() {
+        for r in 0..R {
+            multiply_add(&mut acc[r], &widen(&blocks[r][k]), xb);
         }
     }
-    let mut tail = 0.0f32;
-    for (a, b) in wr.iter().zip(xr) {
-        tail += conv(*a) * b;
-    }
-    let mut width = LANES;
-    while width > 1 {
-        width /= 2;
-        for i in 0..width {
-            acc[i] += acc[i + width];
+    for r in 0..R {
+        let mut tail = 0.0f32;
+        for (a, b) in rows[r][xc.len() * BLOCK..].iter().zip(xr) {
+            tail += conv(*a) * b;
+        }
+        let acc = &mut acc[r];
+        let mut width = BLOCK;
+        while width > 1 {
+            width /= 2;
+            for i in 0..width {
+                acc[i] += acc[i + width];
+            }
+        }
+        if let Some(y) = ys.get_mut(r) {
+            *y = finish(o0 + r, acc[0] + tail);
         }
     }
-    acc[0] + tail
+}
+
+/// `acc += a * x` lane by lane: fused (one rounding, one instruction per 8 lanes) when the build
+/// targets FMA, which LLVM does not do on its own (Rust does not contract `a * b + c`); a
+/// multiply and an add otherwise (a software `fmaf` would be far slower than the two).
+#[inline(always)]
+fn multiply_add(acc: &mut [f32; BLOCK], a: &[f32; BLOCK], x: &[f32; BLOCK]) {
+    #[cfg(all(target_arch = "x86_64", target_feature = "fma", target_feature = "avx"))]
+    {
+        #[allow(unsafe_code)]
+        // SAFETY: compiled only when the whole build targets AVX and FMA (`cfg` above), so
+        // every CPU this binary runs on has them.
+        unsafe {
+            fma::fma16(acc, a, x)
+        };
+    }
+    #[cfg(not(all(target_arch = "x86_64", target_feature = "fma", target_feature = "avx")))]
+    for i in 0..BLOCK {
+        acc[i] += a[i] * x[i];
+    }
+}
+
+#[cfg(all(target_arch = "x86_64", target_feature = "fma", target_feature = "avx"))]
+mod fma {
+    use core::arch::x86_64::{__m256, _mm256_fmadd_ps};
+
+    /// `acc = a * x + acc` on 16 lanes with two `vfmadd` instructions.
+    #[inline]
+    #[target_feature(enable = "avx,fma")]
+    pub(super) fn fma16(acc: &mut [f32; 16], a: &[f32; 16], x: &[f32; 16]) {
+        let v: [__m256; 2] = bytemuck::cast(*acc);
+        let av: [__m256; 2] = bytemuck::cast(*a);
+        let xv: [__m256; 2] = bytemuck::cast(*x);
+        *acc = bytemuck::cast([
+            _mm256_fmadd_ps(av[0], xv[0], v[0]),
+            _mm256_fmadd_ps(av[1], xv[1], v[1]),
+        ]);
+    }
 }
 
 /// Applies a per-element conversion to a block (LLVM vectorises the loop).
 #[inline(always)]
-fn widen_each<T: Copy>(a: &[T; LANES], conv: impl Fn(T) -> f32) -> [f32; LANES] {
-    let mut out = [0.0f32; LANES];
-    for i in 0..LANES {
+fn widen_each<T: Copy>(a: &[T; BLOCK], conv: impl Fn(T) -> f32) -> [f32; BLOCK] {
+    let mut out = [0.0f32; BLOCK];
+    for i in 0..BLOCK {
         out[i] = conv(a[i]);
     }
     out
@@ -83,14 +166,14 @@ fn widen_each<T: Copy>(a: &[T; LANES], conv: impl Fn(T) -> f32) -> [f32; LANES] 
 /// when the build targets it (about 3x faster than the portable conversion on a 512 x 512 layer,
 /// measured on the project machine); the portable bit conversion otherwise.
 #[inline(always)]
-fn widen_f16(a: &[u16; LANES]) -> [f32; LANES] {
+fn widen_f16(a: &[u16; BLOCK]) -> [f32; BLOCK] {
     #[cfg(all(
         target_arch = "x86_64",
         target_feature = "f16c",
         target_feature = "avx"
     ))]
     {
-        let mut out = [0.0f32; LANES];
+        let mut out = [0.0f32; BLOCK];
         for (o, h) in out
             .as_chunks_mut::<8>()
             .0
@@ -153,28 +236,35 @@ pub fn f16_to_f32(h: u16) -> f32 {
 // Not inlined: inside the per-network loop LLVM vectorised the block loop only 2 wide.
 #[inline(never)]
 pub fn dense_f16(w: &[u16], b: &[f32], x: &[f32], y: &mut [f32]) {
-    for ((yo, row), bo) in y.iter_mut().zip(w.chunks_exact(x.len())).zip(b) {
-        *yo = dot_with(row, x, widen_f16, f16_to_f32) + bo;
-    }
+    dense_with(w, x, y, widen_f16, f16_to_f32, |o, d| d + b[o]);
 }
 
 /// [`dense`] for bfloat16 weights.
 // Not inlined: inside the per-network loop LLVM vectorised the block loop only 2 wide.
 #[inline(never)]
 pub fn dense_bf16(w: &[u16], b: &[f32], x: &[f32], y: &mut [f32]) {
-    for ((yo, row), bo) in y.iter_mut().zip(w.chunks_exact(x.len())).zip(b) {
-        *yo = dot_with(row, x, |c| widen_each(c, bf16_to_f32), bf16_to_f32) + bo;
-    }
+    dense_with(
+        w,
+        x,
+        y,
+        |c| widen_each(c, bf16_to_f32),
+        bf16_to_f32,
+        |o, d| d + b[o],
+    );
 }
 
 /// [`dense`] for symmetric int8 weights: `y[o] = scale[o] * (q[o] . x) + b[o]`.
 // Not inlined: inside the per-network loop LLVM vectorised the block loop only 2 wide.
 #[inline(never)]
 pub fn dense_i8(q: &[i8], scale: &[f32], b: &[f32], x: &[f32], y: &mut [f32]) {
-    let rows = q.chunks_exact(x.len());
-    for (((yo, row), s), bo) in y.iter_mut().zip(rows).zip(scale).zip(b) {
-        *yo = s * dot_with(row, x, |c| widen_each(c, |v| v as f32), |v| v as f32) + bo;
-    }
+    dense_with(
+        q,
+        x,
+        y,
+        |c| widen_each(c, |v| v as f32),
+        |v| v as f32,
+        |o, d| scale[o] * d + b[o],
+    );
 }
 
 /// Index of the first element whose bits under `mask` are all ones (a non-finite f16/bf16
@@ -325,7 +415,7 @@ mod tests {
         let finite: std::vec::Vec<u16> = (0..=u16::MAX)
             .filter(|&h| half::f16::from_bits(h).is_finite())
             .collect();
-        for block in finite.chunks_exact(LANES) {
+        for block in finite.chunks_exact(BLOCK) {
             let got = widen_f16(block.try_into().unwrap());
             for (g, &h) in got.iter().zip(block) {
                 assert_eq!(g.to_bits(), f16_to_f32(h).to_bits(), "bits {h:#06x}");

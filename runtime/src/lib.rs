@@ -1,6 +1,7 @@
 #![no_std]
 #![doc = include_str!("../README.md")]
-// One `unsafe` call exists: the F16C conversion in `kernels` (see its SAFETY note).
+// Two `unsafe` calls exist, both in `kernels` and compiled only for builds that target the
+// instructions: the F16C conversion and the FMA multiply-add (see their SAFETY notes).
 #![deny(unsafe_code)]
 #![warn(missing_docs)]
 
@@ -15,6 +16,8 @@ pub mod names;
 mod policy;
 #[cfg(feature = "std")]
 pub mod random;
+#[cfg(feature = "two-core")]
+pub mod two_core;
 
 pub use error::{Input, LoadError, StepError};
 pub use model::{Meta, Model, PolicyKind};

@@ -32,6 +32,21 @@ impl Weights<'_> {
         }
     }
 
+    /// Output rows `r0..r1` of a matrix with `n` inputs (the caller keeps `r0 <= r1 <= out`).
+    #[cfg(feature = "two-core")]
+    pub(crate) fn rows(&self, r0: usize, r1: usize, n: usize) -> Self {
+        let (a, b) = (r0 * n, r1 * n);
+        match *self {
+            Weights::F32(w) => Weights::F32(&w[a..b]),
+            Weights::F16(w) => Weights::F16(&w[a..b]),
+            Weights::Bf16(w) => Weights::Bf16(&w[a..b]),
+            Weights::I8 { q, scale } => Weights::I8 {
+                q: &q[a..b],
+                scale: &scale[r0..r1],
+            },
+        }
+    }
+
     /// `y = W x + b` in this dtype's kernel.
     #[inline]
     pub(crate) fn dense(&self, b: &[f32], x: &[f32], y: &mut [f32]) {

@@ -29,7 +29,7 @@ pub struct Policy<'m, 'a> {
     until_replan: u32,
 }
 
-fn check_len(input: Input, x: &[f32], expected: usize) -> Result<(), StepError> {
+pub(crate) fn check_len(input: Input, x: &[f32], expected: usize) -> Result<(), StepError> {
     if x.len() != expected {
         return Err(StepError::WrongLength {
             input,
@@ -40,7 +40,7 @@ fn check_len(input: Input, x: &[f32], expected: usize) -> Result<(), StepError> 
     Ok(())
 }
 
-fn check_input(input: Input, x: &[f32], expected: usize) -> Result<(), StepError> {
+pub(crate) fn check_input(input: Input, x: &[f32], expected: usize) -> Result<(), StepError> {
     check_len(input, x, expected)?;
     match kernels::first_non_finite(x) {
         Some(index) => Err(StepError::NonFinite { input, index }),

@@ -3,6 +3,8 @@
 //! Times `Policy::step` one call at a time and prints median, p99, p99.9 and max.
 //! `--evict-bytes N` streams N bytes of unrelated data (read and written) between steps, as a
 //! controller doing other work would, so that the weights are no longer in L1/L2.
+//! `--threads 2 --pin 0,1` times the two-core step (`lavl_runtime::two_core`): the caller on the
+//! first CPU, the helper on the second.
 
 use std::hint::black_box;
 use std::path::PathBuf;
@@ -11,8 +13,9 @@ use std::time::Instant;
 use anyhow::{Context, Result, bail};
 use clap::Parser;
 use lavl_benches::{Subject, Summary, inputs};
-use lavl_runtime::Policy;
 use lavl_runtime::blob::DType;
+use lavl_runtime::two_core::with_two_cores;
+use lavl_runtime::{Policy, StepError};
 
 #[derive(Parser, Debug)]
 #[command(about = "Per-step latency of lavl-runtime")]
@@ -32,9 +35,12 @@ struct Args {
     /// Untimed warm-up steps.
     #[arg(long, default_value_t = 10_000)]
     warmup: usize,
-    /// Pin the thread to this CPU.
-    #[arg(long)]
-    pin: Option<usize>,
+    /// Pin the timing thread to this CPU; with --threads 2, two CPUs: caller,helper.
+    #[arg(long, value_delimiter = ',')]
+    pin: Vec<usize>,
+    /// 1: `Policy::step`; 2: the two-core step (a pinned helper computes half of every layer).
+    #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u8).range(1..=2))]
+    threads: u8,
     /// Bytes of unrelated data streamed between steps (0 = hot cache).
     #[arg(long, default_value_t = 0)]
     evict_bytes: usize,
@@ -57,41 +63,33 @@ fn main() -> Result<()> {
     if args.steps == 0 {
         bail!("--steps: expected at least 1, found 0");
     }
-    if let Some(cpu) = args.pin {
-        let ids = core_affinity::get_core_ids().context("listing CPUs")?;
-        let id = ids
-            .into_iter()
-            .find(|c| c.id == cpu)
-            .with_context(|| format!("--pin: CPU {cpu} is not available"))?;
-        if !core_affinity::set_for_current(id) {
-            bail!("--pin: could not pin to CPU {cpu}");
+    let pins: Option<[usize; 2]> = match (args.threads, args.pin.as_slice()) {
+        (_, []) => None,
+        (1, [cpu]) => {
+            pin_current(*cpu)?;
+            None
         }
-    }
+        (2, [a, b]) => Some([*a, *b]),
+        (t, p) => bail!(
+            "--pin: expected {t} CPU id(s) for --threads {t}, found {}",
+            p.len()
+        ),
+    };
     let (obs_dim, action_dim) = (subject.obs_dim, subject.action_dim);
     let model = subject.model()?;
-    let mut policy = Box::new(Policy::new(&model));
     let pairs = inputs(obs_dim, 64);
-    let mut action = vec![0.0f32; action_dim];
-    let mut evict = vec![1u64; args.evict_bytes / 8];
     let mut ns = vec![0u64; args.steps];
-
-    for i in 0..args.warmup {
-        let (o, g) = &pairs[i % pairs.len()];
-        policy.step(o, g, &mut action)?;
-    }
-    for (i, slot) in ns.iter_mut().enumerate() {
-        if !evict.is_empty() {
-            // Read-modify-write every cache line of the buffer.
-            for w in evict.iter_mut().step_by(8) {
-                *w = w.wrapping_add(1);
-            }
-            black_box(&mut evict);
-        }
-        let (o, g) = &pairs[i % pairs.len()];
-        let t0 = Instant::now();
-        policy.step(black_box(o), black_box(g), &mut action)?;
-        black_box(&mut action);
-        *slot = t0.elapsed().as_nanos() as u64;
+    if args.threads == 1 {
+        let mut policy = Box::new(Policy::new(&model));
+        time_steps(&args, &pairs, action_dim, &mut ns, |o, g, a| {
+            policy.step(o, g, a)
+        })?;
+    } else {
+        with_two_cores(&model, pins, |p| {
+            time_steps(&args, &pairs, action_dim, &mut ns, |o, g, a| {
+                p.step(o, g, a)
+            })
+        })??;
     }
     let s = Summary::of(&mut ns);
     if args.json {
@@ -106,8 +104,9 @@ fn main() -> Result<()> {
                 format!("random {name} {}", args.dtype)
             });
         println!(
-            "{which}: {} steps, pin {:?}, evict {} bytes, {} step params",
+            "{which}: {} steps, {} thread(s), pin {:?}, evict {} bytes, {} step params",
             s.steps,
+            args.threads,
             args.pin,
             args.evict_bytes,
             model.step_params()
@@ -116,6 +115,49 @@ fn main() -> Result<()> {
             "median {:.1} us  p99 {:.1} us  p99.9 {:.1} us  max {:.1} us  mean {:.1} us",
             s.median_us, s.p99_us, s.p999_us, s.max_us, s.mean_us
         );
+    }
+    Ok(())
+}
+
+fn pin_current(cpu: usize) -> Result<()> {
+    let ids = core_affinity::get_core_ids().context("listing CPUs")?;
+    let id = ids
+        .into_iter()
+        .find(|c| c.id == cpu)
+        .with_context(|| format!("--pin: CPU {cpu} is not available"))?;
+    if !core_affinity::set_for_current(id) {
+        bail!("--pin: could not pin to CPU {cpu}");
+    }
+    Ok(())
+}
+
+/// Warm-up, then `ns.len()` timed calls of `step`, with `--evict-bytes` streamed between them.
+fn time_steps(
+    args: &Args,
+    pairs: &[(Vec<f32>, Vec<f32>)],
+    action_dim: usize,
+    ns: &mut [u64],
+    mut step: impl FnMut(&[f32], &[f32], &mut [f32]) -> Result<(), StepError>,
+) -> Result<()> {
+    let mut action = vec![0.0f32; action_dim];
+    let mut evict = vec![1u64; args.evict_bytes / 8];
+    for i in 0..args.warmup {
+        let (o, g) = &pairs[i % pairs.len()];
+        step(o, g, &mut action)?;
+    }
+    for (i, slot) in ns.iter_mut().enumerate() {
+        if !evict.is_empty() {
+            // Read-modify-write every cache line of the buffer.
+            for w in evict.iter_mut().step_by(8) {
+                *w = w.wrapping_add(1);
+            }
+            black_box(&mut evict);
+        }
+        let (o, g) = &pairs[i % pairs.len()];
+        let t0 = Instant::now();
+        step(black_box(o), black_box(g), &mut action)?;
+        black_box(&mut action);
+        *slot = t0.elapsed().as_nanos() as u64;
     }
     Ok(())
 }

@@ -1,0 +1,164 @@
+//! The two-core step against the single-core `Policy::step`: the same output bit for bit (each
+//! row is the same dot product), the same subgoal schedule, the same errors.
+
+mod common;
+
+use lavl_runtime::blob::DType;
+use lavl_runtime::random::{RandomArch, SplitMix64};
+use lavl_runtime::two_core::{TwoCoreError, with_two_cores};
+use lavl_runtime::{Input, Model, Policy, StepError};
+
+fn inputs(arch: &RandomArch, n: usize, seed: u64) -> Vec<(Vec<f32>, Vec<f32>)> {
+    let mut rng = SplitMix64(seed);
+    (0..n)
+        .map(|_| {
+            let o = (0..arch.obs_dim).map(|_| rng.uniform(-3.0, 3.0)).collect();
+            let g = (0..arch.obs_dim).map(|_| rng.uniform(-3.0, 3.0)).collect();
+            (o, g)
+        })
+        .collect()
+}
+
+/// Runs both over the same inputs, `replan_every` and a reset midway; compares every action and
+/// subgoal bit for bit.
+fn same_as_single_core(arch: &RandomArch, replan_every: u32) {
+    let blob = arch.blob(11).unwrap();
+    let words = common::aligned(&blob);
+    let model = Model::from_bytes(common::as_bytes(&words, blob.len())).unwrap();
+    let steps = inputs(arch, 40, 5);
+    let mut single = Box::new(Policy::new(&model).with_replan_every(replan_every));
+    let expected: Vec<(Vec<f32>, Vec<f32>)> = steps
+        .iter()
+        .enumerate()
+        .map(|(i, (o, g))| {
+            if i == 17 {
+                single.reset();
+            }
+            let mut a = vec![0.0; arch.action_dim];
+            single.step(o, g, &mut a).unwrap();
+            (a, single.current_subgoal().to_vec())
+        })
+        .collect();
+    let got = with_two_cores(&model, None, |p| {
+        p.set_replan_every(replan_every);
+        steps
+            .iter()
+            .enumerate()
+            .map(|(i, (o, g))| {
+                if i == 17 {
+                    p.reset();
+                }
+                let mut a = vec![0.0; arch.action_dim];
+                p.step(o, g, &mut a).unwrap();
+                (a, p.current_subgoal().to_vec())
+            })
+            .collect::<Vec<_>>()
+    })
+    .unwrap();
+    for (i, (e, g)) in expected.iter().zip(&got).enumerate() {
+        let bits = |v: &[f32]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+        assert_eq!(bits(&e.0), bits(&g.0), "{} step {i}: action", arch.env_id);
+        assert_eq!(bits(&e.1), bits(&g.1), "{} step {i}: subgoal", arch.env_id);
+    }
+}
+
+#[test]
+fn antmaze_every_dtype_matches_single_core() {
+    for dtype in DType::ALL {
+        same_as_single_core(
+            &RandomArch {
+                dtype,
+                ..RandomArch::antmaze()
+            },
+            1,
+        );
+    }
+}
+
+#[test]
+fn humanoid_with_replanning_every_3_steps_matches_single_core() {
+    same_as_single_core(&RandomArch::humanoid(), 3);
+}
+
+#[test]
+fn odd_widths_and_a_flat_policy_match_single_core() {
+    // Odd row counts split unevenly (33 + 32, 1 + 0 for a one-dimensional action).
+    let odd = RandomArch {
+        hidden: vec![65, 63, 7],
+        action_dim: 1,
+        ..RandomArch::pointmaze_small()
+    };
+    same_as_single_core(&odd, 2);
+    same_as_single_core(
+        &RandomArch {
+            flat: true,
+            value: false,
+            ..RandomArch::antmaze()
+        },
+        1,
+    );
+}
+
+#[test]
+fn bad_inputs_give_the_single_core_errors_and_leave_the_action() {
+    let arch = RandomArch::pointmaze_small();
+    let blob = arch.blob(2).unwrap();
+    let words = common::aligned(&blob);
+    let model = Model::from_bytes(common::as_bytes(&words, blob.len())).unwrap();
+    with_two_cores(&model, None, |p| {
+        let mut a = [7.0f32; 2];
+        assert_eq!(
+            p.step(&[0.0, f32::NAN], &[1.0, 1.0], &mut a),
+            Err(StepError::NonFinite {
+                input: Input::Observation,
+                index: 1
+            })
+        );
+        assert_eq!(
+            p.step(&[0.0], &[1.0, 1.0], &mut a),
+            Err(StepError::WrongLength {
+                input: Input::Observation,
+                expected: 2,
+                found: 1
+            })
+        );
+        assert_eq!(a, [7.0, 7.0]);
+        // And the threads are still in step afterwards.
+        p.step(&[0.5, 0.5], &[1.0, 1.0], &mut a).unwrap();
+        let mut single = Policy::new(&model);
+        let mut b = [0.0f32; 2];
+        single.step(&[0.5, 0.5], &[1.0, 1.0], &mut b).unwrap();
+        assert_eq!(a, b);
+    })
+    .unwrap();
+}
+
+#[test]
+fn rejects_the_same_cpu_twice_and_unknown_cpus() {
+    let arch = RandomArch::pointmaze_small();
+    let blob = arch.blob(2).unwrap();
+    let words = common::aligned(&blob);
+    let model = Model::from_bytes(common::as_bytes(&words, blob.len())).unwrap();
+    let r = with_two_cores(&model, Some([0, 0]), |_| ());
+    assert_eq!(r, Err(TwoCoreError::SameCpu { cpu: 0 }));
+    let r = with_two_cores(&model, Some([0, 100_000]), |_| ());
+    assert_eq!(r, Err(TwoCoreError::CpuUnavailable { cpu: 100_000 }));
+    assert!(
+        TwoCoreError::CpuUnavailable { cpu: 100_000 }
+            .to_string()
+            .contains("CPU 100000 is not available")
+    );
+}
+
+#[test]
+fn a_panicking_closure_stops_the_helper() {
+    let arch = RandomArch::pointmaze_small();
+    let blob = arch.blob(2).unwrap();
+    let words = common::aligned(&blob);
+    let model = Model::from_bytes(common::as_bytes(&words, blob.len())).unwrap();
+    // Without the stop-on-unwind the scope would wait for the spinning helper forever.
+    let r = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
+        with_two_cores(&model, None, |_| panic!("controller bug"))
+    }));
+    assert!(r.is_err());
+}
