@@ -33,6 +33,12 @@
 #   --seeds 0,1,...      training seeds (default 0)
 #   --steps N            gradient steps (default 1000000, the paper's)
 #   --episodes N         evaluation episodes per task (default 50, OGBench's)
+#   --eval-every N       training curves: train in chunks of N steps (resuming from the
+#                        checkpoint, which continues the run exactly), export and evaluate each
+#                        chunk's checkpoint with --curve-episodes episodes per task into
+#                        RUN/curve/stepK.eval.json; plot-curves draws them with the losses of
+#                        metrics.jsonl into docs/results/DS--seedS.curves.png (default 0: off)
+#   --curve-episodes N   evaluation episodes per task of each curve point (default 10)
 #   --config FILE        extra lavl-train config (TOML/JSON: batch_size, value_hidden, ...)
 #   --quick              smoke run: 20-episode datasets, 300 steps, batch 64, 2 x 64 nets,
 #                        2 evaluation episodes per task; everything under runs/quick/ (data,
@@ -51,6 +57,8 @@ AGENTS=lavl,hiql,gcivl
 SEEDS=0
 STEPS=1000000
 EPISODES=50
+EVAL_EVERY=0
+CURVE_EPISODES=10
 CONFIG=
 QUICK=0
 TRAIN=1
@@ -62,6 +70,8 @@ while [[ $# -gt 0 ]]; do
         --seeds) SEEDS=$2; shift 2 ;;
         --steps) STEPS=$2; shift 2 ;;
         --episodes) EPISODES=$2; shift 2 ;;
+        --eval-every) EVAL_EVERY=$2; shift 2 ;;
+        --curve-episodes) CURVE_EPISODES=$2; shift 2 ;;
         --config) CONFIG=$(realpath "$2"); shift 2 ;;
         --quick) QUICK=1; shift ;;
         --no-train) TRAIN=0; shift ;;
@@ -156,17 +166,42 @@ for ds in "${DS_LIST[@]}"; do
     flock -u 9
     for seed in "${SEED_LIST[@]}"; do
         panels=()
+        curves=()
         for agent in "${AGENT_LIST[@]}"; do
             name=$ds--$agent--seed$seed
             dir=$RUNS/$ds/$agent/seed$seed
             ck=$dir/checkpoint.safetensors
             train_cmd=("$LAVL_TRAIN" --dataset "$data" --agent "$agent" --preset "$ds" --seed "$seed"
                        --steps "$STEPS" --out "$dir" --no-progress)
+            steps_idx=10  # index of the --steps value above, replaced per curve chunk
             [[ -n $CONFIG ]] && train_cmd+=(--config "$CONFIG")
             # Recorded without --resume: the command that makes the run from nothing.
             train_shown=$(show "${train_cmd[@]}")
-            [[ -e $ck ]] && train_cmd+=(--resume)
+            [[ -e $ck && $EVAL_EVERY == 0 ]] && train_cmd+=(--resume)
             if [[ $TRAIN == 1 ]]; then
+                # Curve points: the run is trained up to each multiple of --eval-every in turn
+                # (--resume continues it exactly) and each chunk's checkpoint is evaluated.
+                if (( EVAL_EVERY > 0 )); then
+                    for ((target = EVAL_EVERY; target < STEPS; target += EVAL_EVERY)); do
+                        point=$dir/curve/step$target.eval.json
+                        [[ -e $point ]] && continue
+                        at=0
+                        [[ -e $ck ]] && at=$(python3 scripts/results_table.py ckpt-step "$ck")
+                        (( at > target )) && continue  # trained past it before curves were asked for
+                        if (( at < target )); then
+                            log "train $name to step $target"
+                            chunk=("${train_cmd[@]}")
+                            chunk[$steps_idx]=$target
+                            [[ -e $ck ]] && chunk+=(--resume)
+                            run "${chunk[@]}"
+                        fi
+                        mkdir -p "$dir/curve"
+                        curve_export=("$LAVL_EXPORT" "$ck" --out "$dir/curve/policy.bin")
+                        run "${curve_export[@]}"
+                        run "$SIM_HARNESS" --policy "$dir/curve/policy.bin" --episodes "$CURVE_EPISODES" --seed 0 --quiet --json "$point"
+                    done
+                    [[ -e $ck ]] && train_cmd+=(--resume)
+                fi
                 log "train $name"
                 run "${train_cmd[@]}"
             fi
@@ -206,9 +241,14 @@ for ds in "${DS_LIST[@]}"; do
                     --command "$(show "${eval_cmd[@]}")")
             [[ -e $kendall ]] && record+=(--kendall "$kendall")
             run "${record[@]}"
+            # Training curves: the run's metrics.jsonl, its curve points and the final evaluation.
+            curves+=(--run "${agent^^}=$dir" --final "$eval_json")
         done
         if [[ ${#panels[@]} -gt 0 ]]; then
             run "$SIM_HARNESS" plot-values --states "$states" "${panels[@]}" --out "$RESULTS/$ds--seed$seed.values.png"
+        fi
+        if [[ ${#curves[@]} -gt 0 ]] && "$SIM_HARNESS" plot-curves --help > /dev/null 2>&1; then
+            run "$SIM_HARNESS" plot-curves --title "$ds, seed $seed" "${curves[@]}" --out "$RESULTS/$ds--seed$seed.curves.png"
         fi
     done
 done

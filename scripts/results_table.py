@@ -9,6 +9,8 @@
   results_table.py kendall --trajectories TRAJ.npz --values V.npy --out KENDALL.json
       Kendall order consistency (the paper's definition) of V on every successful episode of a
       `sim-harness trajectories` file; mean, std, min, max, episode count.
+  results_table.py ckpt-step CHECKPOINT
+      Prints the step a lavl-train checkpoint was written at (its train_steps metadata).
   results_table.py selftest
       Checks kendall() on hand-computed cases and the table on two synthetic records.
   results_table.py table --results DIR --out RESULTS.md
@@ -167,12 +169,9 @@ def cmd_record(a):
     # The checkpoint's own step count wins: metrics lines are only written every log interval.
     ck = os.path.join(a.run, "checkpoint.safetensors")
     if os.path.exists(ck):
-        with open(ck, "rb") as f:
-            n = int.from_bytes(f.read(8), "little")
-            header = json.loads(f.read(n))
-        steps = header.get("__metadata__", {}).get("train_steps")
+        steps = checkpoint_step(ck)
         if steps is not None:
-            trained = int(steps)
+            trained = steps
     rec = {
         "dataset": a.dataset,
         "agent": a.agent,
@@ -197,6 +196,22 @@ def cmd_record(a):
         with open(a.kendall) as f:
             rec["kendall"] = json.load(f)
     write_json(a.out, rec)
+
+
+def checkpoint_step(path):
+    """The `train_steps` metadata of a lavl-train safetensors checkpoint (None when absent)."""
+    with open(path, "rb") as f:
+        n = int.from_bytes(f.read(8), "little")
+        header = json.loads(f.read(n))
+    steps = header.get("__metadata__", {}).get("train_steps")
+    return None if steps is None else int(steps)
+
+
+def cmd_ckpt_step(a):
+    steps = checkpoint_step(a.checkpoint)
+    if steps is None:
+        fail(f"{a.checkpoint}: no train_steps in the safetensors metadata")
+    print(steps)
 
 
 def fmt_budget(b):
@@ -302,12 +317,14 @@ def main():
     k.add_argument("--values", required=True)
     k.add_argument("--out", required=True)
     sub.add_parser("selftest")
+    c = sub.add_parser("ckpt-step")
+    c.add_argument("checkpoint")
     t = sub.add_parser("table")
     t.add_argument("--results", required=True)
     t.add_argument("--out", required=True)
     a = p.parse_args()
     {"record": cmd_record, "kendall": cmd_kendall, "table": cmd_table,
-     "selftest": cmd_selftest}[a.cmd](a)
+     "selftest": cmd_selftest, "ckpt-step": cmd_ckpt_step}[a.cmd](a)
 
 
 if __name__ == "__main__":

@@ -6,6 +6,7 @@
 //! `scripts/setup-mujoco.sh`.
 #![warn(missing_docs)]
 
+pub mod curves;
 pub mod env;
 pub mod eval;
 pub mod expert;

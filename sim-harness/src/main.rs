@@ -15,7 +15,7 @@ use sim_harness::expert::Expert;
 use sim_harness::generate::{self, GenConfig};
 use sim_harness::maze::Maze;
 use sim_harness::policy::{RuntimeController, check_model};
-use sim_harness::{npy, plot, replay, valueplot, values};
+use sim_harness::{curves, npy, plot, replay, valueplot, values};
 
 #[derive(Parser, Debug)]
 #[command(
@@ -48,6 +48,24 @@ enum Command {
     Value(ValueArgs),
     /// Record scripted-expert trajectories on the evaluation tasks (Kendall order consistency).
     Trajectories(TrajArgs),
+    /// Plot training curves: success of evaluated checkpoints and logged losses, one line per run.
+    PlotCurves(PlotCurvesArgs),
+}
+
+#[derive(Args, Debug)]
+struct PlotCurvesArgs {
+    /// A run as LABEL=RUN_DIR (its metrics.jsonl and curve/stepN.eval.json); repeat per run.
+    #[arg(long, required = true)]
+    run: Vec<curves::RunArg>,
+    /// The final `--json` report of each run, in --run order (its step: the last logged one).
+    #[arg(long = "final")]
+    final_eval: Vec<PathBuf>,
+    /// Figure title.
+    #[arg(long, default_value = "training curves")]
+    title: String,
+    /// Output PNG.
+    #[arg(long)]
+    out: PathBuf,
 }
 
 #[derive(Args, Debug)]
@@ -295,6 +313,7 @@ fn main() -> Result<()> {
         Some(Command::ValueMap(a)) => run_value_map(a),
         Some(Command::Value(a)) => run_value(a),
         Some(Command::Trajectories(a)) => run_trajectories(a),
+        Some(Command::PlotCurves(a)) => run_plot_curves(a),
         None => run_eval(cli.eval),
     }
 }
@@ -551,6 +570,31 @@ fn run_value_states(a: ValueStatesArgs) -> Result<()> {
         vs.goal_xy[1],
         a.out.display()
     );
+    Ok(())
+}
+
+fn run_plot_curves(a: PlotCurvesArgs) -> Result<()> {
+    if !a.final_eval.is_empty() && a.final_eval.len() != a.run.len() {
+        bail!(
+            "--final: expected one per --run ({}), found {}",
+            a.run.len(),
+            a.final_eval.len()
+        );
+    }
+    let runs: Vec<curves::RunCurves> = a
+        .run
+        .iter()
+        .enumerate()
+        .map(|(k, r)| {
+            curves::RunCurves::read(&r.label, &r.dir, a.final_eval.get(k).map(|p| p.as_path()))
+        })
+        .collect::<Result<_, _>>()?;
+    curves::plot_curves(&a.out, &a.title, &runs)?;
+    let points: Vec<String> = runs
+        .iter()
+        .map(|r| format!("{} {} evaluated checkpoints", r.label, r.success.len()))
+        .collect();
+    println!("plot: {} ({})", a.out.display(), points.join(", "));
     Ok(())
 }
 
