@@ -6,7 +6,7 @@
 # Another shipped model: LAVL_MODEL=models/other.bin scripts/run-default.sh
 set -euo pipefail
 cd "$(dirname "${BASH_SOURCE[0]}")/.."
-MODEL="${LAVL_MODEL:-models/pointmaze-medium.bin}"
+MODEL="${LAVL_MODEL:-models/antmaze-medium.bin}"
 scripts/setup-mujoco.sh
 cargo build --release --locked -p sim-harness
 mkdir -p runs
