@@ -171,10 +171,10 @@ for ds in "${DS_LIST[@]}"; do
             name=$ds--$agent--seed$seed
             dir=$RUNS/$ds/$agent/seed$seed
             ck=$dir/checkpoint.safetensors
-            train_cmd=("$LAVL_TRAIN" --dataset "$data" --agent "$agent" --preset "$ds" --seed "$seed"
-                       --steps "$STEPS" --out "$dir" --no-progress)
-            steps_idx=10  # index of the --steps value above, replaced per curve chunk
-            [[ -n $CONFIG ]] && train_cmd+=(--config "$CONFIG")
+            train_base=("$LAVL_TRAIN" --dataset "$data" --agent "$agent" --preset "$ds" --seed "$seed"
+                        --out "$dir" --no-progress)
+            [[ -n $CONFIG ]] && train_base+=(--config "$CONFIG")
+            train_cmd=("${train_base[@]}" --steps "$STEPS")
             # Recorded without --resume: the command that makes the run from nothing.
             train_shown=$(show "${train_cmd[@]}")
             [[ -e $ck && $EVAL_EVERY == 0 ]] && train_cmd+=(--resume)
@@ -190,8 +190,7 @@ for ds in "${DS_LIST[@]}"; do
                         (( at > target )) && continue  # trained past it before curves were asked for
                         if (( at < target )); then
                             log "train $name to step $target"
-                            chunk=("${train_cmd[@]}")
-                            chunk[$steps_idx]=$target
+                            chunk=("${train_base[@]}" --steps "$target")
                             [[ -e $ck ]] && chunk+=(--resume)
                             run "${chunk[@]}"
                         fi

@@ -29,7 +29,7 @@ pub struct Policy<'m, 'a> {
     until_replan: u32,
 }
 
-pub(crate) fn check_len(input: Input, x: &[f32], expected: usize) -> Result<(), StepError> {
+fn check_len(input: Input, x: &[f32], expected: usize) -> Result<(), StepError> {
     if x.len() != expected {
         return Err(StepError::WrongLength {
             input,
@@ -40,11 +40,38 @@ pub(crate) fn check_len(input: Input, x: &[f32], expected: usize) -> Result<(), 
     Ok(())
 }
 
-pub(crate) fn check_input(input: Input, x: &[f32], expected: usize) -> Result<(), StepError> {
+fn check_input(input: Input, x: &[f32], expected: usize) -> Result<(), StepError> {
     check_len(input, x, expected)?;
     match kernels::first_non_finite(x) {
         Some(index) => Err(StepError::NonFinite { input, index }),
         None => Ok(()),
+    }
+}
+
+/// The checks of a control step's arguments (shared by [`Policy::step`] and the two-core step).
+pub(crate) fn check_step(
+    model: &Model<'_>,
+    obs: &[f32],
+    goal: &[f32],
+    action: &[f32],
+) -> Result<(), StepError> {
+    let h = model.header();
+    check_input(Input::Observation, obs, h.obs_dim as usize)?;
+    check_input(Input::Goal, goal, h.goal_dim as usize)?;
+    check_len(Input::Output, action, h.action_dim as usize)
+}
+
+/// Writes an actor's mean into `out`, clipped to the blob's action bounds.
+pub(crate) fn clip_action(model: &Model<'_>, mean: &[f32], out: &mut [f32]) {
+    let h = model.header();
+    for (((o, m), lo), hi) in out
+        .iter_mut()
+        .zip(mean)
+        .zip(h.action_low.iter())
+        .zip(h.action_high.iter())
+    {
+        // max/min rather than clamp: no panic path, and bounds were validated at load.
+        *o = m.max(*lo).min(*hi);
     }
 }
 
@@ -108,16 +135,7 @@ fn act(
     out: &mut [f32],
 ) -> Result<(), StepError> {
     let mean = run_concat(network, net, scratch, obs, cond)?;
-    let h = model.header();
-    for (((o, m), lo), hi) in out
-        .iter_mut()
-        .zip(mean)
-        .zip(h.action_low.iter())
-        .zip(h.action_high.iter())
-    {
-        // max/min rather than clamp: no panic path, and bounds were validated at load.
-        *o = m.max(*lo).min(*hi);
-    }
+    clip_action(model, mean, out);
     Ok(())
 }
 
@@ -213,9 +231,7 @@ impl<'m, 'a> Policy<'m, 'a> {
     pub fn step(&mut self, obs: &[f32], goal: &[f32], action: &mut [f32]) -> Result<(), StepError> {
         let model = self.model;
         let h = model.header();
-        check_input(Input::Observation, obs, h.obs_dim as usize)?;
-        check_input(Input::Goal, goal, h.goal_dim as usize)?;
-        check_len(Input::Output, action, h.action_dim as usize)?;
+        check_step(model, obs, goal, action)?;
         match model.kind() {
             PolicyKind::Flat => {
                 let network = self.net(Net::Actor)?;

@@ -19,11 +19,11 @@ use std::boxed::Box;
 use std::fmt;
 
 use crate::blob::{MAX_DIM, MAX_WIDTH};
-use crate::error::{Input, StepError};
+use crate::error::StepError;
 use crate::kernels;
 use crate::model::{Model, Network, PolicyKind};
 use crate::names::Net;
-use crate::policy::{check_input, check_len};
+use crate::policy::{check_step, clip_action};
 
 /// One cache line pair (adjacent-line prefetch) per contended value, so the two cores never
 /// write the same line.
@@ -337,9 +337,7 @@ impl TwoCorePolicy<'_, '_, '_> {
     pub fn step(&mut self, obs: &[f32], goal: &[f32], action: &mut [f32]) -> Result<(), StepError> {
         let model = self.model;
         let h = model.header();
-        check_input(Input::Observation, obs, h.obs_dim as usize)?;
-        check_input(Input::Goal, goal, h.goal_dim as usize)?;
-        check_len(Input::Output, action, h.action_dim as usize)?;
+        check_step(model, obs, goal, action)?;
         let job = match model.kind() {
             PolicyKind::Flat => JOB_FLAT,
             PolicyKind::Hierarchical if self.until_replan == 0 => JOB_PLAN_AND_ACT,
@@ -357,14 +355,7 @@ impl TwoCorePolicy<'_, '_, '_> {
         let mut planned = self.subgoal;
         let out = step_body(&mut self.worker, model, job, &mut planned)
             .map_err(|net| StepError::NonFiniteOutput { net })?;
-        for (((a, m), lo), hi) in action
-            .iter_mut()
-            .zip(out)
-            .zip(h.action_low.iter())
-            .zip(h.action_high.iter())
-        {
-            *a = m.max(*lo).min(*hi);
-        }
+        clip_action(model, out, action);
         if job == JOB_PLAN_AND_ACT {
             self.subgoal = planned;
             self.until_replan = self.replan_every;

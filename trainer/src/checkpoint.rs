@@ -83,18 +83,10 @@ fn disk_shape(shape: [usize; 2], is_weight: bool) -> Vec<usize> {
     }
 }
 
-/// The provenance string of this build: `git describe` when available.
+/// The provenance string of this build: `git describe` at build time (see `build.rs`), or the
+/// crate version when the sources were not a git checkout.
 pub fn trainer_revision() -> String {
-    std::process::Command::new("git")
-        .args(["describe", "--always", "--dirty", "--tags"])
-        .current_dir(env!("CARGO_MANIFEST_DIR"))
-        .output()
-        .ok()
-        .filter(|o| o.status.success())
-        .and_then(|o| String::from_utf8(o.stdout).ok())
-        .map(|s| s.trim().to_string())
-        .filter(|s| !s.is_empty())
-        .unwrap_or_else(|| format!("lavl-trainer {}", env!("CARGO_PKG_VERSION")))
+    env!("LAVL_TRAINER_REVISION").to_string()
 }
 
 /// Metadata of FORMAT.md section 1 for an agent.
