@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
 # Runs every row of the latency table in benches/README.md and runtime/README.md and prints
 # it as markdown: `benches/latency-table.sh [STEPS] [EVICT_STEPS]` (defaults 1,000,000 hot and
-# 100,000 with 16 MiB evicted between steps). One row at a time; run it on an otherwise idle
+# 100,000 with 16 MiB evicted between steps). Rows name their kernel set (`--kernels`; the
+# avx512 rows need an AVX-512 CPU). One row at a time; run it on an otherwise idle
 # machine (single-core rows pin to CPU 1, two-core rows to CPUs 1 and 0).
 set -euo pipefail
 cd "$(dirname "${BASH_SOURCE[0]}")/.."
@@ -10,36 +11,40 @@ EVICT_STEPS=${2:-100000}
 cargo build --release -p lavl-benches --bin latency --quiet
 BIN=${CARGO_TARGET_DIR:-target}/release/latency
 
-# policy dtype threads evict_bytes steps
+# policy dtype kernels threads evict_bytes steps
 ROWS=(
-    "antmaze f32 1 0 $STEPS"
-    "antmaze f16 1 0 $STEPS"
-    "antmaze bf16 1 0 $STEPS"
-    "antmaze i8 1 0 $STEPS"
-    "humanoid f32 1 0 $STEPS"
-    "antmaze f32 2 0 $STEPS"
-    "antmaze f16 2 0 $STEPS"
-    "antmaze bf16 2 0 $STEPS"
-    "antmaze i8 2 0 $STEPS"
-    "antmaze f32 1 16777216 $EVICT_STEPS"
-    "antmaze i8 1 16777216 $EVICT_STEPS"
-    "antmaze f16 2 16777216 $EVICT_STEPS"
+    "antmaze f32 generic 1 0 $STEPS"
+    "antmaze f32 avx512 1 0 $STEPS"
+    "antmaze f16 generic 1 0 $STEPS"
+    "antmaze f16 avx512 1 0 $STEPS"
+    "antmaze bf16 generic 1 0 $STEPS"
+    "antmaze bf16 avx512 1 0 $STEPS"
+    "antmaze i8 generic 1 0 $STEPS"
+    "antmaze i8 avx512 1 0 $STEPS"
+    "humanoid f32 avx512 1 0 $STEPS"
+    "antmaze f32 avx512 2 0 $STEPS"
+    "antmaze f16 avx512 2 0 $STEPS"
+    "antmaze bf16 avx512 2 0 $STEPS"
+    "antmaze i8 avx512 2 0 $STEPS"
+    "antmaze f32 avx512 1 16777216 $EVICT_STEPS"
+    "antmaze i8 avx512 1 16777216 $EVICT_STEPS"
+    "antmaze f16 avx512 2 16777216 $EVICT_STEPS"
 )
-echo "| policy | weights | threads | cache | steps | median | p99 | p99.9 | max | p99.9 / median |"
-echo "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"
+echo "| policy | weights | kernels | threads | cache | steps | median | p99 | p99.9 | max | p99.9 / median |"
+echo "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"
 for row in "${ROWS[@]}"; do
-    read -r policy dtype threads evict steps <<< "$row"
+    read -r policy dtype kernels threads evict steps <<< "$row"
     pin=1
     [[ $threads == 2 ]] && pin=1,0
     json=$("$BIN" --random "$policy" --dtype "$dtype" --threads "$threads" --pin "$pin" \
-        --evict-bytes "$evict" --steps "$steps" --json)
+        --evict-bytes "$evict" --steps "$steps" --kernels "$kernels" --json)
     python3 - "$policy" "$dtype" "$threads" "$evict" "$json" <<'EOF'
 import json, sys
 policy, dtype, threads, evict, js = sys.argv[1:]
 s = json.loads(js)
 cache = "hot" if evict == "0" else f"{int(evict) >> 20} MiB evicted"
 us = lambda v: f"{v:.1f} us" if v < 1000 else f"{v / 1000:.1f} ms"
-print(f"| {policy} | {dtype} | {threads} | {cache} | {s['steps']:,} | {us(s['median_us'])} | "
+print(f"| {policy} | {dtype} | {s['kernels']} | {threads} | {cache} | {s['steps']:,} | {us(s['median_us'])} | "
       f"{us(s['p99_us'])} | {us(s['p999_us'])} | {us(s['max_us'])} | {s['p999_us'] / s['median_us']:.2f}x |")
 EOF
 done

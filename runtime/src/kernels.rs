@@ -3,6 +3,37 @@
 //! Every function does the same work for the same shapes, whatever the values: no data-dependent
 //! branches, so a step's latency depends on the architecture only.
 
+use crate::blob::MAX_WIDTH;
+
+#[cfg(target_arch = "x86_64")]
+mod avx512;
+#[cfg(target_arch = "x86_64")]
+pub(crate) use avx512::Avx512;
+
+/// No AVX-512 off x86_64: the token cannot be made.
+#[cfg(not(target_arch = "x86_64"))]
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub(crate) enum Avx512 {}
+
+#[cfg(not(target_arch = "x86_64"))]
+impl Avx512 {
+    pub(crate) fn detect() -> Option<Avx512> {
+        None
+    }
+    pub(crate) fn dense(self, _: &[f32], _: &[f32], _: &[f32], _: &mut [f32]) {
+        match self {}
+    }
+    pub(crate) fn dense_f16(self, _: &[u16], _: &[f32], _: &[f32], _: &mut [f32]) {
+        match self {}
+    }
+    pub(crate) fn dense_bf16(self, _: &[u16], _: &[f32], _: &[f32], _: &mut [f32]) {
+        match self {}
+    }
+    pub(crate) fn dense_i8(self, _: &[i8], _: &[f32], _: &[f32], _: &[f32], _: &mut [f32]) {
+        match self {}
+    }
+}
+
 /// LayerNorm epsilon (flax default).
 pub const LN_EPS: f32 = 1e-6;
 
@@ -253,18 +284,121 @@ pub fn dense_bf16(w: &[u16], b: &[f32], x: &[f32], y: &mut [f32]) {
     );
 }
 
-/// [`dense`] for symmetric int8 weights: `y[o] = scale[o] * (q[o] . x) + b[o]`.
+/// [`dense`] for symmetric int8 weights: `y[o] = scale[o] * s_x * (q[o] . q_x) + b[o]`, where
+/// `q_x` is `x` quantised to 16 bits per step (see [`quantise_activations`]) and the dot
+/// product is an exact i32 sum, so every kernel set gives the same result bit for bit.
 // Not inlined: inside the per-network loop LLVM vectorised the block loop only 2 wide.
 #[inline(never)]
 pub fn dense_i8(q: &[i8], scale: &[f32], b: &[f32], x: &[f32], y: &mut [f32]) {
-    dense_with(
-        q,
-        x,
-        y,
-        |c| widen_each(c, |v| v as f32),
-        |v| v as f32,
-        |o, d| scale[o] * d + b[o],
-    );
+    let xq = ActivationsI16::quantise(x);
+    let n = xq.len();
+    let codes = xq.codes();
+    for (o, (yo, row)) in y.iter_mut().zip(q.chunks_exact(n.max(1))).enumerate() {
+        *yo = xq.finish(int_dot(row, codes), scale[o], b[o]);
+    }
+}
+
+/// Activations per block of the int8 kernel: 32 i16 fill one 512-bit register.
+pub(crate) const I8_BLOCK: usize = 32;
+
+/// The largest activation code for an `n`-input int8 layer: 32767 (16 bits), lowered for
+/// `n > 516` so that `n * 128 * code` fits in an i32 and no partial sum can overflow, whatever
+/// the weights (the loader accepts -128).
+#[inline(always)]
+pub fn activation_code_max(n: usize) -> i32 {
+    let bound = (i32::MAX as usize) / (128 * n.max(1));
+    bound.min(i16::MAX as usize) as i32
+}
+
+/// `x` quantised for the int8 kernel: `x[i] ~ scale * code[i]`, symmetric, one scale per vector
+/// (`max |x| / activation_code_max(n)`, rounded to nearest). Its error, half a step per element
+/// plus the f32 rounding of `x / scale` (at most 0.533 steps: 2^-16 of the largest
+/// activation for layers up to 516 inputs, 2^-15 up to 1024), is some 256 times smaller than
+/// that of the int8 weights, whose codes have 8 bits; it lets each multiply-add be an i16 x i8
+/// integer product, summed exactly in i32 (`vpmaddwd`, or VNNI's `vpdpwssd`).
+pub fn quantise_activations(x: &[f32], code: &mut [i16]) -> f32 {
+    let qmax = activation_code_max(x.len());
+    // A floor keeps an all-zero input finite (codes 0) instead of dividing by zero.
+    let amax = x.iter().fold(0.0f32, |m, v| m.max(v.abs())).max(1e-30);
+    let inv = qmax as f32 / amax;
+    // Round to nearest even with the 1.5 * 2^23 trick: adding it leaves the integer in the
+    // low mantissa bits (|x * inv| <= 32767 < 2^22). Plain bit arithmetic, so the loop
+    // vectorises, where `as i32` (saturating, NaN-checked) ran one element at a time.
+    const MAGIC: f32 = 12_582_912.0;
+    for (c, v) in code.iter_mut().zip(x) {
+        let q = (*v * inv + MAGIC).to_bits() as i32 - MAGIC.to_bits() as i32;
+        *c = q.clamp(-qmax, qmax) as i16;
+    }
+    amax / qmax as f32
+}
+
+/// A layer input quantised for the int8 kernel, in zero-padded blocks of [`I8_BLOCK`].
+pub(crate) struct ActivationsI16 {
+    blocks: [[i16; I8_BLOCK]; MAX_WIDTH / I8_BLOCK],
+    len: usize,
+    scale: f32,
+}
+
+impl ActivationsI16 {
+    /// Quantises `x` (at most `MAX_WIDTH` elements are read; the loader bounds every width).
+    #[inline(always)]
+    pub(crate) fn quantise(x: &[f32]) -> Self {
+        let len = x.len().min(MAX_WIDTH);
+        let mut blocks = [[0i16; I8_BLOCK]; MAX_WIDTH / I8_BLOCK];
+        let scale = quantise_activations(&x[..len], blocks.as_flattened_mut());
+        ActivationsI16 { blocks, len, scale }
+    }
+
+    /// Elements quantised.
+    #[inline(always)]
+    pub(crate) fn len(&self) -> usize {
+        self.len
+    }
+
+    /// The codes, `len` of them.
+    #[inline(always)]
+    pub(crate) fn codes(&self) -> &[i16] {
+        &self.blocks.as_flattened()[..self.len]
+    }
+
+    /// The blocks that hold the input, the last one zero-padded (for the AVX-512 kernels).
+    #[cfg_attr(not(target_arch = "x86_64"), allow(dead_code))]
+    #[inline(always)]
+    pub(crate) fn blocks(&self) -> &[[i16; I8_BLOCK]] {
+        &self.blocks[..self.len.div_ceil(I8_BLOCK)]
+    }
+
+    /// The codes of the last partial block moved to the end of a block, zeros before them:
+    /// the partner of a row's last full-width block `w[n - 32..n]` (for `len >= 32`).
+    #[cfg_attr(not(target_arch = "x86_64"), allow(dead_code))]
+    #[inline(always)]
+    pub(crate) fn tail_at_end(&self) -> [i16; I8_BLOCK] {
+        let rest = self.len % I8_BLOCK;
+        let mut out = [0i16; I8_BLOCK];
+        if let Some(last) = self.blocks.get(self.len / I8_BLOCK) {
+            out[I8_BLOCK - rest..].copy_from_slice(&last[..rest]);
+        }
+        out
+    }
+
+    /// One output: `sum * (s_x * row_scale) + bias`.
+    #[inline(always)]
+    pub(crate) fn finish(&self, sum: i32, row_scale: f32, bias: f32) -> f32 {
+        sum as f32 * (self.scale * row_scale) + bias
+    }
+}
+
+/// The exact integer sum `w . codes` of one int8 row. A plain widening multiply-add
+/// reduction, the form LLVM turns into `vpmaddwd` (16 products per instruction with AVX2); the
+/// order it adds in cannot change an exact integer sum.
+#[inline(always)]
+fn int_dot(w: &[i8], codes: &[i16]) -> i32 {
+    let mut sum = 0i32;
+    for (a, b) in w.iter().zip(codes) {
+        // |w| <= 128 and |code| <= activation_code_max(n): no partial sum overflows.
+        sum += *a as i16 as i32 * *b as i32;
+    }
+    sum
 }
 
 /// Index of the first element whose bits under `mask` are all ones (a non-finite f16/bf16
@@ -445,70 +579,167 @@ mod tests {
         assert_eq!(first_all_ones(&[0x7f80u16], 0x7f80), Some(0));
     }
 
-    proptest! {
-        #[test]
-        fn dense_matches_f64(
-            (n, m, w, b, x) in (1usize..80, 1usize..20).prop_flat_map(|(n, m)| (
-                Just(n), Just(m),
+    use crate::model::Weights;
+
+    /// Every kernel set this CPU runs: the generic one, and AVX-512 where cpuid has it.
+    fn kernel_sets() -> std::vec::Vec<Option<Avx512>> {
+        let mut sets = std::vec![None];
+        match Avx512::detect() {
+            Some(k) => sets.push(Some(k)),
+            None => std::eprintln!("no AVX-512 on this CPU: only the generic kernels are tested"),
+        }
+        sets
+    }
+
+    /// Shapes and values for the dense tests: `n` up to 140 covers rows shorter than one block,
+    /// whole blocks and ragged tails of 16 (f32/f16), 32 (int8) and 64 (bf16) elements; `m` up
+    /// to 20 covers a group of 8 rows plus a remainder.
+    fn dense_case() -> impl Strategy<
+        Value = (
+            usize,
+            usize,
+            std::vec::Vec<f32>,
+            std::vec::Vec<f32>,
+            std::vec::Vec<f32>,
+        ),
+    > {
+        (1usize..140, 1usize..20).prop_flat_map(|(n, m)| {
+            (
+                Just(n),
+                Just(m),
                 proptest::collection::vec(-1.0f32..1.0, n * m),
                 proptest::collection::vec(-1.0f32..1.0, m),
                 proptest::collection::vec(-3.0f32..3.0, n),
-            ))
-        ) {
-            let mut y = [0.0f32; 20];
-            dense(&w, &b, &x, &mut y[..m]);
-            for o in 0..m {
-                let mut r = b[o] as f64;
-                let mut scale = b[o].abs() as f64;
-                for i in 0..n {
-                    r += w[o * n + i] as f64 * x[i] as f64;
-                    scale += (w[o * n + i] as f64 * x[i] as f64).abs();
+            )
+        })
+    }
+
+    /// Symmetric int8 codes of `w` (`m` rows) and their per-row scales, as the exporter makes them.
+    fn int8_rows(w: &[f32], m: usize) -> (std::vec::Vec<i8>, std::vec::Vec<f32>) {
+        let n = w.len() / m;
+        let mut q = std::vec::Vec::new();
+        let mut scale = std::vec::Vec::new();
+        for row in w.chunks(n) {
+            let s = row.iter().fold(1e-12f32, |a, v| a.max(v.abs())) / 127.0;
+            q.extend(row.iter().map(|v| (v / s).round() as i8));
+            scale.push(s);
+        }
+        (q, scale)
+    }
+
+    proptest! {
+        #[test]
+        fn dense_matches_f64((n, m, w, b, x) in dense_case()) {
+            for k in kernel_sets() {
+                let mut y = [0.0f32; 20];
+                Weights::F32(&w).dense(k, &b, &x, &mut y[..m]);
+                for o in 0..m {
+                    let mut r = b[o] as f64;
+                    let mut scale = b[o].abs() as f64;
+                    for i in 0..n {
+                        r += w[o * n + i] as f64 * x[i] as f64;
+                        scale += (w[o * n + i] as f64 * x[i] as f64).abs();
+                    }
+                    prop_assert!((y[o] as f64 - r).abs() <= TOL * scale.max(1.0), "{k:?} row {o}: {} vs {r}", y[o]);
                 }
-                prop_assert!((y[o] as f64 - r).abs() <= TOL * scale.max(1.0), "row {o}: {} vs {r}", y[o]);
             }
         }
 
         #[test]
-        fn reduced_precision_dense_matches_f64_on_the_stored_values(
-            (n, m, w, b, x) in (1usize..80, 1usize..20).prop_flat_map(|(n, m)| (
-                Just(n), Just(m),
-                proptest::collection::vec(-1.0f32..1.0, n * m),
-                proptest::collection::vec(-1.0f32..1.0, m),
-                proptest::collection::vec(-3.0f32..3.0, n),
-            ))
-        ) {
+        fn half_width_dense_matches_f64_on_the_stored_values((n, m, w, b, x) in dense_case()) {
             // Each kernel against an f64 dot over the values its dtype actually stores.
             let f16: std::vec::Vec<u16> = w.iter().map(|&v| half::f16::from_f32(v).to_bits()).collect();
             let bf16: std::vec::Vec<u16> = w.iter().map(|&v| half::bf16::from_f32(v).to_bits()).collect();
-            let q: std::vec::Vec<i8> = w.iter().map(|&v| (v * 100.0).round() as i8).collect();
-            let scale: std::vec::Vec<f32> = (0..m).map(|o| 0.01 + o as f32 * 1e-3).collect();
-            let stored = |o: usize, i: usize, kind: u8| -> f64 {
+            let stored = |o: usize, i: usize, is_bf16: bool| -> f64 {
                 let k = o * n + i;
-                match kind {
-                    0 => f32::from(half::f16::from_bits(f16[k])) as f64,
-                    1 => f32::from(half::bf16::from_bits(bf16[k])) as f64,
-                    _ => scale[o] as f64 * q[k] as f64,
+                if is_bf16 {
+                    f32::from(half::bf16::from_bits(bf16[k])) as f64
+                } else {
+                    f32::from(half::f16::from_bits(f16[k])) as f64
                 }
             };
-            for kind in 0u8..3 {
-                let mut y = [0.0f32; 20];
-                match kind {
-                    0 => dense_f16(&f16, &b, &x, &mut y[..m]),
-                    1 => dense_bf16(&bf16, &b, &x, &mut y[..m]),
-                    _ => dense_i8(&q, &scale, &b, &x, &mut y[..m]),
-                }
-                for o in 0..m {
-                    let mut r = b[o] as f64;
-                    let mut mag = b[o].abs() as f64;
-                    for (i, &xi) in x.iter().enumerate() {
-                        r += stored(o, i, kind) * xi as f64;
-                        mag += (stored(o, i, kind) * xi as f64).abs();
+            for k in kernel_sets() {
+                for is_bf16 in [false, true] {
+                    let mut y = [0.0f32; 20];
+                    let weights = if is_bf16 { Weights::Bf16(&bf16) } else { Weights::F16(&f16) };
+                    weights.dense(k, &b, &x, &mut y[..m]);
+                    for o in 0..m {
+                        let mut r = b[o] as f64;
+                        let mut mag = b[o].abs() as f64;
+                        for (i, &xi) in x.iter().enumerate() {
+                            r += stored(o, i, is_bf16) * xi as f64;
+                            mag += (stored(o, i, is_bf16) * xi as f64).abs();
+                        }
+                        prop_assert!((y[o] as f64 - r).abs() <= TOL * mag.max(1.0), "{k:?} bf16 {is_bf16} row {o}: {} vs {r}", y[o]);
                     }
-                    prop_assert!((y[o] as f64 - r).abs() <= TOL * mag.max(1.0), "kind {kind} row {o}: {} vs {r}", y[o]);
                 }
             }
         }
 
+        #[test]
+        fn int8_dense_is_the_exact_integer_sum_on_every_kernel_set((n, m, w, b, x) in dense_case()) {
+            // Reference: the quantised input's codes, an i64 dot product, the same final
+            // multiply-add. Bit for bit, whichever kernels ran.
+            let (q, scale) = int8_rows(&w, m);
+            let mut codes = std::vec![0i16; n];
+            let s_x = quantise_activations(&x, &mut codes);
+            for k in kernel_sets() {
+                let mut y = [0.0f32; 20];
+                Weights::I8 { q: &q, scale: &scale }.dense(k, &b, &x, &mut y[..m]);
+                for o in 0..m {
+                    let sum: i64 = (0..n).map(|i| q[o * n + i] as i64 * codes[i] as i64).sum();
+                    let want = sum as f32 * (s_x * scale[o]) + b[o];
+                    prop_assert_eq!(y[o].to_bits(), want.to_bits(), "{:?} row {}: {} vs {}", k, o, y[o], want);
+                }
+            }
+        }
+
+        #[test]
+        fn int8_dense_matches_f64_on_the_stored_weights((n, m, w, b, x) in dense_case()) {
+            // Against the unquantised input: the only error beyond f32 rounding is the input's
+            // 16-bit quantisation, about half a step (max |x| / code max) per element (0.533
+            // steps at most with the rounding of the largest codes, as tested below).
+            let (q, scale) = int8_rows(&w, m);
+            let step = x.iter().fold(0.0f32, |a, v| a.max(v.abs())) as f64 / activation_code_max(n) as f64;
+            for k in kernel_sets() {
+                let mut y = [0.0f32; 20];
+                Weights::I8 { q: &q, scale: &scale }.dense(k, &b, &x, &mut y[..m]);
+                for o in 0..m {
+                    let mut r = b[o] as f64;
+                    let mut mag = b[o].abs() as f64;
+                    let mut wsum = 0.0f64;
+                    for (i, &xi) in x.iter().enumerate() {
+                        let wi = scale[o] as f64 * q[o * n + i] as f64;
+                        r += wi * xi as f64;
+                        mag += (wi * xi as f64).abs();
+                        wsum += wi.abs();
+                    }
+                    let bound = TOL * mag.max(1.0) + wsum * step * 0.533;
+                    prop_assert!((y[o] as f64 - r).abs() <= bound, "{k:?} row {o}: {} vs {r} (bound {bound})", y[o]);
+                }
+            }
+        }
+
+        #[test]
+        fn activations_round_to_the_nearest_code(x in proptest::collection::vec(-1e3f32..1e3, 1..1025)) {
+            let n = x.len();
+            let qmax = activation_code_max(n);
+            let mut codes = std::vec![0i16; n];
+            let s = quantise_activations(&x, &mut codes) as f64;
+            let amax = x.iter().fold(0.0f32, |a, v| a.max(v.abs()));
+            for (i, (&c, &v)) in codes.iter().zip(&x).enumerate() {
+                prop_assert!((c as i32).abs() <= qmax, "{i}: code {c} over {qmax}");
+                // Half a step, plus the f32 rounding of `x * (1 / s)` (a few ulps of the code).
+                let bound = s * (0.5 + 1e-6 * (c as f64).abs());
+                prop_assert!((v as f64 - s * c as f64).abs() <= bound, "{i}: {v} -> {c} x {s}");
+                if v.abs() == amax && amax > 0.0 {
+                    prop_assert_eq!((c as i32).abs(), qmax);
+                }
+            }
+        }
+    }
+
+    proptest! {
         #[test]
         fn layer_norm_matches_f64(x in proptest::collection::vec(-50.0f32..50.0, 2..300)) {
             let n = x.len();
@@ -532,6 +763,49 @@ mod tests {
             let norm = y.iter().map(|&v| (v as f64).powi(2)).sum::<f64>().sqrt();
             prop_assert!((norm - (x.len() as f64).sqrt()).abs() < 1e-4);
         }
+    }
+
+    #[test]
+    fn int8_sums_cannot_overflow_at_the_widest_layer() {
+        // Every weight -128 against a constant input at the widest layer: the largest integer
+        // sum the loader's bounds allow, which must stay below i32::MAX.
+        let n = MAX_WIDTH;
+        let q = std::vec![-128i8; n * 9];
+        let scale = [0.5f32; 9];
+        let b = [0.0f32; 9];
+        for x0 in [-1.0f32, 1.0] {
+            let x = std::vec![x0; n];
+            for k in kernel_sets() {
+                let mut y = [0.0f32; 9];
+                Weights::I8 {
+                    q: &q,
+                    scale: &scale,
+                }
+                .dense(k, &b, &x, &mut y);
+                for v in y {
+                    let want = -128.0 * 0.5 * n as f64 * x0 as f64;
+                    assert!(
+                        (v as f64 - want).abs() <= 1e-6 * want.abs(),
+                        "{k:?}: {v} vs {want}"
+                    );
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn all_zero_input_quantises_to_zero() {
+        let mut c = [1i16; 40];
+        let s = quantise_activations(&[0.0; 40], &mut c);
+        assert!(s.is_finite() && c.iter().all(|&v| v == 0));
+    }
+
+    #[cfg(target_arch = "x86_64")]
+    #[test]
+    fn avx512_detection_agrees_with_std() {
+        let std_says =
+            std::is_x86_feature_detected!("avx512f") && std::is_x86_feature_detected!("avx512bw");
+        assert_eq!(Avx512::detect().is_some(), std_says);
     }
 
     #[test]

@@ -1,7 +1,9 @@
 #![no_std]
 #![doc = include_str!("../README.md")]
-// Two `unsafe` calls exist, both in `kernels` and compiled only for builds that target the
-// instructions: the F16C conversion and the FMA multiply-add (see their SAFETY notes).
+// `unsafe` lives only in `kernels`, each use with a SAFETY note: the F16C conversion and the FMA
+// multiply-add (compiled only for builds that target them); and in `kernels/avx512.rs` the
+// XGETBV read of AVX-512 detection, the four calls into `#[target_feature]` AVX-512 kernels
+// behind the token that detection hands out, and one `vpdpwssd` in `asm!`.
 #![deny(unsafe_code)]
 #![warn(missing_docs)]
 
@@ -20,7 +22,7 @@ pub mod random;
 pub mod two_core;
 
 pub use error::{Input, LoadError, StepError};
-pub use model::{Meta, Model, PolicyKind};
+pub use model::{Kernels, Meta, Model, PolicyKind};
 pub use policy::{LAN_EPS, Policy};
 
 /// Embeds a model blob with the 64-byte alignment that [`Model::from_bytes`] reads in place.

@@ -4,7 +4,7 @@ use heapless::Vec;
 
 use crate::blob::{self, DType, Header, LayerSpec, MAX_DIM, MAX_LAYERS, MAX_WIDTH, TensorRef};
 use crate::error::LoadError;
-use crate::kernels;
+use crate::kernels::{self, Avx512};
 use crate::names::{Net, Param};
 
 /// A weight matrix, row-major `[out][in]`, in its stored dtype.
@@ -47,14 +47,18 @@ impl Weights<'_> {
         }
     }
 
-    /// `y = W x + b` in this dtype's kernel.
+    /// `y = W x + b` in this dtype's kernel, on AVX-512 when `simd` is given.
     #[inline]
-    pub(crate) fn dense(&self, b: &[f32], x: &[f32], y: &mut [f32]) {
-        match *self {
-            Weights::F32(w) => kernels::dense(w, b, x, y),
-            Weights::F16(w) => kernels::dense_f16(w, b, x, y),
-            Weights::Bf16(w) => kernels::dense_bf16(w, b, x, y),
-            Weights::I8 { q, scale } => kernels::dense_i8(q, scale, b, x, y),
+    pub(crate) fn dense(&self, simd: Option<Avx512>, b: &[f32], x: &[f32], y: &mut [f32]) {
+        match (simd, *self) {
+            (None, Weights::F32(w)) => kernels::dense(w, b, x, y),
+            (None, Weights::F16(w)) => kernels::dense_f16(w, b, x, y),
+            (None, Weights::Bf16(w)) => kernels::dense_bf16(w, b, x, y),
+            (None, Weights::I8 { q, scale }) => kernels::dense_i8(q, scale, b, x, y),
+            (Some(k), Weights::F32(w)) => k.dense(w, b, x, y),
+            (Some(k), Weights::F16(w)) => k.dense_f16(w, b, x, y),
+            (Some(k), Weights::Bf16(w)) => k.dense_bf16(w, b, x, y),
+            (Some(k), Weights::I8 { q, scale }) => k.dense_i8(q, scale, b, x, y),
         }
     }
 }
@@ -74,11 +78,44 @@ pub(crate) struct Layer<'a> {
 pub(crate) struct Network<'a> {
     pub(crate) input_dim: usize,
     pub(crate) layers: Vec<Layer<'a>, MAX_LAYERS>,
+    /// The AVX-512 kernels when the model uses them ([`Kernels::Avx512`]).
+    pub(crate) simd: Option<Avx512>,
 }
 
 impl Network<'_> {
     pub(crate) fn output_dim(&self) -> usize {
         self.layers.last().map_or(0, |l| l.out_dim)
+    }
+}
+
+/// The dense kernels a model runs on. Every set computes the same function to within float
+/// rounding (int8: bit for bit); they differ in speed.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Kernels {
+    /// The build's own code: portable Rust, with the AVX2 / FMA / F16C paths when the build
+    /// targets them (this workspace builds for x86-64-v3), scalar on Cortex-M.
+    Generic,
+    /// AVX-512 F + BW (and VNNI for int8 when present), chosen at run time: what
+    /// [`Model::from_bytes`] picks on x86_64 CPUs that have it, whatever the build targets.
+    Avx512,
+}
+
+impl Kernels {
+    /// The fastest set this CPU runs (cpuid; call once, not per step: in a VM cpuid traps).
+    pub fn best() -> Kernels {
+        if Avx512::detect().is_some() {
+            Kernels::Avx512
+        } else {
+            Kernels::Generic
+        }
+    }
+
+    /// Lower-case name for logs and benches: `generic`, `avx512`.
+    pub fn name(self) -> &'static str {
+        match self {
+            Kernels::Generic => "generic",
+            Kernels::Avx512 => "avx512",
+        }
     }
 }
 
@@ -99,6 +136,7 @@ pub struct Model<'a> {
     kind: PolicyKind,
     nets: [Option<Network<'a>>; 6],
     crc: u32,
+    kernels: Kernels,
 }
 
 fn net_slot(net: Net) -> usize {
@@ -280,12 +318,39 @@ impl<'a> Model<'a> {
         {
             return Err(LoadError::MissingNetwork { net });
         }
-        Ok(Model {
+        let mut model = Model {
             header,
             kind,
             nets,
             crc,
-        })
+            kernels: Kernels::Generic,
+        };
+        let _ = model.use_kernels(Kernels::best());
+        Ok(model)
+    }
+
+    /// The kernels this model runs on ([`Kernels::best`] unless changed by
+    /// [`Model::use_kernels`]).
+    pub fn kernels(&self) -> Kernels {
+        self.kernels
+    }
+
+    /// Switches to another kernel set (to compare them, or to pin one for reproducibility);
+    /// returns `false` and changes nothing when this CPU cannot run it.
+    #[must_use]
+    pub fn use_kernels(&mut self, kernels: Kernels) -> bool {
+        let simd = match kernels {
+            Kernels::Generic => None,
+            Kernels::Avx512 => match Avx512::detect() {
+                Some(t) => Some(t),
+                None => return false,
+            },
+        };
+        for net in self.nets.iter_mut().flatten() {
+            net.simd = simd;
+        }
+        self.kernels = kernels;
+        true
     }
 
     /// Checks a tensor's size, alignment and bounds; returns the f32 words that hold it.
@@ -489,7 +554,11 @@ impl<'a> Model<'a> {
             });
             in_dim = out;
         }
-        Ok(Network { input_dim, layers })
+        Ok(Network {
+            input_dim,
+            layers,
+            simd: None,
+        })
     }
 
     /// The blob header: dimensions, bounds, provenance, architecture.

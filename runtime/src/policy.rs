@@ -86,7 +86,7 @@ fn forward<'s>(net: &Network<'_>, scratch: &'s mut Scratch) -> &'s [f32] {
             _ if i % 2 == 1 => (&a[..layer.in_dim], &mut b[..layer.out_dim]),
             _ => (&b[..layer.in_dim], &mut a[..layer.out_dim]),
         };
-        layer.weight.dense(layer.bias, src, dst);
+        layer.weight.dense(net.simd, layer.bias, src, dst);
         if i + 1 < n_layers {
             kernels::gelu_in_place(dst);
             if let Some((g, beta)) = layer.layer_norm {

@@ -153,7 +153,7 @@ impl Worker<'_> {
             layer
                 .weight
                 .rows(r0, r1, layer.in_dim)
-                .dense(&layer.bias[r0..r1], src, mine);
+                .dense(net.simd, &layer.bias[r0..r1], src, mine);
             // The k-th layer since start (k = barriers passed so far, across networks and
             // steps) writes buffer k % 2: the other thread may still be reading the previous
             // layer's buffer, but not the one before, since it reached barrier k only after

@@ -5,7 +5,7 @@ mod common;
 use common::{aligned, as_bytes, build, mlp_f64, normalise_f64};
 use lavl_runtime::names::Net;
 use lavl_runtime::random::SplitMix64;
-use lavl_runtime::{Input, Model, Policy, StepError};
+use lavl_runtime::{Input, Kernels, Model, Policy, StepError};
 
 /// Max abs error allowed between the f32 runtime and the f64 reference.
 const TOL: f64 = 1e-5;
@@ -32,8 +32,27 @@ fn assert_close(what: &str, got: &[f32], want: &[f64]) {
 fn hierarchical_step_matches_reference() {
     let m = build(7, 29, 8, &[64, 48, 32], false, true);
     let words = aligned(&m.blob);
-    let model = Model::from_bytes(as_bytes(&words, m.blob.len())).unwrap();
-    let mut policy = Policy::new(&model);
+    let mut model = Model::from_bytes(as_bytes(&words, m.blob.len())).unwrap();
+    assert_eq!(
+        model.kernels(),
+        Kernels::best(),
+        "a model starts on the best kernels"
+    );
+    for kernels in [Kernels::Generic, Kernels::Avx512] {
+        if model.use_kernels(kernels) {
+            hierarchical_matches(&m, &model);
+        } else {
+            assert_eq!(
+                model.kernels(),
+                Kernels::Generic,
+                "a refused switch changes nothing"
+            );
+        }
+    }
+}
+
+fn hierarchical_matches(m: &common::TestModel, model: &Model) {
+    let mut policy = Policy::new(model);
     let mut rng = SplitMix64(99);
     for _ in 0..50 {
         let obs = random_vec(&mut rng, m.obs, 3.0);

@@ -6,7 +6,7 @@ mod common;
 use lavl_runtime::blob::DType;
 use lavl_runtime::random::{RandomArch, SplitMix64};
 use lavl_runtime::two_core::{TwoCoreError, with_two_cores};
-use lavl_runtime::{Input, Model, Policy, StepError};
+use lavl_runtime::{Input, Kernels, Model, Policy, StepError};
 
 fn inputs(arch: &RandomArch, n: usize, seed: u64) -> Vec<(Vec<f32>, Vec<f32>)> {
     let mut rng = SplitMix64(seed);
@@ -19,14 +19,22 @@ fn inputs(arch: &RandomArch, n: usize, seed: u64) -> Vec<(Vec<f32>, Vec<f32>)> {
         .collect()
 }
 
-/// Runs both over the same inputs, `replan_every` and a reset midway; compares every action and
-/// subgoal bit for bit.
+/// Runs both over the same inputs, `replan_every` and a reset midway, on every kernel set this
+/// CPU has; compares every action and subgoal bit for bit.
 fn same_as_single_core(arch: &RandomArch, replan_every: u32) {
     let blob = arch.blob(11).unwrap();
     let words = common::aligned(&blob);
-    let model = Model::from_bytes(common::as_bytes(&words, blob.len())).unwrap();
+    let mut model = Model::from_bytes(common::as_bytes(&words, blob.len())).unwrap();
+    for kernels in [Kernels::Generic, Kernels::Avx512] {
+        if model.use_kernels(kernels) {
+            same_on(&model, arch, replan_every);
+        }
+    }
+}
+
+fn same_on(model: &Model, arch: &RandomArch, replan_every: u32) {
     let steps = inputs(arch, 40, 5);
-    let mut single = Box::new(Policy::new(&model).with_replan_every(replan_every));
+    let mut single = Box::new(Policy::new(model).with_replan_every(replan_every));
     let expected: Vec<(Vec<f32>, Vec<f32>)> = steps
         .iter()
         .enumerate()
@@ -39,7 +47,7 @@ fn same_as_single_core(arch: &RandomArch, replan_every: u32) {
             (a, single.current_subgoal().to_vec())
         })
         .collect();
-    let got = with_two_cores(&model, None, |p| {
+    let got = with_two_cores(model, None, |p| {
         p.set_replan_every(replan_every);
         steps
             .iter()
@@ -57,8 +65,19 @@ fn same_as_single_core(arch: &RandomArch, replan_every: u32) {
     .unwrap();
     for (i, (e, g)) in expected.iter().zip(&got).enumerate() {
         let bits = |v: &[f32]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
-        assert_eq!(bits(&e.0), bits(&g.0), "{} step {i}: action", arch.env_id);
-        assert_eq!(bits(&e.1), bits(&g.1), "{} step {i}: subgoal", arch.env_id);
+        let k = model.kernels().name();
+        assert_eq!(
+            bits(&e.0),
+            bits(&g.0),
+            "{} {k} step {i}: action",
+            arch.env_id
+        );
+        assert_eq!(
+            bits(&e.1),
+            bits(&g.1),
+            "{} {k} step {i}: subgoal",
+            arch.env_id
+        );
     }
 }
 

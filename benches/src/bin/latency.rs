@@ -15,7 +15,7 @@ use clap::Parser;
 use lavl_benches::{Subject, Summary, inputs};
 use lavl_runtime::blob::DType;
 use lavl_runtime::two_core::with_two_cores;
-use lavl_runtime::{Policy, StepError};
+use lavl_runtime::{Kernels, Policy, StepError};
 
 #[derive(Parser, Debug)]
 #[command(about = "Per-step latency of lavl-runtime")]
@@ -44,9 +44,20 @@ struct Args {
     /// Bytes of unrelated data streamed between steps (0 = hot cache).
     #[arg(long, default_value_t = 0)]
     evict_bytes: usize,
+    /// Dense kernels: what the model picks on this CPU, or one set to compare.
+    #[arg(long, value_enum, default_value_t = KernelChoice::Best)]
+    kernels: KernelChoice,
     /// Print one JSON object instead of text.
     #[arg(long)]
     json: bool,
+}
+
+#[derive(clap::ValueEnum, Clone, Copy, Debug)]
+enum KernelChoice {
+    /// `Kernels::best()`: AVX-512 where cpuid has it, else generic.
+    Best,
+    Generic,
+    Avx512,
 }
 
 fn main() -> Result<()> {
@@ -76,7 +87,15 @@ fn main() -> Result<()> {
         ),
     };
     let (obs_dim, action_dim) = (subject.obs_dim, subject.action_dim);
-    let model = subject.model()?;
+    let mut model = subject.model()?;
+    let kernels = match args.kernels {
+        KernelChoice::Best => Kernels::best(),
+        KernelChoice::Generic => Kernels::Generic,
+        KernelChoice::Avx512 => Kernels::Avx512,
+    };
+    if !model.use_kernels(kernels) {
+        bail!("--kernels: this CPU cannot run {}", kernels.name());
+    }
     let pairs = inputs(obs_dim, 64);
     let mut ns = vec![0u64; args.steps];
     if args.threads == 1 {
@@ -93,7 +112,9 @@ fn main() -> Result<()> {
     }
     let s = Summary::of(&mut ns);
     if args.json {
-        println!("{}", serde_json::to_string(&s)?);
+        let mut js = serde_json::to_value(s)?;
+        js["kernels"] = kernels.name().into();
+        println!("{js}");
     } else {
         let which = args
             .policy
@@ -104,7 +125,8 @@ fn main() -> Result<()> {
                 format!("random {name} {}", args.dtype)
             });
         println!(
-            "{which}: {} steps, {} thread(s), pin {:?}, evict {} bytes, {} step params",
+            "{which}: {} kernels, {} steps, {} thread(s), pin {:?}, evict {} bytes, {} step params",
+            kernels.name(),
             s.steps,
             args.threads,
             args.pin,
