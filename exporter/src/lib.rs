@@ -126,6 +126,22 @@ pub enum ExportError {
     /// The blob could not be laid out (over a capacity of the format).
     #[error("blob layout: {0}")]
     Write(#[from] WriteError),
+    /// The blob given to [`convert`] does not load.
+    #[error("the source blob is rejected: {0}")]
+    Source(LoadError),
+    /// [`convert`] re-encodes f32 weights only: requantising reduced-precision weights would
+    /// add a second rounding.
+    #[error(
+        "{net} layer {layer} weight: expected F32 in the source blob, found {found:?} (convert the f32 export)"
+    )]
+    SourceDtype {
+        /// The network.
+        net: Net,
+        /// The layer.
+        layer: usize,
+        /// The weight's dtype.
+        found: DType,
+    },
     /// The runtime's loader refuses the result (a check the exporter does not repeat).
     #[error("lavl-runtime rejects the exported blob: {0}")]
     Rejected(LoadError),
@@ -274,6 +290,52 @@ pub fn export(checkpoint: &[u8], opts: &ExportOptions) -> Result<Export, ExportE
         left_out,
         training_only,
     })
+}
+
+/// Re-encodes the weight matrices of an f32 blob as `dtype`, keeping everything else (header,
+/// networks, biases, LayerNorm parameters, provenance): the same blob that exporting the
+/// blob's checkpoint with `dtype` gives, for when only the blob is at hand.
+pub fn convert(source: &[u8], dtype: DType) -> Result<Vec<u8>, ExportError> {
+    validate(source).map_err(ExportError::Source)?;
+    let raw = blob::parse(source).map_err(ExportError::Source)?;
+    // `validate` checked every tensor's bounds, alignment and dtype, so these reads succeed.
+    let f32s = |t: &blob::TensorRef| -> Vec<f32> {
+        let at = t.offset as usize;
+        raw.data[at..at + 4 * t.len as usize]
+            .chunks_exact(4)
+            .map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]]))
+            .collect()
+    };
+    let mut writer = BlobWriter::new(raw.header.clone()).with_dtype(dtype);
+    for spec in &raw.header.nets {
+        let mut owned = Vec::new();
+        for (layer, l) in spec.layers.iter().enumerate() {
+            if l.weight.dtype != DType::F32 {
+                return Err(ExportError::SourceDtype {
+                    net: spec.net,
+                    layer,
+                    found: l.weight.dtype,
+                });
+            }
+            owned.push(OwnedLayer {
+                weight: f32s(&l.weight),
+                bias: f32s(&l.bias),
+                layer_norm: l.layer_norm.map(|ln| (f32s(&ln.gamma), f32s(&ln.beta))),
+            });
+        }
+        let layers: Vec<LayerF32<'_>> = owned
+            .iter()
+            .map(|l| LayerF32 {
+                weight: &l.weight,
+                bias: &l.bias,
+                layer_norm: l.layer_norm.as_ref().map(|(g, b)| (&g[..], &b[..])),
+            })
+            .collect();
+        writer.add_net(spec.net, spec.input_dim as usize, &layers)?;
+    }
+    let blob = writer.finish()?;
+    validate(&blob).map_err(ExportError::Rejected)?;
+    Ok(blob)
 }
 
 /// Loads a blob the way a controller would (into owned, aligned storage).

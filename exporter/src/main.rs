@@ -1,11 +1,11 @@
-//! `lavl-export`: checkpoint (safetensors) -> model blob, and `inspect` for blobs.
+//! `lavl-export`: checkpoint (safetensors) -> model blob; `inspect` and `convert` for blobs.
 
 use std::path::PathBuf;
 use std::process::ExitCode;
 
 use anyhow::{Context, Result};
 use clap::{Parser, Subcommand};
-use lavl_exporter::{ExportOptions, export, inspect, write_atomic};
+use lavl_exporter::{ExportOptions, convert, export, inspect, write_atomic};
 use lavl_runtime::blob::DType;
 
 #[derive(Parser, Debug)]
@@ -40,6 +40,18 @@ enum Command {
         /// The blob.
         blob: PathBuf,
     },
+    /// Re-encode the weights of an f32 blob as f16, bf16 or i8 (the same blob as exporting its
+    /// checkpoint with --dtype), for when only the blob is at hand.
+    Convert {
+        /// The f32 blob.
+        blob: PathBuf,
+        /// Weight storage of the new blob.
+        #[arg(long)]
+        dtype: DType,
+        /// Where to write it (atomically).
+        #[arg(long, short)]
+        out: PathBuf,
+    },
 }
 
 fn main() -> ExitCode {
@@ -54,6 +66,19 @@ fn main() -> ExitCode {
 }
 
 fn run(cli: Cli) -> Result<ExitCode> {
+    if let Some(Command::Convert { blob, dtype, out }) = &cli.command {
+        let bytes = std::fs::read(blob).with_context(|| format!("reading {}", blob.display()))?;
+        let converted =
+            convert(&bytes, *dtype).with_context(|| format!("converting {}", blob.display()))?;
+        write_atomic(out, &converted).with_context(|| format!("writing {}", out.display()))?;
+        eprintln!(
+            "wrote {} ({} bytes, {dtype} weights, from {} bytes)",
+            out.display(),
+            converted.len(),
+            bytes.len()
+        );
+        return Ok(ExitCode::SUCCESS);
+    }
     if let Some(Command::Inspect { blob }) = cli.command {
         let bytes = std::fs::read(&blob).with_context(|| format!("reading {}", blob.display()))?;
         return Ok(match inspect(&bytes) {

@@ -153,3 +153,39 @@ fn export_errors_name_the_problem_and_leave_no_file() {
     );
     assert!(!ok && err.contains("nope.safetensors"), "{err}");
 }
+
+#[test]
+fn convert_writes_the_dtype_asked_for_and_refuses_a_converted_source() {
+    let dir = tempfile::tempdir().unwrap();
+    let ck = dir.path().join("model.safetensors");
+    let f32_bin = dir.path().join("m.bin");
+    let i8_bin = dir.path().join("m-i8.bin");
+    std::fs::write(&ck, Ckpt::random(&Arch::antmaze_like(), 2).bytes()).unwrap();
+    let (ok, _, err) = stdout(bin().arg(&ck).arg("--out").arg(&f32_bin));
+    assert!(ok, "{err}");
+
+    let (ok, _, err) = stdout(
+        bin()
+            .args(["convert", "--dtype", "i8", "--out"])
+            .arg(&i8_bin)
+            .arg(&f32_bin),
+    );
+    assert!(ok, "{err}");
+    assert!(err.contains("i8 weights"), "{err}");
+    let (ok, text, err) = stdout(bin().arg("inspect").arg(&i8_bin));
+    assert!(ok, "{err}");
+    assert!(text.contains("i8"), "{text}");
+
+    let (ok, _, err) = stdout(
+        bin()
+            .args(["convert", "--dtype", "f16", "--out"])
+            .arg(dir.path().join("again.bin"))
+            .arg(&i8_bin),
+    );
+    assert!(!ok);
+    assert!(
+        err.contains("expected F32 in the source blob, found I8"),
+        "{err}"
+    );
+    assert!(!dir.path().join("again.bin").exists());
+}

@@ -4,7 +4,7 @@
 mod common;
 
 use common::{Arch, Ckpt, aligned};
-use lavl_exporter::{ExportOptions, export};
+use lavl_exporter::{ExportError, ExportOptions, convert, export};
 use lavl_runtime::blob::DType;
 use lavl_runtime::names::{Net, Param};
 use lavl_runtime::random::SplitMix64;
@@ -30,6 +30,17 @@ fn f64s(v: &[f32]) -> Vec<f64> {
 }
 
 fn check_outputs(ckpt: &Ckpt, model: &Model<'_>, with_value: bool) {
+    check_outputs_within(ckpt, model, with_value, TOLERANCE);
+}
+
+/// Int8 layers against a reference that quantises their inputs too: an input within float
+/// rounding of a code boundary lands one code apart in the f32 runtime and the f64 reference,
+/// which moves a layer's output by `|w| * step`, and LayerNorm amplifies it. Worst seen here
+/// 3.4e-4 (the value; subgoals 2.3e-4); a reference that did not quantise the inputs would be
+/// 8.5e-4 off, so this bound also checks that the reference models what the runtime does.
+const I8_TOLERANCE: f64 = 5e-4;
+
+fn check_outputs_within(ckpt: &Ckpt, model: &Model<'_>, with_value: bool, tolerance: f64) {
     let arch = &ckpt.arch;
     let mut policy = Policy::new(model);
     let mut rng = SplitMix64(99);
@@ -74,8 +85,8 @@ fn check_outputs(ckpt: &Ckpt, model: &Model<'_>, with_value: bool) {
         }
     }
     assert!(
-        worst <= TOLERANCE,
-        "max abs error {worst:e} > {TOLERANCE:e}"
+        worst <= tolerance,
+        "max abs error {worst:e} > {tolerance:e}"
     );
     // The random weights must exercise the clipping, or the bound check proves nothing.
     assert!(clipped > 0, "no action hit the bounds");
@@ -184,9 +195,11 @@ fn per_dimension_action_bounds_are_applied() {
 
 /// The checkpoint with every weight matrix replaced by the values `dtype` stores, computed here
 /// independently of the writer: `half`'s rounding for f16/bf16, and symmetric int8 per output
-/// row (a column of the `[in, out]` checkpoint tensor) for i8.
+/// row (a column of the `[in, out]` checkpoint tensor) for i8, whose layers also quantise their
+/// inputs to 16 bits.
 fn as_stored(ckpt: &Ckpt, dtype: DType) -> Ckpt {
     let mut c = ckpt.clone();
+    c.quantise_inputs = dtype == DType::I8;
     for (name, t) in c.tensors.iter_mut() {
         if !name.ends_with(".weight") || name.starts_with("target.") {
             continue;
@@ -236,7 +249,12 @@ fn reduced_precision_exports_match_f64_reference_on_stored_values() {
         );
         let mut storage = vec![0.0f32; Model::weights_len(&export.blob).unwrap()];
         let model = Model::load_into(&export.blob, &mut storage).unwrap();
-        check_outputs(&as_stored(&ckpt, dtype), &model, true);
+        let tolerance = if dtype == DType::I8 {
+            I8_TOLERANCE
+        } else {
+            TOLERANCE
+        };
+        check_outputs_within(&as_stored(&ckpt, dtype), &model, true, tolerance);
     }
 }
 
@@ -265,4 +283,43 @@ fn f16_export_refuses_weights_beyond_its_range() {
         msg.contains("low_actor layer 1") && msg.contains("70000"),
         "{msg}"
     );
+}
+
+#[test]
+fn converting_the_f32_blob_equals_exporting_the_checkpoint() {
+    let ckpt = Ckpt::random(&Arch::antmaze_like(), 8);
+    let opts = |dtype| ExportOptions {
+        with_value: true,
+        dtype,
+    };
+    let f32_blob = export(&ckpt.bytes(), &opts(DType::F32)).unwrap().blob;
+    for dtype in DType::ALL {
+        let direct = export(&ckpt.bytes(), &opts(dtype)).unwrap().blob;
+        assert_eq!(convert(&f32_blob, dtype).unwrap(), direct, "{dtype}");
+    }
+}
+
+#[test]
+fn converting_rejects_reduced_precision_and_broken_sources() {
+    let ckpt = Ckpt::random(&Arch::antmaze_like(), 9);
+    let opts = ExportOptions {
+        with_value: false,
+        dtype: DType::I8,
+    };
+    let i8_blob = export(&ckpt.bytes(), &opts).unwrap().blob;
+    let err = convert(&i8_blob, DType::F16).unwrap_err();
+    assert!(
+        matches!(
+            err,
+            ExportError::SourceDtype {
+                layer: 0,
+                found: DType::I8,
+                ..
+            }
+        ),
+        "{err}"
+    );
+    assert!(err.to_string().contains("expected F32"), "{err}");
+    let err = convert(&i8_blob[..i8_blob.len() - 3], DType::F16).unwrap_err();
+    assert!(matches!(err, ExportError::Source(_)), "{err}");
 }

@@ -113,9 +113,22 @@ struct EvalArgs {
     /// Directory with the OGBench agent XMLs (default: third_party/ogbench/assets).
     #[arg(long)]
     assets: Option<PathBuf>,
+    /// The runtime's dense kernels: what the model picks on this CPU, or one set. The sets
+    /// differ in float rounding, which the ant's contacts amplify over an episode, so pin one
+    /// to reproduce a figure measured on another CPU.
+    #[arg(long, value_enum, default_value_t = KernelArg::Best, requires = "policy")]
+    kernels: KernelArg,
     /// Hide the progress bar.
     #[arg(long)]
     quiet: bool,
+}
+
+#[derive(Clone, Copy, Debug, ValueEnum)]
+enum KernelArg {
+    /// `lavl_runtime::Kernels::best()`: AVX-512 where the CPU has it, else generic.
+    Best,
+    Generic,
+    Avx512,
 }
 
 #[derive(Clone, Copy, Debug, ValueEnum)]
@@ -374,7 +387,17 @@ fn run_eval(a: EvalArgs) -> Result<()> {
     }
     let assets = a.assets.clone().unwrap_or_else(default_assets_dir);
     let mut file = a.policy.as_deref().map(PolicyFile::read).transpose()?;
-    let model = file.as_mut().map(PolicyFile::model).transpose()?;
+    let mut model = file.as_mut().map(PolicyFile::model).transpose()?;
+    if let Some(m) = &mut model {
+        let k = match a.kernels {
+            KernelArg::Best => lavl_runtime::Kernels::best(),
+            KernelArg::Generic => lavl_runtime::Kernels::Generic,
+            KernelArg::Avx512 => lavl_runtime::Kernels::Avx512,
+        };
+        if !m.use_kernels(k) {
+            bail!("--kernels: this CPU cannot run the {} kernels", k.name());
+        }
+    }
     let env_id = match (&a.env, &model) {
         (Some(e), _) => e.clone(),
         (None, Some(m)) => m.meta().env_id().to_string(),
@@ -420,7 +443,11 @@ fn run_eval(a: EvalArgs) -> Result<()> {
     let (mut ctrl, name): (Box<dyn Controller>, String) = match &model {
         Some(m) => (
             Box::new(RuntimeController::new(m)),
-            format!("policy:{}", a.policy.as_ref().unwrap().display()),
+            format!(
+                "policy:{} ({} kernels)",
+                a.policy.as_ref().unwrap().display(),
+                m.kernels().name()
+            ),
         ),
         None => {
             let ex = Expert::for_agent(spec.agent).with_context(|| {

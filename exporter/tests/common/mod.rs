@@ -83,6 +83,24 @@ pub struct Ckpt {
     pub arch: Arch,
     pub tensors: BTreeMap<String, T>,
     pub meta: HashMap<String, String>,
+    /// The reference rounds each layer's input to 16-bit codes first, as the runtime's int8
+    /// layers do (FORMAT.md, "I8").
+    pub quantise_inputs: bool,
+}
+
+/// FORMAT.md's int8 layer input, in f64: codes of at most `min(32767, (2^31 - 1) / (128 n))`,
+/// one scale `max |x| / code_max`, each element rounded to the nearest code.
+fn quantised_input(x: &[f64]) -> Vec<f64> {
+    let n = x.len().max(1);
+    let code_max = (((i32::MAX as usize) / (128 * n)).min(32767)) as f64;
+    let amax = x.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+    if amax == 0.0 {
+        return x.to_vec();
+    }
+    let step = amax / code_max;
+    x.iter()
+        .map(|v| (v / step).round_ties_even() * step)
+        .collect()
 }
 
 pub fn name(net: Net, layer: usize, param: Param) -> String {
@@ -143,6 +161,7 @@ impl Ckpt {
             arch: arch.clone(),
             tensors,
             meta,
+            quantise_inputs: false,
         }
     }
 
@@ -174,6 +193,9 @@ impl Ckpt {
             let b = self.t(net, l, Param::Bias).unwrap();
             let (i, o) = (x.len(), b.len());
             assert_eq!(w.len(), i * o);
+            if self.quantise_inputs {
+                x = quantised_input(&x);
+            }
             let mut y: Vec<f64> = (0..o)
                 .map(|c| b[c] + (0..i).map(|r| x[r] * w[r * o + c]).sum::<f64>())
                 .collect();
