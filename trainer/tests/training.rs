@@ -7,6 +7,7 @@ use burn::tensor::Tensor;
 use lavl_trainer::agent::Agent;
 use lavl_trainer::checkpoint::Checkpoint;
 use lavl_trainer::config::{AgentKind, Config};
+use lavl_trainer::data::Dataset;
 use lavl_trainer::forward_checkpoint;
 use lavl_trainer::metrics::kendall_order_consistency;
 use lavl_trainer::nn::{tensor2, to_vec};
@@ -92,6 +93,77 @@ fn lavl_learns_an_ordered_value_on_a_point_line() {
         (value - v[0]).abs() < 1e-4,
         "forward value {value} vs trainer {}",
         v[0]
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// The pointmaze-medium files of `tests/data`, made by `sim-harness generate` (MuJoCo dynamics,
+/// the noisy-oracle expert; `tests/data/generate.sh`): 30 training episodes of 201 rows with 3
+/// validation episodes, and 10 held-out episodes from another seed.
+fn generated_pointmaze(name: &str) -> std::path::PathBuf {
+    std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("tests/data")
+        .join(name)
+}
+
+#[test]
+fn lavl_learns_an_ordered_value_on_a_generated_pointmaze_dataset() {
+    let path = generated_pointmaze("pointmaze-medium-tiny.npz");
+    let data = Dataset::load_npz(&path).unwrap();
+    let val = Dataset::load_npz(&Dataset::val_path(&path)).unwrap();
+    let held_out =
+        Dataset::load_npz(&generated_pointmaze("pointmaze-medium-held-out.npz")).unwrap();
+    assert_eq!(
+        (data.rows(), data.obs_dim, data.action_dim),
+        (30 * 201, 2, 2)
+    );
+    let mut c = small_config(AgentKind::Lavl);
+    c.steps = 800;
+    let dir = tmp("pointmaze");
+    let mut t = Trainer::new(c, data, Some(val), default_device()).unwrap();
+    t.run(&dir, false, None).unwrap();
+
+    let loss = metric_series(&dir, "value/ivl_loss");
+    let first = loss[..2].iter().sum::<f64>() / 2.0;
+    let last = loss[loss.len() - 2..].iter().sum::<f64>() / 2.0;
+    assert!(
+        last < 0.5 * first,
+        "value loss did not fall: {first} -> {last}"
+    );
+
+    // The first 60 rows of each held-out episode, where the expert heads for its first goal
+    // (it reaches about 1.9 goals per 201 rows), every 4th state, towards the state at row 60:
+    // V should rise along the way. Later segments mix goals and hovering, so no value orders
+    // them; the mean over episodes is the test (chance is 0.5).
+    let d = default_device();
+    let mut ks = Vec::new();
+    let mut start = 0;
+    while start < held_out.rows() {
+        let end = held_out.final_valid_row[start] as usize + 1;
+        let goal_row = start + 60;
+        let rows: Vec<usize> = (start..=goal_row).step_by(4).collect();
+        let states: Vec<f32> = rows
+            .iter()
+            .flat_map(|&r| held_out.obs(r).to_vec())
+            .collect();
+        let goals: Vec<f32> = rows
+            .iter()
+            .flat_map(|_| held_out.obs(goal_row).to_vec())
+            .collect();
+        let n = rows.len();
+        let v = to_vec(t.agent.lavl_value(
+            &t.state.params,
+            tensor2(states, [n, 2], &d),
+            tensor2(goals, [n, 2], &d),
+        ));
+        ks.push(kendall_order_consistency(&v));
+        start = end + 1;
+    }
+    assert_eq!(ks.len(), 10);
+    let mean = ks.iter().sum::<f64>() / ks.len() as f64;
+    assert!(
+        mean > 0.8,
+        "mean Kendall order consistency {mean} over held-out episodes {ks:?}"
     );
     let _ = std::fs::remove_dir_all(&dir);
 }
