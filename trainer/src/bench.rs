@@ -8,7 +8,7 @@ use crate::config::{AgentKind, Config};
 use crate::error::Result;
 use crate::nn::scalar;
 use crate::synthetic::antmaze_shaped;
-use crate::train::{Trainer, default_device};
+use crate::train::{Backend, Trainer};
 
 /// Network/batch size of a benchmark.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, clap::ValueEnum)]
@@ -39,6 +39,8 @@ pub struct BenchResult {
     pub steps_per_window: usize,
     /// Worker threads (`RAYON_NUM_THREADS` or all cores).
     pub threads: usize,
+    /// `flex` or `wgpu`.
+    pub backend: &'static str,
 }
 
 /// The config a benchmark trains with (antmaze-medium-navigate preset, resized).
@@ -66,9 +68,10 @@ pub fn run_bench(
     warmup: usize,
     windows: usize,
     steps_per_window: usize,
+    backend: Backend,
 ) -> Result<BenchResult> {
     let data = antmaze_shaped(200, 201, 0);
-    let mut trainer = Trainer::new(bench_config(agent, size), data, None, default_device())?;
+    let mut trainer = Trainer::new(bench_config(agent, size), data, None, backend.device()?)?;
     let sync = |m: crate::train::StepMetrics| {
         // Reading one scalar forces the step to have finished.
         scalar(m.into_iter().next().expect("metrics").1)
@@ -106,6 +109,7 @@ pub fn run_bench(
         steps_per_cpu_s,
         steps_per_window,
         threads,
+        backend: backend.as_str(),
     })
 }
 

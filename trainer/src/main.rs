@@ -8,7 +8,7 @@ use lavl_trainer::ForwardModel;
 use lavl_trainer::bench::{BenchSize, run_bench};
 use lavl_trainer::config::{AgentKind, Config, Continuity, ValueArch};
 use lavl_trainer::data::Dataset;
-use lavl_trainer::train::{Trainer, checkpoint_path, default_device};
+use lavl_trainer::train::{Backend, Trainer, checkpoint_path};
 
 #[derive(Parser)]
 #[command(
@@ -66,6 +66,9 @@ struct BenchArgs {
     /// Print one JSON object.
     #[arg(long)]
     json: bool,
+    /// Tensor backend: flex (CPU) or wgpu (a GPU; builds with `--features wgpu`).
+    #[arg(long, default_value = "flex")]
+    backend: Backend,
 }
 
 #[derive(Args, Default)]
@@ -118,6 +121,10 @@ struct TrainArgs {
     /// No progress bar.
     #[arg(long)]
     no_progress: bool,
+    /// Tensor backend: flex (CPU) or wgpu (a GPU; builds with `--features wgpu`). Not part of
+    /// the config: a run may resume on another backend.
+    #[arg(long, default_value = "flex")]
+    backend: Backend,
 }
 
 /// Reads a TOML or JSON config file into a JSON object.
@@ -242,7 +249,7 @@ fn train(mut args: TrainArgs) -> anyhow::Result<()> {
     } else {
         None
     };
-    let device = default_device();
+    let device = args.backend.device()?;
     let mut trainer = if args.resume {
         let ck = checkpoint_path(&out);
         if !ck.exists() {
@@ -325,12 +332,12 @@ fn main() -> anyhow::Result<()> {
                 BenchSize::Paper => 3,
                 BenchSize::Small => 20,
             });
-            let r = run_bench(b.agent, b.size, b.warmup, b.windows, spw)?;
+            let r = run_bench(b.agent, b.size, b.warmup, b.windows, spw, b.backend)?;
             if b.json {
                 println!("{}", serde_json::to_string(&r)?);
             } else {
                 println!(
-                    "{} {:?}: {:.3} steps/s, {} steps per CPU-second (medians of {} windows of {} steps; {} threads; windows {:?})",
+                    "{} {:?}: {:.3} steps/s, {} steps per CPU-second (medians of {} windows of {} steps; {} threads; backend {}; windows {:?})",
                     r.agent.as_str(),
                     r.size,
                     r.steps_per_s,
@@ -339,6 +346,7 @@ fn main() -> anyhow::Result<()> {
                     r.windows.len(),
                     r.steps_per_window,
                     r.threads,
+                    r.backend,
                     r.windows
                         .iter()
                         .map(|w| format!("{w:.3}"))

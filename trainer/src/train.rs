@@ -23,9 +23,65 @@ pub const METRICS_FILE: &str = "metrics.jsonl";
 /// File name of the effective config inside a run folder.
 pub const CONFIG_FILE: &str = "config.json";
 
-/// The CPU device the trainer uses (burn's `flex` backend).
+/// The CPU device the trainer uses by default (burn's `flex` backend).
 pub fn default_device() -> Device {
     Device::flex()
+}
+
+/// Where training tensors live.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum Backend {
+    /// burn's `flex` CPU backend (the one this workspace builds by default).
+    #[default]
+    Flex,
+    /// A GPU through `wgpu` (Vulkan, Metal, DX12 or GL, whichever the machine has), in builds
+    /// with the `wgpu` feature. It builds offline from crates.io (burn's `cuda` and `cpu`
+    /// backends download an LLVM bundle at build time).
+    Wgpu,
+}
+
+impl Backend {
+    /// `flex` or `wgpu`.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Backend::Flex => "flex",
+            Backend::Wgpu => "wgpu",
+        }
+    }
+
+    /// Whether this build can run the backend.
+    pub fn available(self) -> bool {
+        match self {
+            Backend::Flex => true,
+            Backend::Wgpu => cfg!(feature = "wgpu"),
+        }
+    }
+
+    /// The backend's default device, or an error naming the cargo feature a build lacks.
+    pub fn device(self) -> Result<Device> {
+        match self {
+            Backend::Flex => Ok(Device::flex()),
+            #[cfg(feature = "wgpu")]
+            Backend::Wgpu => Ok(Device::wgpu(burn::tensor::DeviceKind::DefaultDevice)),
+            #[cfg(not(feature = "wgpu"))]
+            Backend::Wgpu => Err(TrainerError::config(
+                "backend",
+                "flex (this build has no wgpu backend: rebuild with `--features wgpu`)",
+                "wgpu",
+            )),
+        }
+    }
+}
+
+impl std::str::FromStr for Backend {
+    type Err = String;
+    fn from_str(s: &str) -> std::result::Result<Self, String> {
+        match s {
+            "flex" => Ok(Backend::Flex),
+            "wgpu" => Ok(Backend::Wgpu),
+            other => Err(format!("expected flex or wgpu, found {other:?}")),
+        }
+    }
 }
 
 /// Named scalar metrics of one step (plain tensors until read).

@@ -146,3 +146,31 @@ fn config_file_run_folder_and_resume() {
     assert!(err.contains("value_hiden"), "{err}");
     let _ = std::fs::remove_dir_all(&root);
 }
+
+#[test]
+fn backends_this_build_lacks_are_refused_by_name() {
+    let run = |args: &[&str]| {
+        let out = Command::new(env!("CARGO_BIN_EXE_lavl-train"))
+            .args(args)
+            .output()
+            .unwrap();
+        (
+            out.status.success(),
+            String::from_utf8_lossy(&out.stderr).into_owned(),
+        )
+    };
+    let (ok, err) = run(&["bench", "--backend", "cuda"]);
+    assert!(!ok);
+    assert!(
+        err.contains("expected flex or wgpu, found \"cuda\""),
+        "{err}"
+    );
+    if !cfg!(feature = "wgpu") {
+        let (ok, err) = run(&["bench", "--backend", "wgpu", "--size", "small"]);
+        assert!(!ok);
+        assert!(
+            err.contains("backend") && err.contains("--features wgpu"),
+            "{err}"
+        );
+    }
+}
