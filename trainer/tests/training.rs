@@ -44,6 +44,17 @@ fn metric_series(dir: &std::path::Path, key: &str) -> Vec<f64> {
         .collect()
 }
 
+/// The mean of the last two logged value losses is under half the mean of the first two.
+fn assert_value_loss_halves(dir: &std::path::Path) {
+    let loss = metric_series(dir, "value/ivl_loss");
+    let first = loss[..2].iter().sum::<f64>() / 2.0;
+    let last = loss[loss.len() - 2..].iter().sum::<f64>() / 2.0;
+    assert!(
+        last < 0.5 * first,
+        "value loss did not fall: {first} -> {last}"
+    );
+}
+
 #[test]
 fn lavl_learns_an_ordered_value_on_a_point_line() {
     let data = point_line(40, 101, 10.0, 1);
@@ -55,13 +66,7 @@ fn lavl_learns_an_ordered_value_on_a_point_line() {
     let mut t = Trainer::new(c, data, Some(val), default_device()).unwrap();
     t.run(&dir, false, None).unwrap();
 
-    let loss = metric_series(&dir, "value/ivl_loss");
-    let first = loss[..2].iter().sum::<f64>() / 2.0;
-    let last = loss[loss.len() - 2..].iter().sum::<f64>() / 2.0;
-    assert!(
-        last < 0.5 * first,
-        "value loss did not fall: {first} -> {last}"
-    );
+    assert_value_loss_halves(&dir);
     assert!(
         metric_series(&dir, "val/value/ivl_loss")
             .iter()
@@ -123,13 +128,7 @@ fn lavl_learns_an_ordered_value_on_a_generated_pointmaze_dataset() {
     let mut t = Trainer::new(c, data, Some(val), default_device()).unwrap();
     t.run(&dir, false, None).unwrap();
 
-    let loss = metric_series(&dir, "value/ivl_loss");
-    let first = loss[..2].iter().sum::<f64>() / 2.0;
-    let last = loss[loss.len() - 2..].iter().sum::<f64>() / 2.0;
-    assert!(
-        last < 0.5 * first,
-        "value loss did not fall: {first} -> {last}"
-    );
+    assert_value_loss_halves(&dir);
 
     // The first 60 rows of each held-out episode, where the expert heads for its first goal
     // (it reaches about 1.9 goals per 201 rows), every 4th state, towards the state at row 60:
