@@ -119,6 +119,26 @@ impl Kernels {
     }
 }
 
+/// `generic`, `avx512`, or `best` for [`Kernels::best`] (what command-line flags take).
+impl core::str::FromStr for Kernels {
+    type Err = &'static str;
+
+    fn from_str(s: &str) -> Result<Kernels, Self::Err> {
+        match s {
+            "best" => Ok(Kernels::best()),
+            "generic" => Ok(Kernels::Generic),
+            "avx512" => Ok(Kernels::Avx512),
+            _ => Err("expected one of best, generic, avx512"),
+        }
+    }
+}
+
+impl core::fmt::Display for Kernels {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
 /// What the policy networks of a model are.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum PolicyKind {
@@ -136,7 +156,6 @@ pub struct Model<'a> {
     kind: PolicyKind,
     nets: [Option<Network<'a>>; 6],
     crc: u32,
-    kernels: Kernels,
 }
 
 fn net_slot(net: Net) -> usize {
@@ -323,7 +342,6 @@ impl<'a> Model<'a> {
             kind,
             nets,
             crc,
-            kernels: Kernels::Generic,
         };
         let _ = model.use_kernels(Kernels::best());
         Ok(model)
@@ -332,7 +350,11 @@ impl<'a> Model<'a> {
     /// The kernels this model runs on ([`Kernels::best`] unless changed by
     /// [`Model::use_kernels`]).
     pub fn kernels(&self) -> Kernels {
-        self.kernels
+        // Every network holds the same token (set together by `use_kernels`).
+        match self.nets.iter().flatten().next().and_then(|n| n.simd) {
+            Some(_) => Kernels::Avx512,
+            None => Kernels::Generic,
+        }
     }
 
     /// Switches to another kernel set (to compare them, or to pin one for reproducibility);
@@ -349,7 +371,6 @@ impl<'a> Model<'a> {
         for net in self.nets.iter_mut().flatten() {
             net.simd = simd;
         }
-        self.kernels = kernels;
         true
     }
 

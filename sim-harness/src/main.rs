@@ -116,19 +116,11 @@ struct EvalArgs {
     /// The runtime's dense kernels: what the model picks on this CPU, or one set. The sets
     /// differ in float rounding, which the ant's contacts amplify over an episode, so pin one
     /// to reproduce a figure measured on another CPU.
-    #[arg(long, value_enum, default_value_t = KernelArg::Best, requires = "policy")]
-    kernels: KernelArg,
+    #[arg(long, default_value = "best", requires = "policy")]
+    kernels: lavl_runtime::Kernels,
     /// Hide the progress bar.
     #[arg(long)]
     quiet: bool,
-}
-
-#[derive(Clone, Copy, Debug, ValueEnum)]
-enum KernelArg {
-    /// `lavl_runtime::Kernels::best()`: AVX-512 where the CPU has it, else generic.
-    Best,
-    Generic,
-    Avx512,
 }
 
 #[derive(Clone, Copy, Debug, ValueEnum)]
@@ -389,11 +381,7 @@ fn run_eval(a: EvalArgs) -> Result<()> {
     let mut file = a.policy.as_deref().map(PolicyFile::read).transpose()?;
     let mut model = file.as_mut().map(PolicyFile::model).transpose()?;
     if let Some(m) = &mut model {
-        let k = match a.kernels {
-            KernelArg::Best => lavl_runtime::Kernels::best(),
-            KernelArg::Generic => lavl_runtime::Kernels::Generic,
-            KernelArg::Avx512 => lavl_runtime::Kernels::Avx512,
-        };
+        let k = a.kernels;
         if !m.use_kernels(k) {
             bail!("--kernels: this CPU cannot run the {} kernels", k.name());
         }

@@ -49,14 +49,6 @@ impl Backend {
         }
     }
 
-    /// Whether this build can run the backend.
-    pub fn available(self) -> bool {
-        match self {
-            Backend::Flex => true,
-            Backend::Wgpu => cfg!(feature = "wgpu"),
-        }
-    }
-
     /// The backend's default device, or an error naming the cargo feature a build lacks.
     pub fn device(self) -> Result<Device> {
         match self {

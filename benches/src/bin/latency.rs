@@ -44,20 +44,12 @@ struct Args {
     /// Bytes of unrelated data streamed between steps (0 = hot cache).
     #[arg(long, default_value_t = 0)]
     evict_bytes: usize,
-    /// Dense kernels: what the model picks on this CPU, or one set to compare.
-    #[arg(long, value_enum, default_value_t = KernelChoice::Best)]
-    kernels: KernelChoice,
+    /// Dense kernels: best (what the model picks on this CPU), generic or avx512.
+    #[arg(long, default_value = "best")]
+    kernels: Kernels,
     /// Print one JSON object instead of text.
     #[arg(long)]
     json: bool,
-}
-
-#[derive(clap::ValueEnum, Clone, Copy, Debug)]
-enum KernelChoice {
-    /// `Kernels::best()`: AVX-512 where cpuid has it, else generic.
-    Best,
-    Generic,
-    Avx512,
 }
 
 fn main() -> Result<()> {
@@ -88,11 +80,7 @@ fn main() -> Result<()> {
     };
     let (obs_dim, action_dim) = (subject.obs_dim, subject.action_dim);
     let mut model = subject.model()?;
-    let kernels = match args.kernels {
-        KernelChoice::Best => Kernels::best(),
-        KernelChoice::Generic => Kernels::Generic,
-        KernelChoice::Avx512 => Kernels::Avx512,
-    };
+    let kernels = args.kernels;
     if !model.use_kernels(kernels) {
         bail!("--kernels: this CPU cannot run {}", kernels.name());
     }
