@@ -32,6 +32,9 @@ impl Avx512 {
     pub(crate) fn dense_i8(self, _: &[i8], _: &[f32], _: &[f32], _: &[f32], _: &mut [f32]) {
         match self {}
     }
+    pub(crate) fn gelu_in_place(self, _: &mut [f32]) {
+        match self {}
+    }
 }
 
 /// LayerNorm epsilon (flax default).
@@ -298,9 +301,6 @@ pub fn dense_i8(q: &[i8], scale: &[f32], b: &[f32], x: &[f32], y: &mut [f32]) {
     }
 }
 
-/// Activations per block of the int8 kernel: 32 i16 fill one 512-bit register.
-pub(crate) const I8_BLOCK: usize = 32;
-
 /// The largest activation code for an `n`-input int8 layer: 32767 (16 bits), lowered for
 /// `n > 516` so that `n * 128 * code` fits in an i32 and no partial sum can overflow, whatever
 /// the weights (the loader accepts -128).
@@ -317,24 +317,55 @@ pub fn activation_code_max(n: usize) -> i32 {
 /// that of the int8 weights, whose codes have 8 bits; it lets each multiply-add be an i16 x i8
 /// integer product, summed exactly in i32 (`vpmaddwd`, or VNNI's `vpdpwssd`).
 pub fn quantise_activations(x: &[f32], code: &mut [i16]) -> f32 {
-    let qmax = activation_code_max(x.len());
-    // A floor keeps an all-zero input finite (codes 0) instead of dividing by zero.
-    let amax = x.iter().fold(0.0f32, |m, v| m.max(v.abs())).max(1e-30);
-    let inv = qmax as f32 / amax;
-    // Round to nearest even with the 1.5 * 2^23 trick: adding it leaves the integer in the
-    // low mantissa bits (|x * inv| <= 32767 < 2^22). Plain bit arithmetic, so the loop
-    // vectorises, where `as i32` (saturating, NaN-checked) ran one element at a time.
-    const MAGIC: f32 = 12_582_912.0;
+    let q = ActivationScale::of(x);
     for (c, v) in code.iter_mut().zip(x) {
-        let q = (*v * inv + MAGIC).to_bits() as i32 - MAGIC.to_bits() as i32;
-        *c = q.clamp(-qmax, qmax) as i16;
+        *c = q.code(*v);
     }
-    amax / qmax as f32
+    q.scale
 }
 
-/// A layer input quantised for the int8 kernel, in zero-padded blocks of [`I8_BLOCK`].
+/// The scale of [`quantise_activations`] for one input vector, and its rounding of one element
+/// (shared by every kernel set, so all of them see the same codes).
+#[derive(Clone, Copy)]
+pub(crate) struct ActivationScale {
+    qmax: i32,
+    inv: f32,
+    /// `x ~ scale * code`.
+    pub(crate) scale: f32,
+}
+
+impl ActivationScale {
+    #[inline(always)]
+    pub(crate) fn of(x: &[f32]) -> Self {
+        let qmax = activation_code_max(x.len());
+        // The largest |x| as integer bits: for non-negative floats the order of the bits is
+        // the order of the values, and an integer max vectorises without the NaN handling of
+        // `f32::max`. A floor keeps an all-zero input finite (codes 0) instead of dividing by
+        // zero; a NaN input (bits above infinity's) gives garbage codes, as it would anyway.
+        let bits = x.iter().fold(0u32, |m, v| m.max(v.to_bits() & 0x7fff_ffff));
+        let amax = f32::from_bits(bits).max(1e-30);
+        ActivationScale {
+            qmax,
+            inv: qmax as f32 / amax,
+            scale: amax / qmax as f32,
+        }
+    }
+
+    /// `v / scale` rounded to the nearest code (ties to even), clamped to `±qmax`.
+    #[inline(always)]
+    pub(crate) fn code(&self, v: f32) -> i16 {
+        // Round to nearest even with the 1.5 * 2^23 trick: adding it leaves the integer in the
+        // low mantissa bits (|x * inv| <= 32767 < 2^22). Plain bit arithmetic, so the loop
+        // vectorises, where `as i32` (saturating, NaN-checked) ran one element at a time.
+        const MAGIC: f32 = 12_582_912.0;
+        let q = (v * self.inv + MAGIC).to_bits() as i32 - MAGIC.to_bits() as i32;
+        q.clamp(-self.qmax, self.qmax) as i16
+    }
+}
+
+/// A layer input quantised for the portable int8 kernel.
 pub(crate) struct ActivationsI16 {
-    blocks: [[i16; I8_BLOCK]; MAX_WIDTH / I8_BLOCK],
+    codes: [i16; MAX_WIDTH],
     len: usize,
     scale: f32,
 }
@@ -344,9 +375,9 @@ impl ActivationsI16 {
     #[inline(always)]
     pub(crate) fn quantise(x: &[f32]) -> Self {
         let len = x.len().min(MAX_WIDTH);
-        let mut blocks = [[0i16; I8_BLOCK]; MAX_WIDTH / I8_BLOCK];
-        let scale = quantise_activations(&x[..len], blocks.as_flattened_mut());
-        ActivationsI16 { blocks, len, scale }
+        let mut codes = [0i16; MAX_WIDTH];
+        let scale = quantise_activations(&x[..len], &mut codes);
+        ActivationsI16 { codes, len, scale }
     }
 
     /// Elements quantised.
@@ -358,34 +389,20 @@ impl ActivationsI16 {
     /// The codes, `len` of them.
     #[inline(always)]
     pub(crate) fn codes(&self) -> &[i16] {
-        &self.blocks.as_flattened()[..self.len]
+        &self.codes[..self.len]
     }
 
-    /// The blocks that hold the input, the last one zero-padded (for the AVX-512 kernels).
-    #[cfg_attr(not(target_arch = "x86_64"), allow(dead_code))]
-    #[inline(always)]
-    pub(crate) fn blocks(&self) -> &[[i16; I8_BLOCK]] {
-        &self.blocks[..self.len.div_ceil(I8_BLOCK)]
-    }
-
-    /// The codes of the last partial block moved to the end of a block, zeros before them:
-    /// the partner of a row's last full-width block `w[n - 32..n]` (for `len >= 32`).
-    #[cfg_attr(not(target_arch = "x86_64"), allow(dead_code))]
-    #[inline(always)]
-    pub(crate) fn tail_at_end(&self) -> [i16; I8_BLOCK] {
-        let rest = self.len % I8_BLOCK;
-        let mut out = [0i16; I8_BLOCK];
-        if let Some(last) = self.blocks.get(self.len / I8_BLOCK) {
-            out[I8_BLOCK - rest..].copy_from_slice(&last[..rest]);
-        }
-        out
-    }
-
-    /// One output: `sum * (s_x * row_scale) + bias`.
+    /// One output of [`int8_output`].
     #[inline(always)]
     pub(crate) fn finish(&self, sum: i32, row_scale: f32, bias: f32) -> f32 {
-        sum as f32 * (self.scale * row_scale) + bias
+        int8_output(sum, self.scale, row_scale, bias)
     }
+}
+
+/// One int8 layer output from its exact integer sum: `sum * (s_x * row_scale) + bias`.
+#[inline(always)]
+pub(crate) fn int8_output(sum: i32, x_scale: f32, row_scale: f32, bias: f32) -> f32 {
+    sum as f32 * (x_scale * row_scale) + bias
 }
 
 /// The exact integer sum `w . codes` of one int8 row. A plain widening multiply-add
@@ -454,6 +471,15 @@ pub fn gelu(x: f32) -> f32 {
 pub fn gelu_in_place(x: &mut [f32]) {
     for v in x.iter_mut() {
         *v = gelu(*v);
+    }
+}
+
+/// [`gelu_in_place`] on the AVX-512 kernels when `simd` is given (the same bits).
+#[inline]
+pub(crate) fn gelu_with(simd: Option<Avx512>, x: &mut [f32]) {
+    match simd {
+        Some(k) => k.gelu_in_place(x),
+        None => gelu_in_place(x),
     }
 }
 
@@ -592,8 +618,8 @@ mod tests {
     }
 
     /// Shapes and values for the dense tests: `n` up to 140 covers rows shorter than one block,
-    /// whole blocks and ragged tails of 16 (f32/f16), 32 (int8) and 64 (bf16) elements; `m` up
-    /// to 20 covers a group of 8 rows plus a remainder.
+    /// whole blocks and ragged tails of 16 (f32/f16) and 64 (int8, bf16) elements; `m` up to 20
+    /// covers groups of 4 (int8) and 8 rows plus a remainder.
     fn dense_case() -> impl Strategy<
         Value = (
             usize,
@@ -789,6 +815,24 @@ mod tests {
                         "{k:?}: {v} vs {want}"
                     );
                 }
+            }
+        }
+    }
+
+    #[test]
+    fn gelu_is_the_same_bits_on_every_kernel_set() {
+        // Every 97th f32 bit pattern of both signs (finite ones), through both loops.
+        let x: std::vec::Vec<f32> = (0..u32::MAX / 97)
+            .map(|i| f32::from_bits(i.wrapping_mul(97)))
+            .filter(|v| v.is_finite())
+            .collect();
+        let mut want = x.clone();
+        gelu_in_place(&mut want);
+        for k in kernel_sets() {
+            let mut got = x.clone();
+            gelu_with(k, &mut got);
+            for (i, (g, w)) in got.iter().zip(&want).enumerate() {
+                assert_eq!(g.to_bits(), w.to_bits(), "{k:?}: gelu({})", x[i]);
             }
         }
     }

@@ -208,23 +208,32 @@ impl<'a> Model<'a> {
         Self::build(raw.header, raw.crc, raw.data.len(), data)
     }
 
-    /// The number of f32 slots that [`Model::load_into`] needs for this blob.
+    /// The number of f32 slots that [`Model::load_into`] needs for this blob: the weight
+    /// section plus [`Model::ALIGN_SLACK`], so the copy can start on a 64-byte boundary.
     pub fn weights_len(blob: &[u8]) -> Result<usize, LoadError> {
         let raw = blob::parse(blob)?;
-        Ok(raw.data.len().div_ceil(4))
+        Ok(raw.data.len().div_ceil(4) + Self::ALIGN_SLACK)
     }
+
+    /// The f32 slots [`Model::load_into`] may skip at the start of its storage so that the
+    /// weights start on a cache line (64 bytes) whatever the storage's address: the kernels
+    /// load 64 bytes at a time, and a load that straddles two lines costs two.
+    pub const ALIGN_SLACK: usize = blob::TENSOR_ALIGN / 4 - 1;
 
     /// Loads a blob by copying its weights into `storage` (any alignment of `blob` works; on
     /// big-endian targets this converts from the little-endian blob).
     pub fn load_into(blob: &[u8], storage: &'a mut [f32]) -> Result<Model<'a>, LoadError> {
         let raw = blob::parse(blob)?;
         let need = raw.data.len().div_ceil(4);
-        if storage.len() < need {
+        if storage.len() < need + Self::ALIGN_SLACK {
             return Err(LoadError::StorageTooSmall {
-                expected: need,
+                expected: need + Self::ALIGN_SLACK,
                 found: storage.len(),
             });
         }
+        // Slots up to the next 64-byte boundary (an f32 slice is 4-byte aligned).
+        let skip = (storage.as_ptr() as usize).wrapping_neg() % blob::TENSOR_ALIGN / 4;
+        let storage = &mut storage[skip.min(Self::ALIGN_SLACK)..];
         let (words, tail) = raw.data.as_chunks::<4>();
         for (s, w) in storage.iter_mut().zip(words) {
             *s = f32::from_le_bytes(*w);

@@ -9,8 +9,10 @@ use crate::names::Net;
 /// Epsilon inside the LAN distance, as in the official code: `sqrt(sum(diff^2) + 1e-6)`.
 pub const LAN_EPS: f32 = 1e-6;
 
-/// Activation buffers for one forward pass. Fixed-size, so a step never allocates.
+/// Activation buffers for one forward pass. Fixed-size, so a step never allocates; on cache
+/// lines, so the kernels' 64-byte loads of a layer input never straddle two.
 #[derive(Clone)]
+#[repr(C, align(64))]
 struct Scratch {
     input: [f32; MAX_WIDTH],
     ping: [[f32; MAX_WIDTH]; 2],
@@ -88,7 +90,7 @@ fn forward<'s>(net: &Network<'_>, scratch: &'s mut Scratch) -> &'s [f32] {
         };
         layer.weight.dense(net.simd, layer.bias, src, dst);
         if i + 1 < n_layers {
-            kernels::gelu_in_place(dst);
+            kernels::gelu_with(net.simd, dst);
             if let Some((g, beta)) = layer.layer_norm {
                 kernels::layer_norm_in_place(dst, g, beta);
             }

@@ -3,8 +3,9 @@
 //! streams only its half of the weights and, once warm, keeps that half in its own L2.
 //!
 //! Per layer both threads compute their rows of `W x + b`, publish them, meet at a spin barrier
-//! and read the other half back; the activation and LayerNorm run on both threads over the full
-//! vector (cheap next to the matrix product, and it saves a second barrier per layer). Both
+//! and read the other half back; each thread applies the activation to its own rows before
+//! publishing them, and LayerNorm runs on both threads over the full vector (cheap next to the
+//! matrix product, and it saves a second barrier per layer). Both
 //! threads do exactly the single-core arithmetic for each row, so the output is bit-identical to
 //! [`Policy::step`](crate::Policy::step).
 //!
@@ -88,7 +89,8 @@ impl Shared {
     }
 }
 
-/// Activation buffers of one thread.
+/// Activation buffers of one thread, on cache lines (as `Policy`'s).
+#[repr(C, align(64))]
 struct Local {
     ping: [[f32; MAX_WIDTH]; 2],
     mine: [f32; MAX_WIDTH],
@@ -117,8 +119,17 @@ fn spin(spins: &mut u32) {
     }
 }
 
-/// Rows of an `out`-row layer that thread `tid` computes: the first half (rounded up) for 0.
+/// Layers of at most this many rows run whole on both threads, without a barrier: 64 rows of
+/// the widest input cost less than the barrier they save (about 0.85 us here, see the runtime
+/// README), and an actor's output layer is this narrow.
+const REPLICATED_ROWS: usize = 64;
+
+/// Rows of an `out`-row layer that thread `tid` computes: the first half (rounded up) for 0,
+/// all of them for a layer of at most [`REPLICATED_ROWS`].
 fn rows_of(out: usize, tid: usize) -> (usize, usize) {
+    if out <= REPLICATED_ROWS {
+        return (0, out);
+    }
     let half = out.div_ceil(2);
     if tid == 0 { (0, half) } else { (half, out) }
 }
@@ -154,21 +165,28 @@ impl Worker<'_> {
                 .weight
                 .rows(r0, r1, layer.in_dim)
                 .dense(net.simd, &layer.bias[r0..r1], src, mine);
-            // The k-th layer since start (k = barriers passed so far, across networks and
-            // steps) writes buffer k % 2: the other thread may still be reading the previous
-            // layer's buffer, but not the one before, since it reached barrier k only after
-            // reading that one.
-            let buf = &self.shared.rows[(self.phase % 2) as usize].0;
-            buf.store(r0, mine);
-            self.barrier();
+            let hidden = i + 1 < n_layers;
+            if hidden {
+                // Element-wise, so each thread activates its own rows before publishing them.
+                kernels::gelu_with(net.simd, mine);
+            }
             let dst_idx = if i == 0 { 0 } else { 1 - cur };
+            if layer.out_dim <= REPLICATED_ROWS {
+                self.local.ping[dst_idx][..layer.out_dim]
+                    .copy_from_slice(&self.local.mine[..layer.out_dim]);
+            } else {
+                // The k-th split layer since start (k = barriers passed so far, across
+                // networks and steps) writes buffer k % 2: the other thread may still be
+                // reading the previous split layer's buffer, but not the one before, since it
+                // reached barrier k only after reading that one.
+                let buf = &self.shared.rows[(self.phase % 2) as usize].0;
+                buf.store(r0, &self.local.mine[..r1 - r0]);
+                self.barrier();
+                buf.load(0, &mut self.local.ping[dst_idx][..layer.out_dim]);
+            }
             let dst = &mut self.local.ping[dst_idx][..layer.out_dim];
-            buf.load(0, dst);
-            if i + 1 < n_layers {
-                kernels::gelu_in_place(dst);
-                if let Some((g, beta)) = layer.layer_norm {
-                    kernels::layer_norm_in_place(dst, g, beta);
-                }
+            if hidden && let Some((g, beta)) = layer.layer_norm {
+                kernels::layer_norm_in_place(dst, g, beta);
             }
             cur = dst_idx;
         }

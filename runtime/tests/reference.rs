@@ -282,3 +282,32 @@ fn paper_sized_random_models_load() {
         assert!(act.iter().all(|v| v.abs() <= 1.0));
     }
 }
+
+#[test]
+fn load_into_gives_the_same_step_at_every_storage_offset() {
+    // The copy starts on a cache line whatever the storage's address (it skips up to
+    // `ALIGN_SLACK` slots): each offset into one buffer must load and act bit for bit like the
+    // zero-copy model.
+    let m = build(11, 29, 8, &[64, 48, 32], false, true);
+    let words = aligned(&m.blob);
+    let reference = Model::from_bytes(as_bytes(&words, m.blob.len())).unwrap();
+    let mut rng = SplitMix64(5);
+    let obs = random_vec(&mut rng, 29, 2.0);
+    let goal = random_vec(&mut rng, 29, 2.0);
+    let mut want = [0.0f32; 8];
+    Policy::new(&reference)
+        .step(&obs, &goal, &mut want)
+        .unwrap();
+    let need = Model::weights_len(&m.blob).unwrap();
+    let mut buf = vec![0.0f32; need + Model::ALIGN_SLACK];
+    for offset in 0..=Model::ALIGN_SLACK {
+        let model = Model::load_into(&m.blob, &mut buf[offset..offset + need]).unwrap();
+        let mut got = [0.0f32; 8];
+        Policy::new(&model).step(&obs, &goal, &mut got).unwrap();
+        assert_eq!(
+            got.map(f32::to_bits),
+            want.map(f32::to_bits),
+            "storage offset {offset}"
+        );
+    }
+}

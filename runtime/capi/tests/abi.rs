@@ -6,16 +6,22 @@ use std::ptr;
 use lavl::*;
 use lavl_runtime::random::RandomArch;
 
-/// Handle memory with the alignment the ABI asks for.
-fn handle_mem() -> Vec<u128> {
-    assert!(lavl_handle_align() <= 16);
-    vec![0u128; lavl_handle_size().div_ceil(16)]
+/// One cache line: handle memory is allocated in these.
+#[derive(Clone, Copy)]
+#[repr(C, align(64))]
+struct Line([u8; 64]);
+
+/// Handle memory with the alignment the ABI asks for (a cache line: the step's activation
+/// buffers are line-aligned).
+fn handle_mem() -> Vec<Line> {
+    assert!(lavl_handle_align() <= 64);
+    vec![Line([0; 64]); lavl_handle_size().div_ceil(64)]
 }
 
 fn load(
     blob: &[u8],
     storage: Option<&mut [f32]>,
-    mem: &mut [u128],
+    mem: &mut [Line],
 ) -> (LavlStatus, *mut LavlPolicy, String) {
     let mut out = ptr::null_mut();
     let mut msg = [0 as std::ffi::c_char; 128];
@@ -30,7 +36,7 @@ fn load(
             sp,
             sl,
             mem.as_mut_ptr().cast(),
-            mem.len() * 16,
+            mem.len() * 64,
             &mut out,
             msg.as_mut_ptr(),
             msg.len(),
@@ -124,7 +130,7 @@ fn rejects_null_arguments() {
             ptr::null_mut(),
             0,
             mem.as_mut_ptr().cast(),
-            mem.len() * 16,
+            mem.len() * 64,
             ptr::null_mut(),
             ptr::null_mut(),
             0,
@@ -137,7 +143,7 @@ fn rejects_null_arguments() {
 fn rejects_small_handle_memory_and_storage() {
     let blob = RandomArch::pointmaze_small().blob(1).unwrap();
     let mut storage = weights(&blob);
-    let mut small = vec![0u128; 1];
+    let mut small = vec![Line([0; 64]); 1];
     let (st, p, msg) = load(&blob, Some(&mut storage), &mut small);
     assert_eq!(st, LavlStatus::BufferTooSmall);
     assert!(p.is_null() && msg.contains("lavl_handle_size"), "{msg}");

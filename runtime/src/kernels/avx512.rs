@@ -4,17 +4,26 @@
 //! functions are compiled with `#[target_feature]` and reached only through an [`Avx512`] token,
 //! which [`Avx512::detect`] hands out after checking the CPU and the OS (cpuid and XCR0, as
 //! `std::is_x86_feature_detected!` does, but in `core`). One `zmm` register holds a 16-lane
-//! block, so each row's sum is one register: rows are independent of how they are grouped
-//! (the two-core step relies on this), and a row's tail is a zero-padded block.
+//! block, so each row's sum is one register, reduced in the same order whichever group the row
+//! is in: rows are independent of how they are grouped (the two-core step relies on this), and
+//! a row's tail is a zero-padded block.
+//!
+//! Weights (64-byte aligned in the blob, and by [`crate::Model::load_into`] in its storage) and
+//! activations (cache-line aligned buffers) are read in whole cache lines: a 64-byte load that
+//! straddles two lines costs two, and storage at `malloc`'s 16-byte alignment made every load
+//! of the antmaze step straddle (int8 step 31.8 -> 27, f16 62 -> 56 us once aligned).
 
 use core::arch::x86_64::{
-    __cpuid, __cpuid_count, __m256i, __m512, __m512i, _mm512_and_si512, _mm512_castsi512_ps,
-    _mm512_cvtepi8_epi16, _mm512_cvtph_ps, _mm512_fmadd_ps, _mm512_reduce_add_epi32,
-    _mm512_reduce_add_ps, _mm512_set1_epi32, _mm512_setzero_ps, _mm512_setzero_si512,
-    _mm512_slli_epi32, _xgetbv,
+    __cpuid, __cpuid_count, __m256i, __m512, __m512i, _mm_add_ps, _mm_cvtepi32_ps, _mm_mul_ps,
+    _mm_set1_ps, _mm512_add_epi32, _mm512_add_ps, _mm512_and_si512, _mm512_castsi512_ps,
+    _mm512_castsi512_si128, _mm512_cvtph_ps, _mm512_fmadd_ps, _mm512_maskz_loadu_epi8,
+    _mm512_permutexvar_epi32, _mm512_permutexvar_ps, _mm512_reduce_add_epi32, _mm512_reduce_add_ps,
+    _mm512_set1_epi32, _mm512_setr_epi32, _mm512_setzero_ps, _mm512_setzero_si512,
+    _mm512_shuffle_epi32, _mm512_shuffle_f32x4, _mm512_shuffle_i32x4, _mm512_shuffle_ps,
+    _mm512_slli_epi32, _mm512_sub_epi32, _xgetbv,
 };
 
-use super::{ActivationsI16, BLOCK, I8_BLOCK};
+use super::{ActivationScale, BLOCK, int8_output};
 use crate::blob::MAX_WIDTH;
 
 /// Proof that this CPU runs AVX-512 F and BW code (and whether it has VNNI); only
@@ -82,18 +91,36 @@ impl Avx512 {
         }
     }
 
-    /// [`super::dense_i8`] with AVX-512 VNNI's `vpdpwssd` (the generic kernel on CPUs without
-    /// VNNI, Skylake-SP): the same integer sums, so bit-identical results.
+    /// [`super::gelu_in_place`] in 16-lane registers: the same operations per element (no
+    /// fused multiply-add), so the same bits as the portable loop, which the x86-64-v3 build
+    /// vectorises only 8 lanes wide.
+    pub(crate) fn gelu_in_place(self, x: &mut [f32]) {
+        #[allow(unsafe_code)]
+        // SAFETY: as in `dense`.
+        unsafe {
+            gelu_zmm(x)
+        }
+    }
+
+    /// [`super::dense_i8`] with AVX-512 VNNI's `vpdpbusd` (the generic kernel on CPUs without
+    /// VNNI, Skylake-SP): the same codes and integer sums, so bit-identical results.
     pub(crate) fn dense_i8(self, q: &[i8], scale: &[f32], b: &[f32], x: &[f32], y: &mut [f32]) {
         if !self.vnni {
             return super::dense_i8(q, scale, b, x, y);
         }
-        let xq = ActivationsI16::quantise(x);
+        let xb = ActivationBytes::quantise(x);
         #[allow(unsafe_code)]
         // SAFETY: as in `dense`, and `detect` read VNNI from cpuid.
         unsafe {
-            dense_i8_vnni(q, scale, b, &xq, y)
+            dense_i8_vnni(q, scale, b, &xb, y)
         }
+    }
+}
+
+#[target_feature(enable = "avx512f,avx512bw")]
+fn gelu_zmm(x: &mut [f32]) {
+    for v in x.iter_mut() {
+        *v = super::gelu(*v);
     }
 }
 
@@ -159,11 +186,72 @@ fn float_sums<const R: usize, T: Copy + Default>(
             }
         }
     }
-    let mut sums = [0.0f32; R];
-    for r in 0..R {
-        sums[r] = _mm512_reduce_add_ps(acc[r]);
+    sums(acc)
+}
+
+/// Two registers' halves added: lanes `i + (i + 8)`, `x`'s in the low half.
+#[inline]
+#[target_feature(enable = "avx512f,avx512bw")]
+fn half(x: __m512, y: __m512) -> __m512 {
+    _mm512_add_ps(
+        _mm512_shuffle_f32x4::<0b01_00_01_00>(x, y),
+        _mm512_shuffle_f32x4::<0b11_10_11_10>(x, y),
+    )
+}
+
+/// Two outputs of [`half`] folded again: lanes `i + (i + 4)` of each row, one 4-lane part
+/// per row.
+#[inline]
+#[target_feature(enable = "avx512f,avx512bw")]
+fn quarter(x: __m512, y: __m512) -> __m512 {
+    _mm512_add_ps(
+        _mm512_shuffle_f32x4::<0b10_00_10_00>(x, y),
+        _mm512_shuffle_f32x4::<0b11_01_11_01>(x, y),
+    )
+}
+
+/// Each of 8 registers summed, the sums in order: the additions of `_mm512_reduce_add_ps` in
+/// the same order for every row (so a row's bits do not depend on its group), with the
+/// shuffles shared by 8 rows (17 for 8 sums, against 4 per sum alone).
+#[inline]
+#[target_feature(enable = "avx512f,avx512bw")]
+fn sums8(a: [__m512; 8]) -> [f32; 8] {
+    // Rows 0-3 and 4-7, one 4-lane part per row.
+    let lo = quarter(half(a[0], a[1]), half(a[2], a[3]));
+    let hi = quarter(half(a[4], a[5]), half(a[6], a[7]));
+    // (t0 + t2, t1 + t3) per part, then their sum.
+    let w = _mm512_add_ps(
+        _mm512_shuffle_ps::<0b01_00_01_00>(lo, hi),
+        _mm512_shuffle_ps::<0b11_10_11_10>(lo, hi),
+    );
+    let z = _mm512_add_ps(
+        _mm512_shuffle_ps::<0b10_00_10_00>(w, w),
+        _mm512_shuffle_ps::<0b11_01_11_01>(w, w),
+    );
+    // Part j holds row j at element 0 and row j + 4 at element 1.
+    let order = _mm512_setr_epi32(0, 4, 8, 12, 1, 5, 9, 13, 0, 0, 0, 0, 0, 0, 0, 0);
+    let v: [f32; 16] = bytemuck::cast(_mm512_permutexvar_ps(order, z));
+    let mut out = [0.0f32; 8];
+    out.copy_from_slice(&v[..8]);
+    out
+}
+
+/// `R` registers summed: [`sums8`] for a group of 8, one by one otherwise.
+#[inline]
+#[target_feature(enable = "avx512f,avx512bw")]
+fn sums<const R: usize>(acc: [__m512; R]) -> [f32; R] {
+    let mut out = [0.0f32; R];
+    if let (Ok(a), Ok(o)) = (
+        <[__m512; 8]>::try_from(&acc[..]),
+        <&mut [f32; 8]>::try_from(&mut out[..]),
+    ) {
+        *o = sums8(a);
+    } else {
+        for r in 0..R {
+            out[r] = _mm512_reduce_add_ps(acc[r]);
+        }
     }
-    sums
+    out
 }
 
 /// `y[o] = sum_i widen(w[o][i]) * x[i] + b[o]`, `ROWS` rows at a time.
@@ -209,6 +297,7 @@ fn dense_f16(w: &[u16], b: &[f32], x: &[f32], y: &mut [f32]) {
 }
 
 /// `x` split for the bf16 kernel: per 32-element block, the even and the odd elements.
+#[repr(C, align(64))]
 struct EvenOdd {
     blocks: [[[f32; BLOCK]; 2]; MAX_WIDTH / (2 * BLOCK)],
     /// The last partial block moved to the end of a block (zeros before it), split likewise.
@@ -290,11 +379,7 @@ fn bf16_sums<const R: usize>(rows: [&[u16]; R], xs: &EvenOdd) -> [f32; R] {
             fma2(&mut acc[r], wb, xe, xo);
         }
     }
-    let mut sums = [0.0f32; R];
-    for r in 0..R {
-        sums[r] = _mm512_reduce_add_ps(acc[r]);
-    }
-    sums
+    sums(acc)
 }
 
 #[target_feature(enable = "avx512f,avx512bw")]
@@ -320,101 +405,192 @@ fn dense_bf16(w: &[u16], b: &[f32], x: &[f32], y: &mut [f32]) {
     }
 }
 
-/// The integer sums of `R` int8 rows against the i16 activations: 32 weights sign-extended to
-/// i16 per block, multiplied and summed in pairs into 16 i32 lanes by VNNI's `vpdpwssd`.
-/// Exact, so any order gives the same result as the portable kernel.
+/// Bytes per block of the VNNI int8 kernel: 64 weights fill one 512-bit register.
+const BYTE_BLOCK: usize = 64;
+
+/// A layer input's codes split into bytes for `vpdpbusd` (unsigned x signed bytes): `code +
+/// 32768 = 256 hi + lo`, with `hi` and `lo` in 0..=255, zero-padded to whole blocks.
+#[repr(C, align(64))]
+struct ActivationBytes {
+    hi: [[u8; BYTE_BLOCK]; MAX_WIDTH / BYTE_BLOCK],
+    lo: [[u8; BYTE_BLOCK]; MAX_WIDTH / BYTE_BLOCK],
+    len: usize,
+    /// `x ~ scale * code`.
+    scale: f32,
+}
+
+impl ActivationBytes {
+    /// `x` quantised as [`super::quantise_activations`] does (at most `MAX_WIDTH` elements
+    /// are read; the loader bounds every width), straight into bytes.
+    #[inline(always)]
+    fn quantise(x: &[f32]) -> ActivationBytes {
+        let x = &x[..x.len().min(MAX_WIDTH)];
+        let q = ActivationScale::of(x);
+        let mut a = ActivationBytes {
+            hi: [[0; BYTE_BLOCK]; MAX_WIDTH / BYTE_BLOCK],
+            lo: [[0; BYTE_BLOCK]; MAX_WIDTH / BYTE_BLOCK],
+            len: x.len(),
+            scale: q.scale,
+        };
+        for ((h, l), v) in
+            a.hi.as_flattened_mut()
+                .iter_mut()
+                .zip(a.lo.as_flattened_mut().iter_mut())
+                .zip(x)
+        {
+            let u = (q.code(*v) as i32 + 32768) as u16;
+            *h = (u >> 8) as u8;
+            *l = u as u8;
+        }
+        a
+    }
+}
+
+/// The first `bytes.len()` (< 64) bytes of a block, zeros after them, in one masked load.
+#[inline]
+#[target_feature(enable = "avx512f,avx512bw")]
+fn partial_block(bytes: &[i8]) -> __m512i {
+    let len = bytes.len().min(BYTE_BLOCK - 1);
+    let mask = (1u64 << len) - 1;
+    #[allow(unsafe_code)]
+    // SAFETY: the mask selects `bytes[..len]`, all in bounds; masked-off bytes are not read
+    // and cannot fault.
+    unsafe {
+        _mm512_maskz_loadu_epi8(mask, bytes.as_ptr())
+    }
+}
+
+/// The per-lane sums of `R` int8 rows against the codes, `w . code` once a row's 16 lanes are
+/// added. Per 64-weight block, three `vpdpbusd` (64 byte products summed in fours into 16 i32
+/// lanes) against the activations' high bytes, low bytes and ones, so that `w . code =
+/// 256 (w . hi) + (w . lo) - 32768 (w . 1)`: the weights are used as stored, where
+/// `vpmovsxbw` + `vpdpwssd` took two instructions per 32 weights and the widening ran on one
+/// port. The lanes wrap, but the true sum fits in an i32 (`activation_code_max`), so wrapping
+/// arithmetic gives it exactly: the same bits as the portable kernel.
 #[inline]
 #[target_feature(enable = "avx512f,avx512bw,avx512vnni")]
-fn int_sums<const R: usize>(rows: [&[i8]; R], xq: &ActivationsI16) -> [i32; R] {
-    let xb = xq.blocks();
-    let n_full = xb.len().min(xq.len() / I8_BLOCK);
-    let mut full: [&[[i8; I8_BLOCK]]; R] = [&[]; R];
+fn int_sums<const R: usize>(rows: [&[i8]; R], xb: &ActivationBytes) -> [__m512i; R] {
+    let n_full = (xb.len / BYTE_BLOCK).min(xb.hi.len());
+    let mut full: [&[[i8; BYTE_BLOCK]]; R] = [&[]; R];
     for r in 0..R {
-        let c = rows[r].as_chunks::<I8_BLOCK>().0;
+        let c = rows[r].as_chunks::<BYTE_BLOCK>().0;
         full[r] = &c[..n_full.min(c.len())];
     }
-    let mut acc = [_mm512_setzero_si512(); R];
-    for (k, xk) in xb[..n_full].iter().enumerate() {
-        let xv: __m512i = bytemuck::cast(*xk);
+    let ones: __m512i = bytemuck::cast([1u8; BYTE_BLOCK]);
+    let mut hi = [_mm512_setzero_si512(); R];
+    let mut lo = [_mm512_setzero_si512(); R];
+    let mut sum = [_mm512_setzero_si512(); R];
+    for k in 0..n_full {
+        let xh: __m512i = bytemuck::cast(xb.hi[k]);
+        let xl: __m512i = bytemuck::cast(xb.lo[k]);
         for r in 0..R {
             let wb = match full[r].get(k) {
                 Some(b) => *b,
-                None => [0; I8_BLOCK],
+                None => [0; BYTE_BLOCK],
             };
-            let wv = _mm512_cvtepi8_epi16(bytemuck::cast::<[i8; I8_BLOCK], __m256i>(wb));
-            acc[r] = dpwssd(acc[r], wv, xv);
+            let wv: __m512i = bytemuck::cast(wb);
+            hi[r] = dpbusd(hi[r], xh, wv);
+            lo[r] = dpbusd(lo[r], xl, wv);
+            sum[r] = dpbusd(sum[r], ones, wv);
         }
     }
-    if let Some(xk) = xb.get(n_full) {
-        // As in `float_sums`: the row's last full-width block against the tail codes moved to
-        // the end of a block (zeros over the overlap); a zero-padded copy for short rows.
-        let ends = xq.len() >= I8_BLOCK;
-        let xv: __m512i = bytemuck::cast(if ends { xq.tail_at_end() } else { *xk });
+    if !xb.len.is_multiple_of(BYTE_BLOCK) && n_full < xb.hi.len() {
+        // Padded codes and masked-off weights are both zero: the tail adds nothing else.
+        let xh: __m512i = bytemuck::cast(xb.hi[n_full]);
+        let xl: __m512i = bytemuck::cast(xb.lo[n_full]);
         for r in 0..R {
-            let wb: [i8; I8_BLOCK] = match rows[r].last_chunk::<I8_BLOCK>() {
-                Some(c) if ends => *c,
-                _ => tail_block(rows[r]),
-            };
-            let wv = _mm512_cvtepi8_epi16(bytemuck::cast::<[i8; I8_BLOCK], __m256i>(wb));
-            acc[r] = dpwssd(acc[r], wv, xv);
+            let wv = partial_block(rows[r].get(n_full * BYTE_BLOCK..).unwrap_or(&[]));
+            hi[r] = dpbusd(hi[r], xh, wv);
+            lo[r] = dpbusd(lo[r], xl, wv);
+            sum[r] = dpbusd(sum[r], ones, wv);
         }
     }
-    let mut sums = [0i32; R];
+    let mut t = [_mm512_setzero_si512(); R];
     for r in 0..R {
-        sums[r] = _mm512_reduce_add_epi32(acc[r]);
+        t[r] = _mm512_sub_epi32(
+            _mm512_add_epi32(_mm512_slli_epi32::<8>(hi[r]), lo[r]),
+            _mm512_slli_epi32::<15>(sum[r]),
+        );
     }
-    sums
+    t
 }
 
-/// `acc + pairwise sums of w * x` (i16 lanes into i32) in one `vpdpwssd`. Written as `asm!`
-/// because LLVM, tuning for generic x86-64, splits the intrinsic into `vpmaddwd` + `vpaddd`,
-/// which took the antmaze int8 step from 36.7 to 29.0 us (`latency --random antmaze --dtype i8`).
+/// Four rows' outputs from their sum registers (wrapping i32, so the order is free): the
+/// shuffles shared by the 4 sums (11 instructions where one sum alone takes 9), and
+/// `sum * (s_x * row_scale) + bias` in one vector, the same operations as
+/// [`int8_output`], so the same bits.
+#[inline]
+#[target_feature(enable = "avx512f,avx512bw")]
+fn finish4(a: [__m512i; 4], x_scale: f32, scale: [f32; 4], bias: [f32; 4]) -> [f32; 4] {
+    let h01 = _mm512_add_epi32(
+        _mm512_shuffle_i32x4::<0b01_00_01_00>(a[0], a[1]),
+        _mm512_shuffle_i32x4::<0b11_10_11_10>(a[0], a[1]),
+    );
+    let h23 = _mm512_add_epi32(
+        _mm512_shuffle_i32x4::<0b01_00_01_00>(a[2], a[3]),
+        _mm512_shuffle_i32x4::<0b11_10_11_10>(a[2], a[3]),
+    );
+    // One 4-lane part per row, then each part summed within itself.
+    let t = _mm512_add_epi32(
+        _mm512_shuffle_i32x4::<0b10_00_10_00>(h01, h23),
+        _mm512_shuffle_i32x4::<0b11_01_11_01>(h01, h23),
+    );
+    let t = _mm512_add_epi32(t, _mm512_shuffle_epi32::<0b01_00_11_10>(t));
+    let t = _mm512_add_epi32(t, _mm512_shuffle_epi32::<0b10_11_00_01>(t));
+    let order = _mm512_setr_epi32(0, 4, 8, 12, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0);
+    let sums = _mm512_castsi512_si128(_mm512_permutexvar_epi32(order, t));
+    let row = _mm_mul_ps(_mm_set1_ps(x_scale), bytemuck::cast(scale));
+    let y = _mm_add_ps(_mm_mul_ps(_mm_cvtepi32_ps(sums), row), bytemuck::cast(bias));
+    bytemuck::cast(y)
+}
+
+/// `acc + sums of four u8 x i8 products` (`x` unsigned, `w` signed, into i32 lanes, wrapping)
+/// in one `vpdpbusd`. Written as `asm!` because LLVM, tuning for generic x86-64, splits VNNI
+/// intrinsics into two instructions (for `vpdpwssd` that cost 36.7 -> 29.0 us on the antmaze
+/// int8 step).
 #[inline]
 #[target_feature(enable = "avx512f,avx512bw,avx512vnni")]
-fn dpwssd(acc: __m512i, w: __m512i, x: __m512i) -> __m512i {
+fn dpbusd(acc: __m512i, x: __m512i, w: __m512i) -> __m512i {
     let mut acc = acc;
     #[allow(unsafe_code)]
     // SAFETY: the instruction reads and writes only these three registers (no memory, no
     // flags), and this function is compiled for, and only called on, AVX-512 VNNI CPUs.
     unsafe {
         core::arch::asm!(
-            "vpdpwssd {acc}, {w}, {x}",
+            "vpdpbusd {acc}, {x}, {w}",
             acc = inout(zmm_reg) acc,
-            w = in(zmm_reg) w,
             x = in(zmm_reg) x,
+            w = in(zmm_reg) w,
             options(pure, nomem, nostack, preserves_flags),
         );
     }
     acc
 }
 
-/// Rows per group of the int8 kernel: `vpdpwssd` has a latency of 5 cycles, so 8 independent
-/// sums keep it busy where 4 left it half idle.
-const I8_ROWS: usize = 8;
+/// Rows per group of the int8 kernel: 4 rows keep 12 independent `vpdpbusd` sums in flight
+/// (latency 5 cycles, two per cycle); 8 rows (24 sums) ran out of registers and spilled (34 us
+/// against 31 on the antmaze step).
+const I8_ROWS: usize = 4;
 
 /// The int8 kernel, `I8_ROWS` rows at a time.
 #[target_feature(enable = "avx512f,avx512bw,avx512vnni")]
-fn dense_i8_vnni(q: &[i8], scale: &[f32], b: &[f32], xq: &ActivationsI16, y: &mut [f32]) {
-    let n = xq.len();
+fn dense_i8_vnni(q: &[i8], scale: &[f32], b: &[f32], xb: &ActivationBytes, y: &mut [f32]) {
+    let n = xb.len;
     let (groups, rest) = y.as_chunks_mut::<I8_ROWS>();
+    let (scales, _) = scale.as_chunks::<I8_ROWS>();
+    let (biases, _) = b.as_chunks::<I8_ROWS>();
     let mut o = 0;
-    for ys in groups {
+    for ((ys, sc), bs) in groups.iter_mut().zip(scales).zip(biases) {
         let mut rows: [&[i8]; I8_ROWS] = [&[]; I8_ROWS];
         for (r, row) in rows.iter_mut().enumerate() {
             *row = &q[(o + r) * n..(o + r + 1) * n];
         }
-        let sums = int_sums::<I8_ROWS>(rows, xq);
-        for r in 0..I8_ROWS {
-            ys[r] = xq.finish(sums[r], scale[o + r], b[o + r]);
-        }
+        *ys = finish4(int_sums::<I8_ROWS>(rows, xb), xb.scale, *sc, *bs);
         o += I8_ROWS;
     }
     for yo in rest {
-        *yo = xq.finish(
-            int_sums::<1>([&q[o * n..(o + 1) * n]], xq)[0],
-            scale[o],
-            b[o],
-        );
+        let t = int_sums::<1>([&q[o * n..(o + 1) * n]], xb)[0];
+        *yo = int8_output(_mm512_reduce_add_epi32(t), xb.scale, scale[o], b[o]);
         o += 1;
     }
 }
