@@ -15,12 +15,13 @@
 
 use core::arch::x86_64::{
     __cpuid, __cpuid_count, __m256i, __m512, __m512i, _mm_add_ps, _mm_cvtepi32_ps, _mm_mul_ps,
-    _mm_set1_ps, _mm512_add_epi32, _mm512_add_ps, _mm512_and_si512, _mm512_castsi512_ps,
-    _mm512_castsi512_si128, _mm512_cvtph_ps, _mm512_fmadd_ps, _mm512_maskz_loadu_epi8,
-    _mm512_permutexvar_epi32, _mm512_permutexvar_ps, _mm512_reduce_add_epi32, _mm512_reduce_add_ps,
-    _mm512_set1_epi32, _mm512_setr_epi32, _mm512_setzero_ps, _mm512_setzero_si512,
-    _mm512_shuffle_epi32, _mm512_shuffle_f32x4, _mm512_shuffle_i32x4, _mm512_shuffle_ps,
-    _mm512_slli_epi32, _mm512_sub_epi32, _xgetbv,
+    _mm_set1_epi32, _mm_set1_ps, _mm_sub_epi32, _mm512_add_epi32, _mm512_add_ps, _mm512_and_si512,
+    _mm512_castsi512_ps, _mm512_castsi512_si128, _mm512_cvtph_ps, _mm512_fmadd_ps,
+    _mm512_maskz_loadu_epi8, _mm512_permutexvar_epi32, _mm512_permutexvar_ps,
+    _mm512_reduce_add_epi32, _mm512_reduce_add_ps, _mm512_set1_epi8, _mm512_set1_epi32,
+    _mm512_setr_epi32, _mm512_setzero_ps, _mm512_setzero_si512, _mm512_shuffle_epi32,
+    _mm512_shuffle_f32x4, _mm512_shuffle_i32x4, _mm512_shuffle_ps, _mm512_slli_epi32,
+    _mm512_xor_si512, _xgetbv,
 };
 
 use super::{ActivationScale, BLOCK, int8_output};
@@ -108,11 +109,10 @@ impl Avx512 {
         if !self.vnni {
             return super::dense_i8(q, scale, b, x, y);
         }
-        let xb = ActivationBytes::quantise(x);
         #[allow(unsafe_code)]
         // SAFETY: as in `dense`, and `detect` read VNNI from cpuid.
         unsafe {
-            dense_i8_vnni(q, scale, b, &xb, y)
+            dense_i8_vnni(q, scale, b, x, y)
         }
     }
 }
@@ -408,12 +408,15 @@ fn dense_bf16(w: &[u16], b: &[f32], x: &[f32], y: &mut [f32]) {
 /// Bytes per block of the VNNI int8 kernel: 64 weights fill one 512-bit register.
 const BYTE_BLOCK: usize = 64;
 
-/// A layer input's codes split into bytes for `vpdpbusd` (unsigned x signed bytes): `code +
-/// 32768 = 256 hi + lo`, with `hi` and `lo` in 0..=255, zero-padded to whole blocks.
+/// A layer input's codes split into bytes for `vpdpbusd` (unsigned x signed bytes): `code =
+/// 256 hi + lo`, `hi = code >> 8` signed (-128..=127), `lo = code & 255` unsigned, zero-padded to
+/// whole blocks.
 #[repr(C, align(64))]
 struct ActivationBytes {
-    hi: [[u8; BYTE_BLOCK]; MAX_WIDTH / BYTE_BLOCK],
+    hi: [[i8; BYTE_BLOCK]; MAX_WIDTH / BYTE_BLOCK],
     lo: [[u8; BYTE_BLOCK]; MAX_WIDTH / BYTE_BLOCK],
+    /// `sum(hi)`, for the weights' offset in the high-byte sums.
+    hi_sum: i32,
     len: usize,
     /// `x ~ scale * code`.
     scale: f32,
@@ -429,19 +432,23 @@ impl ActivationBytes {
         let mut a = ActivationBytes {
             hi: [[0; BYTE_BLOCK]; MAX_WIDTH / BYTE_BLOCK],
             lo: [[0; BYTE_BLOCK]; MAX_WIDTH / BYTE_BLOCK],
+            hi_sum: 0,
             len: x.len(),
             scale: q.scale,
         };
+        let mut hi_sum = 0i32;
         for ((h, l), v) in
             a.hi.as_flattened_mut()
                 .iter_mut()
                 .zip(a.lo.as_flattened_mut().iter_mut())
                 .zip(x)
         {
-            let u = (q.code(*v) as i32 + 32768) as u16;
-            *h = (u >> 8) as u8;
-            *l = u as u8;
+            let c = q.code(*v);
+            *h = (c >> 8) as i8;
+            *l = c as u8;
+            hi_sum += (c >> 8) as i32;
         }
+        a.hi_sum = hi_sum;
         a
     }
 }
@@ -460,13 +467,15 @@ fn partial_block(bytes: &[i8]) -> __m512i {
     }
 }
 
-/// The per-lane sums of `R` int8 rows against the codes, `w . code` once a row's 16 lanes are
-/// added. Per 64-weight block, three `vpdpbusd` (64 byte products summed in fours into 16 i32
-/// lanes) against the activations' high bytes, low bytes and ones, so that `w . code =
-/// 256 (w . hi) + (w . lo) - 32768 (w . 1)`: the weights are used as stored, where
-/// `vpmovsxbw` + `vpdpwssd` took two instructions per 32 weights and the widening ran on one
-/// port. The lanes wrap, but the true sum fits in an i32 (`activation_code_max`), so wrapping
-/// arithmetic gives it exactly: the same bits as the portable kernel.
+/// The per-lane sums of `R` int8 rows against the codes, `w . code + 32768 sum(hi)` once a
+/// row's 16 lanes are added. Per 64-weight block, two `vpdpbusd` (64 byte products summed in
+/// fours into 16 i32 lanes, unsigned x signed): the low bytes against the weights, and the
+/// weights offset to unsigned (`w + 128`, an XOR of the sign bit) against the signed high
+/// bytes, so that `w . code = 256 ((w + 128) . hi - 128 sum(hi)) + w . lo`, where the offset's
+/// term depends on the input only. The weights are used as stored, where `vpmovsxbw` +
+/// `vpdpwssd` took two instructions per 32 weights and the widening ran on one port. The lanes
+/// wrap, but the true sum fits in an i32 (`activation_code_max`), so wrapping arithmetic gives
+/// it exactly: the same bits as the portable kernel.
 #[inline]
 #[target_feature(enable = "avx512f,avx512bw,avx512vnni")]
 fn int_sums<const R: usize>(rows: [&[i8]; R], xb: &ActivationBytes) -> [__m512i; R] {
@@ -476,10 +485,9 @@ fn int_sums<const R: usize>(rows: [&[i8]; R], xb: &ActivationBytes) -> [__m512i;
         let c = rows[r].as_chunks::<BYTE_BLOCK>().0;
         full[r] = &c[..n_full.min(c.len())];
     }
-    let ones: __m512i = bytemuck::cast([1u8; BYTE_BLOCK]);
+    let sign = _mm512_set1_epi8(i8::MIN);
     let mut hi = [_mm512_setzero_si512(); R];
     let mut lo = [_mm512_setzero_si512(); R];
-    let mut sum = [_mm512_setzero_si512(); R];
     for k in 0..n_full {
         let xh: __m512i = bytemuck::cast(xb.hi[k]);
         let xl: __m512i = bytemuck::cast(xb.lo[k]);
@@ -489,39 +497,41 @@ fn int_sums<const R: usize>(rows: [&[i8]; R], xb: &ActivationBytes) -> [__m512i;
                 None => [0; BYTE_BLOCK],
             };
             let wv: __m512i = bytemuck::cast(wb);
-            hi[r] = dpbusd(hi[r], xh, wv);
+            hi[r] = dpbusd(hi[r], _mm512_xor_si512(wv, sign), xh);
             lo[r] = dpbusd(lo[r], xl, wv);
-            sum[r] = dpbusd(sum[r], ones, wv);
         }
     }
     if !xb.len.is_multiple_of(BYTE_BLOCK) && n_full < xb.hi.len() {
-        // Padded codes and masked-off weights are both zero: the tail adds nothing else.
+        // Padded codes are zero: whatever the (masked-off, offset) weights, the tail adds
+        // nothing else.
         let xh: __m512i = bytemuck::cast(xb.hi[n_full]);
         let xl: __m512i = bytemuck::cast(xb.lo[n_full]);
         for r in 0..R {
             let wv = partial_block(rows[r].get(n_full * BYTE_BLOCK..).unwrap_or(&[]));
-            hi[r] = dpbusd(hi[r], xh, wv);
+            hi[r] = dpbusd(hi[r], _mm512_xor_si512(wv, sign), xh);
             lo[r] = dpbusd(lo[r], xl, wv);
-            sum[r] = dpbusd(sum[r], ones, wv);
         }
     }
     let mut t = [_mm512_setzero_si512(); R];
     for r in 0..R {
-        t[r] = _mm512_sub_epi32(
-            _mm512_add_epi32(_mm512_slli_epi32::<8>(hi[r]), lo[r]),
-            _mm512_slli_epi32::<15>(sum[r]),
-        );
+        t[r] = _mm512_add_epi32(_mm512_slli_epi32::<8>(hi[r]), lo[r]);
     }
     t
 }
 
-/// Four rows' outputs from their sum registers (wrapping i32, so the order is free): the
+/// Four rows' outputs from their sum registers less `offset` (wrapping i32, so the order is free): the
 /// shuffles shared by the 4 sums (11 instructions where one sum alone takes 9), and
 /// `sum * (s_x * row_scale) + bias` in one vector, the same operations as
 /// [`int8_output`], so the same bits.
 #[inline]
 #[target_feature(enable = "avx512f,avx512bw")]
-fn finish4(a: [__m512i; 4], x_scale: f32, scale: [f32; 4], bias: [f32; 4]) -> [f32; 4] {
+fn finish4(
+    a: [__m512i; 4],
+    offset: i32,
+    x_scale: f32,
+    scale: [f32; 4],
+    bias: [f32; 4],
+) -> [f32; 4] {
     let h01 = _mm512_add_epi32(
         _mm512_shuffle_i32x4::<0b01_00_01_00>(a[0], a[1]),
         _mm512_shuffle_i32x4::<0b11_10_11_10>(a[0], a[1]),
@@ -538,7 +548,10 @@ fn finish4(a: [__m512i; 4], x_scale: f32, scale: [f32; 4], bias: [f32; 4]) -> [f
     let t = _mm512_add_epi32(t, _mm512_shuffle_epi32::<0b01_00_11_10>(t));
     let t = _mm512_add_epi32(t, _mm512_shuffle_epi32::<0b10_11_00_01>(t));
     let order = _mm512_setr_epi32(0, 4, 8, 12, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0);
-    let sums = _mm512_castsi512_si128(_mm512_permutexvar_epi32(order, t));
+    let sums = _mm_sub_epi32(
+        _mm512_castsi512_si128(_mm512_permutexvar_epi32(order, t)),
+        _mm_set1_epi32(offset),
+    );
     let row = _mm_mul_ps(_mm_set1_ps(x_scale), bytemuck::cast(scale));
     let y = _mm_add_ps(_mm_mul_ps(_mm_cvtepi32_ps(sums), row), bytemuck::cast(bias));
     bytemuck::cast(y)
@@ -567,15 +580,19 @@ fn dpbusd(acc: __m512i, x: __m512i, w: __m512i) -> __m512i {
     acc
 }
 
-/// Rows per group of the int8 kernel: 4 rows keep 12 independent `vpdpbusd` sums in flight
-/// (latency 5 cycles, two per cycle); 8 rows (24 sums) ran out of registers and spilled (34 us
-/// against 31 on the antmaze step).
+/// Rows per group of the int8 kernel: 4 rows keep 8 independent `vpdpbusd` sums in flight
+/// (latency 5 cycles, two per cycle) between their XORs; 8 rows measured no faster (19.9
+/// against 19.7 us on the antmaze step).
 const I8_ROWS: usize = 4;
 
 /// The int8 kernel, `I8_ROWS` rows at a time.
 #[target_feature(enable = "avx512f,avx512bw,avx512vnni")]
-fn dense_i8_vnni(q: &[i8], scale: &[f32], b: &[f32], xb: &ActivationBytes, y: &mut [f32]) {
+fn dense_i8_vnni(q: &[i8], scale: &[f32], b: &[f32], x: &[f32], y: &mut [f32]) {
+    // Quantised here, in 16-lane registers (the caller is compiled for the baseline target).
+    let xb = &ActivationBytes::quantise(x);
     let n = xb.len;
+    // 256 * 128 * sum(hi): the weights' +128 in the high-byte sums.
+    let offset = xb.hi_sum.wrapping_mul(32768);
     let (groups, rest) = y.as_chunks_mut::<I8_ROWS>();
     let (scales, _) = scale.as_chunks::<I8_ROWS>();
     let (biases, _) = b.as_chunks::<I8_ROWS>();
@@ -585,12 +602,13 @@ fn dense_i8_vnni(q: &[i8], scale: &[f32], b: &[f32], xb: &ActivationBytes, y: &m
         for (r, row) in rows.iter_mut().enumerate() {
             *row = &q[(o + r) * n..(o + r + 1) * n];
         }
-        *ys = finish4(int_sums::<I8_ROWS>(rows, xb), xb.scale, *sc, *bs);
+        *ys = finish4(int_sums::<I8_ROWS>(rows, xb), offset, xb.scale, *sc, *bs);
         o += I8_ROWS;
     }
     for yo in rest {
         let t = int_sums::<1>([&q[o * n..(o + 1) * n]], xb)[0];
-        *yo = int8_output(_mm512_reduce_add_epi32(t), xb.scale, scale[o], b[o]);
+        let sum = _mm512_reduce_add_epi32(t).wrapping_sub(offset);
+        *yo = int8_output(sum, xb.scale, scale[o], b[o]);
         o += 1;
     }
 }
