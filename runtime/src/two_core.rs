@@ -134,6 +134,11 @@ fn rows_of(out: usize, tid: usize) -> (usize, usize) {
     if tid == 0 { (0, half) } else { (half, out) }
 }
 
+/// Whether a network has a layer split between the threads (so its run has a barrier).
+fn has_split_layer(net: &Network<'_>) -> bool {
+    net.layers.iter().any(|l| l.out_dim > REPLICATED_ROWS)
+}
+
 impl Worker<'_> {
     fn barrier(&mut self) {
         self.phase += 1;
@@ -231,15 +236,29 @@ fn step_body<'w>(
     );
     let at = Offsets::of(model);
     let shared = w.shared;
-    // Input of the first network: concat(obs, goal) or concat(obs, subgoal).
+    // Input of the first network: concat(obs, goal) or concat(obs, subgoal). Every read of
+    // the shared inputs happens here, before the first barrier.
     shared.input.0.load(at.obs, &mut w.local.input[..o]);
     let (net, cond_at, cond_len) = match job {
         JOB_FLAT => (Net::Actor, at.goal, g),
+        JOB_PLAN_AND_ACT => (Net::LowActor, at.goal, g),
         _ => (Net::LowActor, at.subgoal, s),
     };
-    if job == JOB_PLAN_AND_ACT {
-        shared.input.0.load(at.goal, &mut w.local.input[o..o + g]);
-        let high = model.net(Net::HighActor).ok_or(Net::HighActor)?;
+    shared
+        .input
+        .0
+        .load(cond_at, &mut w.local.input[o..o + cond_len]);
+    let high = match job {
+        JOB_PLAN_AND_ACT => Some(model.net(Net::HighActor).ok_or(Net::HighActor)?),
+        _ => None,
+    };
+    let actor = model.net(net).ok_or(net)?;
+    if !high.is_some_and(has_split_layer) && !has_split_layer(actor) {
+        // A step without a barrier would let the caller return and write the next step's
+        // inputs while the helper still reads these: meet once, now that both have read them.
+        w.barrier();
+    }
+    if let Some(high) = high {
         let out = w.net(high);
         if kernels::first_non_finite(out).is_some() {
             return Err(Net::HighActor);
@@ -247,13 +266,7 @@ fn step_body<'w>(
         subgoal[..s].copy_from_slice(out);
         kernels::length_normalise(&mut subgoal[..s]);
         w.local.input[o..o + s].copy_from_slice(&subgoal[..s]);
-    } else {
-        shared
-            .input
-            .0
-            .load(cond_at, &mut w.local.input[o..o + cond_len]);
     }
-    let actor = model.net(net).ok_or(net)?;
     let out = w.net(actor);
     if kernels::first_non_finite(out).is_some() {
         return Err(net);

@@ -101,7 +101,8 @@ fn humanoid_with_replanning_every_3_steps_matches_single_core() {
 
 #[test]
 fn odd_widths_and_a_flat_policy_match_single_core() {
-    // Odd row counts split unevenly (33 + 32, 1 + 0 for a one-dimensional action).
+    // 65 rows split unevenly (33 + 32); 63 and 7 rows and the one-dimensional action run
+    // whole on both threads.
     let odd = RandomArch {
         hidden: vec![65, 63, 7],
         action_dim: 1,
@@ -116,6 +117,19 @@ fn odd_widths_and_a_flat_policy_match_single_core() {
         },
         1,
     );
+}
+
+#[test]
+fn steps_without_a_split_layer_match_single_core() {
+    // Every layer narrow enough to run whole on both threads: the act-only steps between
+    // plans have no layer barrier, only the one that keeps the inputs from being overwritten
+    // while the helper reads them.
+    let narrow = RandomArch {
+        hidden: vec![32, 16],
+        ..RandomArch::pointmaze_small()
+    };
+    same_as_single_core(&narrow, 3);
+    same_as_single_core(&narrow, 1);
 }
 
 #[test]
