@@ -114,15 +114,18 @@ fn spin(spins: &mut u32) {
     if *spins >= 1 << 14 {
         *spins = 0;
         std::thread::yield_now();
-    } else {
+    } else if *spins > 64 {
+        // Plain polling first: `pause` costs a good part of a barrier on this CPU (antmaze f16
+        // two-core step 27.2 -> 26.0 us without it for the first 64 polls).
         core::hint::spin_loop();
     }
 }
 
-/// Layers of at most this many rows run whole on both threads, without a barrier: 64 rows of
-/// the widest input cost less than the barrier they save (about 0.85 us here, see the runtime
-/// README), and an actor's output layer is this narrow.
-const REPLICATED_ROWS: usize = 64;
+/// Layers of at most this many rows run whole on both threads, without a barrier: an actor's
+/// output layer is this narrow, and 32 rows of a 512-input layer (about 0.6 us in f16, 0.9 in
+/// f32 here) cost no more than half of them plus the barrier they save (at most about 0.4 us,
+/// see the runtime README).
+const REPLICATED_ROWS: usize = 32;
 
 /// Rows of an `out`-row layer that thread `tid` computes: the first half (rounded up) for 0,
 /// all of them for a layer of at most [`REPLICATED_ROWS`].

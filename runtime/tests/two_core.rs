@@ -101,8 +101,8 @@ fn humanoid_with_replanning_every_3_steps_matches_single_core() {
 
 #[test]
 fn odd_widths_and_a_flat_policy_match_single_core() {
-    // 65 rows split unevenly (33 + 32); 63 and 7 rows and the one-dimensional action run
-    // whole on both threads.
+    // Odd row counts split unevenly (65 = 33 + 32, 63 = 32 + 31); 7 rows and the
+    // one-dimensional action run whole on both threads.
     let odd = RandomArch {
         hidden: vec![65, 63, 7],
         action_dim: 1,
