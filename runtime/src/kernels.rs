@@ -315,7 +315,7 @@ pub fn activation_code_max(n: usize) -> i32 {
 /// plus the f32 rounding of `x / scale` (at most 0.533 steps: 2^-16 of the largest
 /// activation for layers up to 516 inputs, 2^-15 up to 1024), is some 256 times smaller than
 /// that of the int8 weights, whose codes have 8 bits; it lets each multiply-add be an i16 x i8
-/// integer product, summed exactly in i32 (`vpmaddwd`, or VNNI's `vpdpwssd`).
+/// integer product, summed exactly in i32 (`vpmaddwd`, or VNNI's `vpdpbusd` on its two bytes).
 pub fn quantise_activations(x: &[f32], code: &mut [i16]) -> f32 {
     let q = ActivationScale::of(x);
     for (c, v) in code.iter_mut().zip(x) {

@@ -231,8 +231,9 @@ impl<'a> Model<'a> {
                 found: storage.len(),
             });
         }
-        // Slots up to the next 64-byte boundary (an f32 slice is 4-byte aligned).
-        let skip = (storage.as_ptr() as usize).wrapping_neg() % blob::TENSOR_ALIGN / 4;
+        // Slots up to the next 64-byte boundary: at most ALIGN_SLACK for a 4-byte aligned slice
+        // (`align_offset` may also answer usize::MAX, "cannot", which the min catches).
+        let skip = storage.as_ptr().align_offset(blob::TENSOR_ALIGN);
         let storage = &mut storage[skip.min(Self::ALIGN_SLACK)..];
         let (words, tail) = raw.data.as_chunks::<4>();
         for (s, w) in storage.iter_mut().zip(words) {

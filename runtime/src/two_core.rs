@@ -122,9 +122,9 @@ fn spin(spins: &mut u32) {
 }
 
 /// Layers of at most this many rows run whole on both threads, without a barrier: an actor's
-/// output layer is this narrow, and 32 rows of a 512-input layer (about 0.6 us in f16, 0.9 in
-/// f32 here) cost no more than half of them plus the barrier they save (at most about 0.4 us,
-/// see the runtime README).
+/// output layer is this narrow, and so few rows cost each thread about what half of them plus
+/// the barrier they save would (a barrier is at most about 0.4 us here, see the runtime
+/// README).
 const REPLICATED_ROWS: usize = 32;
 
 /// Rows of an `out`-row layer that thread `tid` computes: the first half (rounded up) for 0,

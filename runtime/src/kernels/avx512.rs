@@ -415,8 +415,8 @@ const BYTE_BLOCK: usize = 64;
 struct ActivationBytes {
     hi: [[i8; BYTE_BLOCK]; MAX_WIDTH / BYTE_BLOCK],
     lo: [[u8; BYTE_BLOCK]; MAX_WIDTH / BYTE_BLOCK],
-    /// `sum(hi)`, for the weights' offset in the high-byte sums.
-    hi_sum: i32,
+    /// `32768 sum(hi)` (wrapping): the weights' +128 offset in the high-byte sums, times 256.
+    offset: i32,
     len: usize,
     /// `x ~ scale * code`.
     scale: f32,
@@ -432,7 +432,7 @@ impl ActivationBytes {
         let mut a = ActivationBytes {
             hi: [[0; BYTE_BLOCK]; MAX_WIDTH / BYTE_BLOCK],
             lo: [[0; BYTE_BLOCK]; MAX_WIDTH / BYTE_BLOCK],
-            hi_sum: 0,
+            offset: 0,
             len: x.len(),
             scale: q.scale,
         };
@@ -448,7 +448,7 @@ impl ActivationBytes {
             *l = c as u8;
             hi_sum += (c >> 8) as i32;
         }
-        a.hi_sum = hi_sum;
+        a.offset = hi_sum.wrapping_mul(32768);
         a
     }
 }
@@ -519,9 +519,9 @@ fn int_sums<const R: usize>(rows: [&[i8]; R], xb: &ActivationBytes) -> [__m512i;
     t
 }
 
-/// Four rows' outputs from their sum registers less `offset` (wrapping i32, so the order is free): the
-/// shuffles shared by the 4 sums (11 instructions where one sum alone takes 9), and
-/// `sum * (s_x * row_scale) + bias` in one vector, the same operations as
+/// Four rows' outputs from their sum registers, less `offset` (wrapping i32, so the order is
+/// free): the shuffles shared by the 4 sums (14 instructions for all 4, where one sum alone
+/// takes 9), and `sum * (s_x * row_scale) + bias` in one vector, the same operations as
 /// [`int8_output`], so the same bits.
 #[inline]
 #[target_feature(enable = "avx512f,avx512bw")]
@@ -591,8 +591,6 @@ fn dense_i8_vnni(q: &[i8], scale: &[f32], b: &[f32], x: &[f32], y: &mut [f32]) {
     // Quantised here, in 16-lane registers (the caller is compiled for the baseline target).
     let xb = &ActivationBytes::quantise(x);
     let n = xb.len;
-    // 256 * 128 * sum(hi): the weights' +128 in the high-byte sums.
-    let offset = xb.hi_sum.wrapping_mul(32768);
     let (groups, rest) = y.as_chunks_mut::<I8_ROWS>();
     let (scales, _) = scale.as_chunks::<I8_ROWS>();
     let (biases, _) = b.as_chunks::<I8_ROWS>();
@@ -602,12 +600,12 @@ fn dense_i8_vnni(q: &[i8], scale: &[f32], b: &[f32], x: &[f32], y: &mut [f32]) {
         for (r, row) in rows.iter_mut().enumerate() {
             *row = &q[(o + r) * n..(o + r + 1) * n];
         }
-        *ys = finish4(int_sums::<I8_ROWS>(rows, xb), offset, xb.scale, *sc, *bs);
+        *ys = finish4(int_sums::<I8_ROWS>(rows, xb), xb.offset, xb.scale, *sc, *bs);
         o += I8_ROWS;
     }
     for yo in rest {
         let t = int_sums::<1>([&q[o * n..(o + 1) * n]], xb)[0];
-        let sum = _mm512_reduce_add_epi32(t).wrapping_sub(offset);
+        let sum = _mm512_reduce_add_epi32(t).wrapping_sub(xb.offset);
         *yo = int8_output(sum, xb.scale, scale[o], b[o]);
         o += 1;
     }
