@@ -11,6 +11,7 @@ pub mod config;
 pub mod data;
 pub mod error;
 pub mod forward;
+pub mod fused;
 pub mod metrics;
 pub mod nn;
 pub mod rng;

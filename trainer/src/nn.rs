@@ -141,12 +141,13 @@ impl NetLayout {
             k += 2;
             x = linear(x, w, Some(b));
             if l + 1 < layers {
-                x = gelu_tanh(x);
                 if self.layer_norm {
                     let g = p[k].clone().reshape([out]);
                     let beta = p[k + 1].clone().reshape([out]);
                     k += 2;
-                    x = layer_norm(x, g, Some(beta), LN_EPS);
+                    x = gelu_layer_norm(x, g, beta);
+                } else {
+                    x = gelu_tanh(x);
                 }
             }
         }
@@ -277,10 +278,19 @@ impl Layout {
     }
 }
 
-/// tanh-approximate GELU, `0.5 x (1 + tanh(u))` with `u = sqrt(2/pi) (x + 0.044715 x^3)`, computed
-/// as the identical `x * sigmoid(2u)`: on `flex`, burn's `gelu_approximate` costs a scalar `powf`
-/// and `tanhf` per element (most of a small-size step); this form needs one `exp`.
+/// tanh-approximate GELU, `0.5 x (1 + tanh(u))` with `u = sqrt(2/pi) (x + 0.044715 x^3)`: one
+/// fused op on `flex` ([`crate::fused`]), [`gelu_tanh_composed`] elsewhere.
 pub fn gelu_tanh(x: Tensor<2>) -> Tensor<2> {
+    if crate::fused::applies(&x) {
+        crate::fused::gelu_tanh(x)
+    } else {
+        gelu_tanh_composed(x)
+    }
+}
+
+/// [`gelu_tanh`] from burn ops, as the identical `x * sigmoid(2u)`: burn's `gelu_approximate`
+/// costs a scalar `powf` and `tanhf` per element on `flex`; this form needs one `exp`.
+pub fn gelu_tanh_composed(x: Tensor<2>) -> Tensor<2> {
     // 2 * sqrt(2 / pi)
     const TWO_SQRT_2_OVER_PI: f64 = 1.595_769_121_605_730_7;
     let x2 = x.clone() * x.clone();
@@ -288,6 +298,21 @@ pub fn gelu_tanh(x: Tensor<2>) -> Tensor<2> {
         * x2.mul_scalar(0.044715 * TWO_SQRT_2_OVER_PI)
             .add_scalar(TWO_SQRT_2_OVER_PI);
     x * sigmoid(u)
+}
+
+/// `layer_norm(gelu_tanh(x)) * gamma + beta` (epsilon [`LN_EPS`]), the hidden layers of value
+/// and representation nets: one fused op on `flex`, [`gelu_layer_norm_composed`] elsewhere.
+pub fn gelu_layer_norm(x: Tensor<2>, gamma: Tensor<1>, beta: Tensor<1>) -> Tensor<2> {
+    if crate::fused::applies(&x) {
+        crate::fused::gelu_layer_norm(x, gamma, beta, LN_EPS)
+    } else {
+        gelu_layer_norm_composed(x, gamma, beta)
+    }
+}
+
+/// [`gelu_layer_norm`] from burn ops.
+pub fn gelu_layer_norm_composed(x: Tensor<2>, gamma: Tensor<1>, beta: Tensor<1>) -> Tensor<2> {
+    layer_norm(gelu_tanh_composed(x), gamma, Some(beta), LN_EPS)
 }
 
 /// A `[r, c]` tensor from row-major values.
