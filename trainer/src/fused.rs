@@ -1,5 +1,6 @@
 //! The MLPs' element-wise layers as single burn operations: tanh-GELU, and tanh-GELU followed by
-//! LayerNorm, each one pass forward and one pass backward on `flex`.
+//! LayerNorm, each one pass forward and one pass backward on `flex`; likewise Adam's update and
+//! Polyak averaging, one pass per parameter tensor instead of about a dozen.
 //!
 //! Why: on `flex` every tensor op is its own pass over memory, allocation and autodiff node, and
 //! runs on the calling thread. Composed from burn ops, the GELU is 6 ops (one scalar `expf` per
@@ -32,6 +33,70 @@ pub trait MlpOps: Backend {
         beta: FloatTensor<Self>,
         epsilon: f64,
     ) -> FloatTensor<Self>;
+}
+
+/// Adam's hyper-parameters for one update, with the bias corrections `c1 = 1 / (1 - b1^t)` and
+/// `c2 = 1 / (1 - b2^t)` of its step `t`.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct AdamStep {
+    /// Learning rate.
+    pub lr: f64,
+    /// First-moment decay.
+    pub b1: f64,
+    /// Second-moment decay.
+    pub b2: f64,
+    /// Added to the square root of the second moment.
+    pub eps: f64,
+    /// First-moment bias correction.
+    pub c1: f64,
+    /// Second-moment bias correction.
+    pub c2: f64,
+}
+
+/// The optimizer's per-tensor updates, on `flex` without autodiff (parameters are stored plain).
+#[backend_extension(Flex)]
+pub trait OptimOps: Backend {
+    /// One Adam update of `param` with gradient `grad * scale` (`scale`: one value, the
+    /// global-norm clipping factor): returns the new parameter, first and second moments.
+    fn adam_update(
+        param: FloatTensor<Self>,
+        grad: FloatTensor<Self>,
+        m: FloatTensor<Self>,
+        v: FloatTensor<Self>,
+        scale: FloatTensor<Self>,
+        step: AdamStep,
+    ) -> (FloatTensor<Self>, FloatTensor<Self>, FloatTensor<Self>);
+    /// `tau * online + (1 - tau) * target`.
+    fn polyak(target: FloatTensor<Self>, online: FloatTensor<Self>, tau: f64) -> FloatTensor<Self>;
+}
+
+/// [`OptimOps::adam_update`] on tensors for which [`applies`] holds.
+pub fn adam_update(
+    param: Tensor<2>,
+    grad: Tensor<2>,
+    m: Tensor<2>,
+    v: Tensor<2>,
+    scale: Tensor<2>,
+    step: AdamStep,
+) -> [Tensor<2>; 3] {
+    let (p, m, v) = <Dispatch as OptimOps>::adam_update(
+        param.into_dispatch(),
+        grad.into_dispatch(),
+        m.into_dispatch(),
+        v.into_dispatch(),
+        scale.into_dispatch(),
+        step,
+    );
+    [p, m, v].map(Tensor::from_dispatch)
+}
+
+/// [`OptimOps::polyak`] on tensors for which [`applies`] holds.
+pub fn polyak(target: Tensor<2>, online: Tensor<2>, tau: f64) -> Tensor<2> {
+    Tensor::from_dispatch(<Dispatch as OptimOps>::polyak(
+        target.into_dispatch(),
+        online.into_dispatch(),
+        tau,
+    ))
 }
 
 /// Whether `x` takes the fused ops: an f32 tensor on `flex` (with or without autodiff).
@@ -71,6 +136,50 @@ impl MlpOps for Flex {
             kernels::gelu_layer_norm_rows(x, &gamma, &beta, eps as f32, y);
         });
         with_shape(y, &x)
+    }
+}
+
+impl OptimOps for Flex {
+    fn adam_update(
+        param: FlexTensor,
+        grad: FlexTensor,
+        m: FlexTensor,
+        v: FlexTensor,
+        scale: FlexTensor,
+        step: AdamStep,
+    ) -> (FlexTensor, FlexTensor, FlexTensor) {
+        let scale = f32s(&scale)[0];
+        let (p0, g) = (f32s(&param), f32s(&grad));
+        let (mut p, mut m_out, mut v_out) = (p0.to_vec(), f32s(&m).to_vec(), f32s(&v).to_vec());
+        let threads = rayon::current_num_threads();
+        if threads > 1 && p.len() >= PARALLEL_MIN_VALUES {
+            use rayon::prelude::*;
+            let block = p.len().div_ceil(threads);
+            p.par_chunks_mut(block)
+                .zip(m_out.par_chunks_mut(block))
+                .zip(v_out.par_chunks_mut(block))
+                .enumerate()
+                .for_each(|(i, ((p, m), v))| {
+                    let g = &g[i * block..][..p.len()];
+                    kernels::adam(p, g, m, v, scale, step);
+                });
+        } else {
+            kernels::adam(&mut p, &g, &mut m_out, &mut v_out, scale, step);
+        }
+        (
+            with_shape(p, &param),
+            with_shape(m_out, &m),
+            with_shape(v_out, &v),
+        )
+    }
+
+    fn polyak(target: FlexTensor, online: FlexTensor, tau: f64) -> FlexTensor {
+        let mut t = f32s(&target).to_vec();
+        let online = f32s(&online);
+        in_row_blocks(&mut t, 1, |at, t| {
+            kernels::polyak(t, &online[at..][..t.len()], tau as f32);
+        });
+        with_shape(t, &target)
     }
 }
 
@@ -365,6 +474,35 @@ pub mod kernels {
             .zip(dx.chunks_exact_mut(cols))
         {
             gelu_layer_norm_backward(x, gamma, eps, dy, dx, dgamma, dbeta, &mut scratch);
+        }
+    }
+
+    /// Adam (optax's formulas) on one tensor, in place: `g = grad * scale`,
+    /// `m = b1 m + (1 - b1) g`, `v = b2 v + (1 - b2) g^2`,
+    /// `p -= lr (c1 m) / (sqrt(c2 v) + eps)`.
+    pub fn adam(
+        p: &mut [f32],
+        grad: &[f32],
+        m: &mut [f32],
+        v: &mut [f32],
+        scale: f32,
+        step: super::AdamStep,
+    ) {
+        let f = |x: f64| x as f32;
+        let (b1, b2, eps) = (f(step.b1), f(step.b2), f(step.eps));
+        let (c1, c2, lr) = (f(step.c1), f(step.c2), f(step.lr));
+        for (((p, &g), m), v) in p.iter_mut().zip(grad).zip(m.iter_mut()).zip(v.iter_mut()) {
+            let g = g * scale;
+            *m = b1 * *m + (1.0 - b1) * g;
+            *v = b2 * *v + (1.0 - b2) * (g * g);
+            *p -= lr * ((*m * c1) / ((*v * c2).sqrt() + eps));
+        }
+    }
+
+    /// `target = tau * online + (1 - tau) * target`, in place.
+    pub fn polyak(target: &mut [f32], online: &[f32], tau: f32) {
+        for (t, &o) in target.iter_mut().zip(online) {
+            *t = o * tau + *t * (1.0 - tau);
         }
     }
 

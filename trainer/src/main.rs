@@ -324,7 +324,23 @@ fn value(a: ValueArgs) -> anyhow::Result<()> {
     Ok(())
 }
 
+/// Keeps freed tensor buffers in glibc's heap for reuse. flex allocates a fresh buffer for every
+/// op's output; glibc serves blocks above its mmap threshold (dynamic, at most 32 MiB) with fresh
+/// mappings, which the kernel then faults in and zeroes on every step. A fixed 256 MiB threshold
+/// (and a trim threshold above it) made the paper-size LAVL step about 10% faster on two threads
+/// here (trainer README, "Speed").
+fn keep_tensor_buffers_in_the_heap() {
+    #[cfg(all(target_os = "linux", target_env = "gnu"))]
+    // SAFETY: mallopt only sets allocator parameters; it is called before any other thread
+    // exists. A refused setting (return value 0) leaves glibc's defaults, which are correct too.
+    unsafe {
+        libc::mallopt(libc::M_MMAP_THRESHOLD, 256 << 20);
+        libc::mallopt(libc::M_TRIM_THRESHOLD, 512 << 20);
+    }
+}
+
 fn main() -> anyhow::Result<()> {
+    keep_tensor_buffers_in_the_heap();
     let cli = Cli::parse();
     match cli.command {
         Some(Command::Bench(b)) => {

@@ -10,6 +10,7 @@ use burn::tensor::module::{layer_norm, linear};
 use burn::tensor::{Device, Gradients, Tensor, TensorData};
 use lavl_runtime::names::{Net, Param, TARGET_PREFIX, TRAIN_PREFIX, TensorName};
 
+use crate::fused::AdamStep;
 use crate::rng::Rng;
 
 /// LayerNorm epsilon (flax default 1e-6), the runtime's constant.
@@ -351,18 +352,14 @@ pub fn grads_of(leaves: &[Tensor<2>], grads: &Gradients) -> Vec<Tensor<2>> {
         .collect()
 }
 
-/// `grads * min(1, max_norm / ||grads||)` with the global L2 norm over all tensors (optax
-/// `clip_by_global_norm`). Returns the clipped gradients and the norm, without a host read.
-pub fn clip_global_norm(grads: Vec<Tensor<2>>, max_norm: f64) -> (Vec<Tensor<2>>, Tensor<1>) {
-    let norm = global_norm(&grads);
-    let scale = norm
-        .clone()
+/// The global-norm clipping factor `min(1, max_norm / norm)` (optax `clip_by_global_norm`),
+/// shape `[1, 1]`, without a host read.
+pub fn clip_scale(norm: &Tensor<1>, max_norm: f64) -> Tensor<2> {
+    norm.clone()
         .clamp_min(max_norm)
         .recip()
         .mul_scalar(max_norm)
-        .reshape([1, 1]);
-    let clipped = grads.into_iter().map(|g| g * scale.clone()).collect();
-    (clipped, norm)
+        .reshape([1, 1])
 }
 
 /// Global L2 norm over all tensors, shape `[1]`.
@@ -403,19 +400,41 @@ impl Adam {
         }
     }
 
-    /// Returns the updated parameters.
-    pub fn step(&mut self, params: &[Tensor<2>], grads: Vec<Tensor<2>>) -> Vec<Tensor<2>> {
+    /// Returns the parameters updated with the gradients `grads * scale` (`scale`, `[1, 1]`:
+    /// the clipping factor of [`clip_scale`]; none for no clipping). One fused op per tensor on
+    /// `flex` ([`crate::fused::adam_update`]).
+    pub fn step(
+        &mut self,
+        params: &[Tensor<2>],
+        grads: Vec<Tensor<2>>,
+        scale: Option<&Tensor<2>>,
+    ) -> Vec<Tensor<2>> {
         self.count += 1;
         let t = self.count as i32;
-        let c1 = 1.0 / (1.0 - Self::B1.powi(t));
-        let c2 = 1.0 / (1.0 - Self::B2.powi(t));
+        let step = AdamStep {
+            lr: self.lr,
+            b1: Self::B1,
+            b2: Self::B2,
+            eps: Self::EPS,
+            c1: 1.0 / (1.0 - Self::B1.powi(t)),
+            c2: 1.0 / (1.0 - Self::B2.powi(t)),
+        };
         let mut out = Vec::with_capacity(params.len());
         for (i, g) in grads.into_iter().enumerate() {
-            let m = self.m[i].clone().mul_scalar(Self::B1) + g.clone().mul_scalar(1.0 - Self::B1);
-            let v = self.v[i].clone().mul_scalar(Self::B2) + g.square().mul_scalar(1.0 - Self::B2);
-            let update =
-                m.clone().mul_scalar(c1) / (v.clone().mul_scalar(c2).sqrt().add_scalar(Self::EPS));
-            out.push(params[i].clone() - update.mul_scalar(self.lr));
+            let (p, m, v) = (params[i].clone(), self.m[i].clone(), self.v[i].clone());
+            let [p, m, v] = if crate::fused::applies(&p) {
+                let scale = scale
+                    .cloned()
+                    .unwrap_or_else(|| Tensor::ones([1, 1], &p.device()));
+                crate::fused::adam_update(p, g, m, v, scale, step)
+            } else {
+                let g = match scale {
+                    Some(s) => g * s.clone(),
+                    None => g,
+                };
+                adam_composed(p, g, m, v, step)
+            };
+            out.push(p);
             self.m[i] = m;
             self.v[i] = v;
         }
@@ -423,10 +442,29 @@ impl Adam {
     }
 }
 
+/// [`Adam::step`] on one tensor from burn ops: returns the parameter and the two moments.
+pub fn adam_composed(
+    p: Tensor<2>,
+    g: Tensor<2>,
+    m: Tensor<2>,
+    v: Tensor<2>,
+    step: AdamStep,
+) -> [Tensor<2>; 3] {
+    let m = m.mul_scalar(step.b1) + g.clone().mul_scalar(1.0 - step.b1);
+    let v = v.mul_scalar(step.b2) + g.square().mul_scalar(1.0 - step.b2);
+    let update =
+        m.clone().mul_scalar(step.c1) / (v.clone().mul_scalar(step.c2).sqrt().add_scalar(step.eps));
+    [p - update.mul_scalar(step.lr), m, v]
+}
+
 /// `target <- tau * online + (1 - tau) * target` for the tensors in `range`.
 pub fn polyak(target: &mut [Tensor<2>], online: &[Tensor<2>], tau: f64) {
     for (t, o) in target.iter_mut().zip(online) {
-        *t = o.clone().mul_scalar(tau) + t.clone().mul_scalar(1.0 - tau);
+        *t = if crate::fused::applies(t) {
+            crate::fused::polyak(t.clone(), o.clone(), tau)
+        } else {
+            o.clone().mul_scalar(tau) + t.clone().mul_scalar(1.0 - tau)
+        };
     }
 }
 

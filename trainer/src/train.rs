@@ -12,7 +12,7 @@ use crate::checkpoint::{self, Checkpoint, TrainState};
 use crate::config::Config;
 use crate::data::Dataset;
 use crate::error::{Result, TrainerError};
-use crate::nn::{clip_global_norm, global_norm, grads_of, scalar, with_grad};
+use crate::nn::{clip_scale, global_norm, grads_of, scalar, with_grad};
 use crate::rng::Rng;
 use crate::sampler::BatchIndices;
 
@@ -161,14 +161,13 @@ impl Trainer {
         let grads = out.total.backward();
         let g = grads_of(&leaves, &grads);
         drop(leaves);
-        let (g, norm) = match self.agent.config.grad_clip {
-            Some(max) => clip_global_norm(g, max),
-            None => {
-                let norm = global_norm(&g);
-                (g, norm)
-            }
-        };
-        let new_params = st.adam.step(&st.params, g);
+        let norm = global_norm(&g);
+        let scale = self
+            .agent
+            .config
+            .grad_clip
+            .map(|max| clip_scale(&norm, max));
+        let new_params = st.adam.step(&st.params, g, scale.as_ref());
         // Polyak from the pre-update online parameters (OGBench's one-step lag).
         self.agent.update_targets(&mut st.target, &st.params);
         let tau = self.agent.config.tau;

@@ -306,3 +306,119 @@ fn inputs_split_over_two_workers_match_the_composed_ops() {
         assert_all_close("d gelu", &to_vec(x.grad(&grads).unwrap()), &want_dx, TOL);
     });
 }
+
+/// optax's Adam (b1 0.9, b2 0.999, eps 1e-8) in f64 on one tensor: returns `(p, m, v)` after the
+/// updates with gradients `grads[t] * scales[t]`.
+fn ref_adam(
+    p: &[f32],
+    grads: &[Vec<f32>],
+    scales: &[f64],
+    lr: f64,
+) -> (Vec<f64>, Vec<f64>, Vec<f64>) {
+    let mut p: Vec<f64> = p.iter().map(|&v| v as f64).collect();
+    let (mut m, mut v) = (vec![0.0; p.len()], vec![0.0; p.len()]);
+    for (t, (g, &s)) in grads.iter().zip(scales).enumerate() {
+        let t = t as i32 + 1;
+        for i in 0..p.len() {
+            let g = g[i] as f64 * s;
+            m[i] = 0.9 * m[i] + 0.1 * g;
+            v[i] = 0.999 * v[i] + 0.001 * g * g;
+            let mhat = m[i] / (1.0 - 0.9f64.powi(t));
+            let vhat = v[i] / (1.0 - 0.999f64.powi(t));
+            p[i] -= lr * mhat / (vhat.sqrt() + 1e-8);
+        }
+    }
+    (p, m, v)
+}
+
+#[test]
+fn adam_fused_and_composed_match_f64_optax() {
+    // 200 x 200 is above the size from which the fused update splits over rayon's workers; a
+    // two-thread pool makes the split happen on any machine.
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(2)
+        .build()
+        .expect("a two-thread pool");
+    for shape in [[7, 9], [200, 200]] {
+        pool.install(|| adam_matches_f64_optax(shape));
+    }
+}
+
+fn adam_matches_f64_optax(shape: [usize; 2]) {
+    use lavl_trainer::fused::AdamStep;
+    use lavl_trainer::nn::{Adam, adam_composed};
+    let device = default_device();
+    let mut rng = Rng::new(7);
+    let n = shape[0] * shape[1];
+    let p0 = random(&mut rng, n, 1.0);
+    let grads: Vec<Vec<f32>> = (0..4).map(|_| random(&mut rng, n, 2.0)).collect();
+    // Steps 2 and 4 are clipped (scale < 1); None on the others.
+    let scales = [None, Some(0.25), None, Some(0.5)];
+    let lr = 3e-3;
+    let (want_p, want_m, want_v) = ref_adam(
+        &p0,
+        &grads,
+        &scales.map(|s: Option<f64>| s.unwrap_or(1.0)),
+        lr,
+    );
+
+    let params = vec![tensor2(p0.clone(), shape, &device)];
+    let mut adam = Adam::new(lr, &params);
+    let mut fused_p = params.clone();
+    // The composed path on the same values, step by step.
+    let (mut cp, mut cm, mut cv) = (
+        params[0].clone(),
+        params[0].zeros_like(),
+        params[0].zeros_like(),
+    );
+    for (t, (g, s)) in grads.iter().zip(scales).enumerate() {
+        let g = tensor2(g.clone(), shape, &device);
+        let scale = s.map(|s| tensor2(vec![s as f32], [1, 1], &device));
+        assert!(fused::applies(&g), "flex parameters take the fused update");
+        fused_p = adam.step(&fused_p, vec![g.clone()], scale.as_ref());
+        let t = t as i32 + 1;
+        let step = AdamStep {
+            lr,
+            b1: 0.9,
+            b2: 0.999,
+            eps: 1e-8,
+            c1: 1.0 / (1.0 - 0.9f64.powi(t)),
+            c2: 1.0 / (1.0 - 0.999f64.powi(t)),
+        };
+        let g = match scale {
+            Some(s) => g * s,
+            None => g,
+        };
+        [cp, cm, cv] = adam_composed(cp, g, cm, cv, step);
+    }
+    // Adam's update is lr-sized per step: errors relative to the parameter scale.
+    let tol = 1e-6;
+    assert_all_close("fused p", &to_vec(fused_p[0].clone()), &want_p, tol);
+    assert_all_close("fused m", &to_vec(adam.m[0].clone()), &want_m, tol);
+    assert_all_close("fused v", &to_vec(adam.v[0].clone()), &want_v, tol);
+    assert_all_close("composed p", &to_vec(cp), &want_p, tol);
+    assert_all_close("composed m", &to_vec(cm), &want_m, tol);
+    assert_all_close("composed v", &to_vec(cv), &want_v, tol);
+    assert_eq!(adam.count, 4);
+}
+
+#[test]
+fn polyak_matches_f64_on_both_paths() {
+    let device = default_device();
+    let mut rng = Rng::new(8);
+    // 200 x 200: also above the size from which the fused op splits over rayon's workers.
+    for (rows, cols) in [(3, 5), (200, 200)] {
+        let t0 = random(&mut rng, rows * cols, 1.0);
+        let o = random(&mut rng, rows * cols, 1.0);
+        let tau = 0.005;
+        let want: Vec<f64> = t0
+            .iter()
+            .zip(&o)
+            .map(|(&t, &o)| tau * o as f64 + (1.0 - tau) * t as f64)
+            .collect();
+        let mut target = vec![tensor2(t0.clone(), [rows, cols], &device)];
+        let online = vec![tensor2(o.clone(), [rows, cols], &device)];
+        lavl_trainer::nn::polyak(&mut target, &online, tau);
+        assert_all_close("polyak", &to_vec(target[0].clone()), &want, 1e-6);
+    }
+}
