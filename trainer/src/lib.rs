@@ -3,6 +3,7 @@
 //!
 //! Main entry points: [`train::Trainer`] (training loop), [`forward::forward_checkpoint`]
 //! (inference from a checkpoint, for parity tests), [`data::Dataset::load_npz`] (OGBench data).
+//! [`fused`] holds the element-wise layers and optimizer updates written as single `flex` ops.
 
 pub mod agent;
 pub mod bench;
