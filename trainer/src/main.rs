@@ -342,6 +342,18 @@ fn keep_tensor_buffers_in_the_heap() {
 fn main() -> anyhow::Result<()> {
     keep_tensor_buffers_in_the_heap();
     let cli = Cli::parse();
+    // The whole command runs on a worker of rayon's pool (RAYON_NUM_THREADS workers, as the
+    // global pool would have): flex's matrix products and the fused ops then split their work
+    // from that worker, which takes a share itself, instead of waking the pool from outside
+    // and sleeping until it is done. lavl paper size, two threads: about 10% more steps/s
+    // (trainer README, "Speed"). The main thread's stack size, for the same call depth.
+    let pool = rayon::ThreadPoolBuilder::new()
+        .stack_size(8 << 20)
+        .build()?;
+    pool.install(|| run(cli))
+}
+
+fn run(cli: Cli) -> anyhow::Result<()> {
     match cli.command {
         Some(Command::Bench(b)) => {
             let spw = b.steps_per_window.unwrap_or(match b.size {
