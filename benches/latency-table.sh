@@ -2,8 +2,10 @@
 # Runs every row of the latency table in benches/README.md and runtime/README.md and prints
 # it as markdown: `benches/latency-table.sh [STEPS] [EVICT_STEPS]` (defaults 1,000,000 hot and
 # 100,000 with 16 MiB evicted between steps). Rows name their kernel set (`--kernels`; the
-# avx512 rows need an AVX-512 CPU). One row at a time; run it on an otherwise idle
-# machine (single-core rows pin to CPU 1, two-core rows to CPUs 1 and 0).
+# avx512 rows need an AVX-512 CPU, the avxvnni row an AVX-VNNI one). One row at a time; run it
+# on an otherwise idle machine (single-core rows pin to CPU 1, two-core rows to CPUs 1 and 0).
+# ROWS_MATCHING=REGEX runs only the rows whose "policy dtype kernels threads" matches it, e.g.
+# ROWS_MATCHING='antmaze i8 .* 1$' benches/latency-table.sh.
 set -euo pipefail
 cd "$(dirname "${BASH_SOURCE[0]}")/.."
 STEPS=${1:-1000000}
@@ -21,6 +23,7 @@ ROWS=(
     "antmaze bf16 avx512 1 0 $STEPS"
     "antmaze i8 generic 1 0 $STEPS"
     "antmaze i8 avx512 1 0 $STEPS"
+    "antmaze i8 avxvnni 1 0 $STEPS"
     "humanoid f32 avx512 1 0 $STEPS"
     "antmaze f32 avx512 2 0 $STEPS"
     "antmaze f16 avx512 2 0 $STEPS"
@@ -34,6 +37,7 @@ echo "| policy | weights | kernels | threads | cache | steps | median | p99 | p9
 echo "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"
 for row in "${ROWS[@]}"; do
     read -r policy dtype kernels threads evict steps <<< "$row"
+    [[ "$policy $dtype $kernels $threads" =~ ${ROWS_MATCHING:-.} ]] || continue
     pin=1
     [[ $threads == 2 ]] && pin=1,0
     json=$("$BIN" --random "$policy" --dtype "$dtype" --threads "$threads" --pin "$pin" \

@@ -8,7 +8,37 @@ use crate::blob::MAX_WIDTH;
 #[cfg(target_arch = "x86_64")]
 mod avx512;
 #[cfg(target_arch = "x86_64")]
+mod avx_vnni;
+#[cfg(target_arch = "x86_64")]
+mod bytes;
+#[cfg(target_arch = "x86_64")]
+pub(crate) use avx_vnni::AvxVnni;
+#[cfg(target_arch = "x86_64")]
 pub(crate) use avx512::Avx512;
+
+/// A kernel set chosen at run time, holding the token that proves this CPU runs it.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub(crate) enum Simd {
+    /// Every dtype on AVX-512.
+    Avx512(Avx512),
+    /// int8 on AVX-VNNI; the other dtypes on the generic kernels.
+    AvxVnni(AvxVnni),
+}
+
+/// No AVX-VNNI off x86_64: the token cannot be made.
+#[cfg(not(target_arch = "x86_64"))]
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub(crate) enum AvxVnni {}
+
+#[cfg(not(target_arch = "x86_64"))]
+impl AvxVnni {
+    pub(crate) fn detect() -> Option<AvxVnni> {
+        None
+    }
+    pub(crate) fn dense_i8(self, _: &[i8], _: &[f32], _: &[f32], _: &[f32], _: &mut [f32]) {
+        match self {}
+    }
+}
 
 /// No AVX-512 off x86_64: the token cannot be made.
 #[cfg(not(target_arch = "x86_64"))]
@@ -474,12 +504,12 @@ pub fn gelu_in_place(x: &mut [f32]) {
     }
 }
 
-/// [`gelu_in_place`] on the AVX-512 kernels when `simd` is given (the same bits).
+/// [`gelu_in_place`] on the AVX-512 kernels when `simd` is theirs (the same bits).
 #[inline]
-pub(crate) fn gelu_with(simd: Option<Avx512>, x: &mut [f32]) {
+pub(crate) fn gelu_with(simd: Option<Simd>, x: &mut [f32]) {
     match simd {
-        Some(k) => k.gelu_in_place(x),
-        None => gelu_in_place(x),
+        Some(Simd::Avx512(k)) => k.gelu_in_place(x),
+        _ => gelu_in_place(x),
     }
 }
 
@@ -607,12 +637,17 @@ mod tests {
 
     use crate::model::Weights;
 
-    /// Every kernel set this CPU runs: the generic one, and AVX-512 where cpuid has it.
-    fn kernel_sets() -> std::vec::Vec<Option<Avx512>> {
+    /// Every kernel set this CPU runs: the generic one, and AVX-512 and AVX-VNNI where cpuid
+    /// has them.
+    fn kernel_sets() -> std::vec::Vec<Option<Simd>> {
         let mut sets = std::vec![None];
         match Avx512::detect() {
-            Some(k) => sets.push(Some(k)),
-            None => std::eprintln!("no AVX-512 on this CPU: only the generic kernels are tested"),
+            Some(k) => sets.push(Some(Simd::Avx512(k))),
+            None => std::eprintln!("no AVX-512 on this CPU: its kernels are not tested"),
+        }
+        match AvxVnni::detect() {
+            Some(k) => sets.push(Some(Simd::AvxVnni(k))),
+            None => std::eprintln!("no AVX-VNNI on this CPU: its kernel is not tested"),
         }
         sets
     }
@@ -846,10 +881,14 @@ mod tests {
 
     #[cfg(target_arch = "x86_64")]
     #[test]
-    fn avx512_detection_agrees_with_std() {
+    fn run_time_detection_agrees_with_std() {
         let std_says =
             std::is_x86_feature_detected!("avx512f") && std::is_x86_feature_detected!("avx512bw");
         assert_eq!(Avx512::detect().is_some(), std_says);
+        let std_says = std::is_x86_feature_detected!("avx2")
+            && std::is_x86_feature_detected!("fma")
+            && std::is_x86_feature_detected!("avxvnni");
+        assert_eq!(AvxVnni::detect().is_some(), std_says);
     }
 
     #[test]

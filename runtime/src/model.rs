@@ -4,7 +4,7 @@ use heapless::Vec;
 
 use crate::blob::{self, DType, Header, LayerSpec, MAX_DIM, MAX_LAYERS, MAX_WIDTH, TensorRef};
 use crate::error::LoadError;
-use crate::kernels::{self, Avx512};
+use crate::kernels::{self, Avx512, AvxVnni, Simd};
 use crate::names::{Net, Param};
 
 /// A weight matrix, row-major `[out][in]`, in its stored dtype.
@@ -47,18 +47,20 @@ impl Weights<'_> {
         }
     }
 
-    /// `y = W x + b` in this dtype's kernel, on AVX-512 when `simd` is given.
+    /// `y = W x + b` in this dtype's kernel, on the run-time kernel set `simd` where it has one
+    /// for the dtype, else the generic one.
     #[inline]
-    pub(crate) fn dense(&self, simd: Option<Avx512>, b: &[f32], x: &[f32], y: &mut [f32]) {
+    pub(crate) fn dense(&self, simd: Option<Simd>, b: &[f32], x: &[f32], y: &mut [f32]) {
         match (simd, *self) {
-            (None, Weights::F32(w)) => kernels::dense(w, b, x, y),
-            (None, Weights::F16(w)) => kernels::dense_f16(w, b, x, y),
-            (None, Weights::Bf16(w)) => kernels::dense_bf16(w, b, x, y),
-            (None, Weights::I8 { q, scale }) => kernels::dense_i8(q, scale, b, x, y),
-            (Some(k), Weights::F32(w)) => k.dense(w, b, x, y),
-            (Some(k), Weights::F16(w)) => k.dense_f16(w, b, x, y),
-            (Some(k), Weights::Bf16(w)) => k.dense_bf16(w, b, x, y),
-            (Some(k), Weights::I8 { q, scale }) => k.dense_i8(q, scale, b, x, y),
+            (Some(Simd::Avx512(k)), Weights::F32(w)) => k.dense(w, b, x, y),
+            (Some(Simd::Avx512(k)), Weights::F16(w)) => k.dense_f16(w, b, x, y),
+            (Some(Simd::Avx512(k)), Weights::Bf16(w)) => k.dense_bf16(w, b, x, y),
+            (Some(Simd::Avx512(k)), Weights::I8 { q, scale }) => k.dense_i8(q, scale, b, x, y),
+            (Some(Simd::AvxVnni(k)), Weights::I8 { q, scale }) => k.dense_i8(q, scale, b, x, y),
+            (_, Weights::F32(w)) => kernels::dense(w, b, x, y),
+            (_, Weights::F16(w)) => kernels::dense_f16(w, b, x, y),
+            (_, Weights::Bf16(w)) => kernels::dense_bf16(w, b, x, y),
+            (_, Weights::I8 { q, scale }) => kernels::dense_i8(q, scale, b, x, y),
         }
     }
 }
@@ -78,8 +80,9 @@ pub(crate) struct Layer<'a> {
 pub(crate) struct Network<'a> {
     pub(crate) input_dim: usize,
     pub(crate) layers: Vec<Layer<'a>, MAX_LAYERS>,
-    /// The AVX-512 kernels when the model uses them ([`Kernels::Avx512`]).
-    pub(crate) simd: Option<Avx512>,
+    /// The run-time kernel set when the model uses one ([`Kernels::Avx512`],
+    /// [`Kernels::AvxVnni`]).
+    pub(crate) simd: Option<Simd>,
 }
 
 impl Network<'_> {
@@ -98,6 +101,9 @@ pub enum Kernels {
     /// AVX-512 F + BW (and VNNI for int8 when present), chosen at run time: what
     /// [`Model::from_bytes`] picks on x86_64 CPUs that have it, whatever the build targets.
     Avx512,
+    /// AVX-VNNI (with AVX2 and FMA) for int8 layers, the generic kernels for the other
+    /// dtypes: what [`Model::from_bytes`] picks on x86_64 CPUs that have it but not AVX-512.
+    AvxVnni,
 }
 
 impl Kernels {
@@ -105,21 +111,25 @@ impl Kernels {
     pub fn best() -> Kernels {
         if Avx512::detect().is_some() {
             Kernels::Avx512
+        } else if AvxVnni::detect().is_some() {
+            Kernels::AvxVnni
         } else {
             Kernels::Generic
         }
     }
 
-    /// Lower-case name for logs and benches: `generic`, `avx512`.
+    /// Lower-case name for logs and benches: `generic`, `avx512`, `avxvnni`.
     pub fn name(self) -> &'static str {
         match self {
             Kernels::Generic => "generic",
             Kernels::Avx512 => "avx512",
+            Kernels::AvxVnni => "avxvnni",
         }
     }
 }
 
-/// `generic`, `avx512`, or `best` for [`Kernels::best`] (what command-line flags take).
+/// `generic`, `avx512`, `avxvnni`, or `best` for [`Kernels::best`] (what command-line flags
+/// take).
 impl core::str::FromStr for Kernels {
     type Err = &'static str;
 
@@ -128,7 +138,8 @@ impl core::str::FromStr for Kernels {
             "best" => Ok(Kernels::best()),
             "generic" => Ok(Kernels::Generic),
             "avx512" => Ok(Kernels::Avx512),
-            _ => Err("expected one of best, generic, avx512"),
+            "avxvnni" => Ok(Kernels::AvxVnni),
+            _ => Err("expected one of best, generic, avx512, avxvnni"),
         }
     }
 }
@@ -362,7 +373,8 @@ impl<'a> Model<'a> {
     pub fn kernels(&self) -> Kernels {
         // Every network holds the same token (set together by `use_kernels`).
         match self.nets.iter().flatten().next().and_then(|n| n.simd) {
-            Some(_) => Kernels::Avx512,
+            Some(Simd::Avx512(_)) => Kernels::Avx512,
+            Some(Simd::AvxVnni(_)) => Kernels::AvxVnni,
             None => Kernels::Generic,
         }
     }
@@ -374,7 +386,11 @@ impl<'a> Model<'a> {
         let simd = match kernels {
             Kernels::Generic => None,
             Kernels::Avx512 => match Avx512::detect() {
-                Some(t) => Some(t),
+                Some(t) => Some(Simd::Avx512(t)),
+                None => return false,
+            },
+            Kernels::AvxVnni => match AvxVnni::detect() {
+                Some(t) => Some(Simd::AvxVnni(t)),
                 None => return false,
             },
         };

@@ -38,15 +38,13 @@ fn hierarchical_step_matches_reference() {
         Kernels::best(),
         "a model starts on the best kernels"
     );
-    for kernels in [Kernels::Generic, Kernels::Avx512] {
+    for kernels in [Kernels::Generic, Kernels::Avx512, Kernels::AvxVnni] {
+        let before = model.kernels();
         if model.use_kernels(kernels) {
+            assert_eq!(model.kernels(), kernels);
             hierarchical_matches(&m, &model);
         } else {
-            assert_eq!(
-                model.kernels(),
-                Kernels::Generic,
-                "a refused switch changes nothing"
-            );
+            assert_eq!(model.kernels(), before, "a refused switch changes nothing");
         }
     }
 }

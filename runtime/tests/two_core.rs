@@ -25,7 +25,7 @@ fn same_as_single_core(arch: &RandomArch, replan_every: u32) {
     let blob = arch.blob(11).unwrap();
     let words = common::aligned(&blob);
     let mut model = Model::from_bytes(common::as_bytes(&words, blob.len())).unwrap();
-    for kernels in [Kernels::Generic, Kernels::Avx512] {
+    for kernels in [Kernels::Generic, Kernels::Avx512, Kernels::AvxVnni] {
         if model.use_kernels(kernels) {
             same_on(&model, arch, replan_every);
         }

@@ -44,7 +44,7 @@ struct Args {
     /// Bytes of unrelated data streamed between steps (0 = hot cache).
     #[arg(long, default_value_t = 0)]
     evict_bytes: usize,
-    /// Dense kernels: best (what the model picks on this CPU), generic or avx512.
+    /// Dense kernels: best (what the model picks on this CPU), generic, avx512 or avxvnni.
     #[arg(long, default_value = "best")]
     kernels: Kernels,
     /// Print one JSON object instead of text.

@@ -24,7 +24,8 @@ use core::arch::x86_64::{
     _mm512_xor_si512, _xgetbv,
 };
 
-use super::{ActivationScale, BLOCK, int8_output};
+use super::bytes::{ActivationBytes, BYTE_BLOCK};
+use super::{BLOCK, int8_output};
 use crate::blob::MAX_WIDTH;
 
 /// Proof that this CPU runs AVX-512 F and BW code (and whether it has VNNI); only
@@ -402,54 +403,6 @@ fn dense_bf16(w: &[u16], b: &[f32], x: &[f32], y: &mut [f32]) {
     for yo in rest {
         *yo = bf16_sums::<1>([&w[o * n..(o + 1) * n]], &xs)[0] + b[o];
         o += 1;
-    }
-}
-
-/// Bytes per block of the VNNI int8 kernel: 64 weights fill one 512-bit register.
-const BYTE_BLOCK: usize = 64;
-
-/// A layer input's codes split into bytes for `vpdpbusd` (unsigned x signed bytes): `code =
-/// 256 hi + lo`, `hi = code >> 8` signed (-128..=127), `lo = code & 255` unsigned, zero-padded to
-/// whole blocks.
-#[repr(C, align(64))]
-struct ActivationBytes {
-    hi: [[i8; BYTE_BLOCK]; MAX_WIDTH / BYTE_BLOCK],
-    lo: [[u8; BYTE_BLOCK]; MAX_WIDTH / BYTE_BLOCK],
-    /// `32768 sum(hi)` (wrapping): the weights' +128 offset in the high-byte sums, times 256.
-    offset: i32,
-    len: usize,
-    /// `x ~ scale * code`.
-    scale: f32,
-}
-
-impl ActivationBytes {
-    /// `x` quantised as [`super::quantise_activations`] does (at most `MAX_WIDTH` elements
-    /// are read; the loader bounds every width), straight into bytes.
-    #[inline(always)]
-    fn quantise(x: &[f32]) -> ActivationBytes {
-        let x = &x[..x.len().min(MAX_WIDTH)];
-        let q = ActivationScale::of(x);
-        let mut a = ActivationBytes {
-            hi: [[0; BYTE_BLOCK]; MAX_WIDTH / BYTE_BLOCK],
-            lo: [[0; BYTE_BLOCK]; MAX_WIDTH / BYTE_BLOCK],
-            offset: 0,
-            len: x.len(),
-            scale: q.scale,
-        };
-        let mut hi_sum = 0i32;
-        for ((h, l), v) in
-            a.hi.as_flattened_mut()
-                .iter_mut()
-                .zip(a.lo.as_flattened_mut().iter_mut())
-                .zip(x)
-        {
-            let c = q.code(*v);
-            *h = (c >> 8) as i8;
-            *l = c as u8;
-            hi_sum += (c >> 8) as i32;
-        }
-        a.offset = hi_sum.wrapping_mul(32768);
-        a
     }
 }
 
