@@ -1,9 +1,10 @@
 #![no_std]
 #![doc = include_str!("../README.md")]
 // `unsafe` lives only in `kernels`, each use with a SAFETY note: the F16C conversion and the FMA
-// multiply-add (compiled only for builds that target them); and in `kernels/avx512.rs` the
-// XGETBV read of AVX-512 detection, the four calls into `#[target_feature]` AVX-512 kernels
-// behind the token that detection hands out, and one `vpdpwssd` in `asm!`.
+// multiply-add (compiled only for builds that target them); and in `kernels/avx512.rs` and
+// `kernels/avx_vnni.rs` the XGETBV reads of run-time detection, the calls into
+// `#[target_feature]` kernels behind the tokens that detection hands out, and one `vpdpbusd`
+// each in `asm!`.
 #![deny(unsafe_code)]
 #![warn(missing_docs)]
 
