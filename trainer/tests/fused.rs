@@ -203,10 +203,10 @@ fn gelu_layer_norm_forward_and_gradients_match_f64() {
     }
 }
 
-#[test]
-fn gelu_layer_norm_matches_the_composed_burn_ops_and_their_autodiff() {
-    let mut rng = Rng::new(4);
-    let (rows, cols) = (64, 96);
+/// The fused GELU + LayerNorm against the composed burn ops on random `[rows, cols]` inputs:
+/// output and the three gradients. Returns the input and upstream gradient it used.
+fn gelu_layer_norm_matches_composed(seed: u64, rows: usize, cols: usize) -> (Vec<f32>, Vec<f32>) {
+    let mut rng = Rng::new(seed);
     let xs = random(&mut rng, rows * cols, 3.0);
     let g: Vec<f32> = (0..cols).map(|_| 1.0 + rng.symmetric(0.5)).collect();
     let b = random(&mut rng, cols, 0.5);
@@ -218,6 +218,12 @@ fn gelu_layer_norm_matches_the_composed_burn_ops_and_their_autodiff() {
     assert_all_close("dx", &got.1, &f(&want.1), TOL);
     assert_all_close("dgamma", &got.2, &f(&want.2), TOL);
     assert_all_close("dbeta", &got.3, &f(&want.3), TOL);
+    (xs, up)
+}
+
+#[test]
+fn gelu_layer_norm_matches_the_composed_burn_ops_and_their_autodiff() {
+    gelu_layer_norm_matches_composed(4, 64, 96);
 }
 
 #[test]
@@ -274,19 +280,8 @@ fn inputs_split_over_two_workers_match_the_composed_ops() {
         .build()
         .expect("a two-thread pool");
     pool.install(|| {
-        let mut rng = Rng::new(6);
         let (rows, cols) = (300, 160);
-        let xs = random(&mut rng, rows * cols, 3.0);
-        let g: Vec<f32> = (0..cols).map(|_| 1.0 + rng.symmetric(0.5)).collect();
-        let b = random(&mut rng, cols, 0.5);
-        let up = random(&mut rng, rows * cols, 1.0);
-        let got = gelu_ln_run(gelu_layer_norm, &xs, &g, &b, &up, rows);
-        let want = gelu_ln_run(gelu_layer_norm_composed, &xs, &g, &b, &up, rows);
-        let f = |v: &[f32]| v.iter().map(|&a| a as f64).collect::<Vec<_>>();
-        assert_all_close("y", &got.0, &f(&want.0), TOL);
-        assert_all_close("dx", &got.1, &f(&want.1), TOL);
-        assert_all_close("dgamma", &got.2, &f(&want.2), TOL);
-        assert_all_close("dbeta", &got.3, &f(&want.3), TOL);
+        let (xs, up) = gelu_layer_norm_matches_composed(6, rows, cols);
 
         let device = default_device();
         let x = tensor2(xs.clone(), [rows, cols], &device)
