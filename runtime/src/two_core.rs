@@ -190,7 +190,13 @@ impl Worker<'_> {
                 let buf = &self.shared.rows[(self.phase % 2) as usize].0;
                 buf.store(r0, &self.local.mine[..r1 - r0]);
                 self.barrier();
-                buf.load(0, &mut self.local.ping[dst_idx][..layer.out_dim]);
+                // Only the other thread's rows through the atomics (one scalar load each); this
+                // thread's own rows by a plain (vector) copy of its local result.
+                let local = &mut *self.local;
+                let dst = &mut local.ping[dst_idx][..layer.out_dim];
+                dst[r0..r1].copy_from_slice(&local.mine[..r1 - r0]);
+                buf.load(0, &mut dst[..r0]);
+                buf.load(r1, &mut dst[r1..]);
             }
             let dst = &mut self.local.ping[dst_idx][..layer.out_dim];
             if hidden && let Some((g, beta)) = layer.layer_norm {
