@@ -1,10 +1,10 @@
 #![no_std]
 #![doc = include_str!("../README.md")]
 // `unsafe` lives only in `kernels`, each use with a SAFETY note: the F16C conversion and the FMA
-// multiply-add (compiled only for builds that target them); and in `kernels/avx512.rs` and
-// `kernels/avx_vnni.rs` the XGETBV reads of run-time detection, the calls into
-// `#[target_feature]` kernels behind the tokens that detection hands out, and one `vpdpbusd`
-// each in `asm!`.
+// multiply-add (compiled only for builds that target them); the XGETBV read of run-time
+// detection (`kernels/cpu.rs`); and in `kernels/avx512.rs` and `kernels/avx_vnni.rs` the calls
+// into `#[target_feature]` kernels behind the tokens that detection hands out, and one
+// `vpdpbusd` each in `asm!`.
 #![deny(unsafe_code)]
 #![warn(missing_docs)]
 

@@ -151,10 +151,9 @@ impl OptimOps for Flex {
         let scale = f32s(&scale)[0];
         let (p0, g) = (f32s(&param), f32s(&grad));
         let (mut p, mut m_out, mut v_out) = (p0.to_vec(), f32s(&m).to_vec(), f32s(&v).to_vec());
-        let threads = rayon::current_num_threads();
-        if threads > 1 && p.len() >= PARALLEL_MIN_VALUES {
+        // Three outputs, so not `in_row_blocks`; the same split (rows of one value).
+        if let Some(block) = row_block_len(p.len(), 1) {
             use rayon::prelude::*;
-            let block = p.len().div_ceil(threads);
             p.par_chunks_mut(block)
                 .zip(m_out.par_chunks_mut(block))
                 .zip(v_out.par_chunks_mut(block))
@@ -321,16 +320,22 @@ fn in_row_blocks<R: Send>(
     f: impl Fn(usize, &mut [f32]) -> R + Sync,
 ) -> Vec<R> {
     use rayon::prelude::*;
-    let threads = rayon::current_num_threads();
-    let rows = out.len().checked_div(cols).unwrap_or(0);
-    if threads <= 1 || out.len() < PARALLEL_MIN_VALUES || rows < 2 {
-        return vec![f(0, out)];
+    match row_block_len(out.len(), cols) {
+        None => vec![f(0, out)],
+        Some(block) => out
+            .par_chunks_mut(block)
+            .enumerate()
+            .map(|(i, out)| f(i * block, out))
+            .collect(),
     }
-    let block = rows.div_ceil(threads) * cols;
-    out.par_chunks_mut(block)
-        .enumerate()
-        .map(|(i, out)| f(i * block, out))
-        .collect()
+}
+
+/// Values per block when `len` values in rows of `cols` are worth splitting over rayon's
+/// workers (whole rows, one block per worker), `None` when they stay on the calling thread.
+fn row_block_len(len: usize, cols: usize) -> Option<usize> {
+    let threads = rayon::current_num_threads();
+    let rows = len.checked_div(cols).unwrap_or(0);
+    (threads > 1 && len >= PARALLEL_MIN_VALUES && rows >= 2).then(|| rows.div_ceil(threads) * cols)
 }
 
 /// A contiguous f32 tensor of `like`'s shape holding `values`.
@@ -438,25 +443,22 @@ pub mod kernels {
         (mean, 1.0 / (var + eps).sqrt())
     }
 
-    /// One row of `layer_norm(gelu_tanh(x)) * gamma + beta`.
-    pub fn gelu_layer_norm(x: &[f32], gamma: &[f32], beta: &[f32], eps: f32, y: &mut [f32]) {
-        gelu(x, y);
-        let (mean, rstd) = moments(y, eps);
-        for ((y, &g), &b) in y.iter_mut().zip(gamma).zip(beta) {
-            *y = (*y - mean) * rstd * g + b;
-        }
-    }
-
-    /// [`gelu_layer_norm`] over consecutive rows of `gamma.len()` values.
+    /// `layer_norm(gelu_tanh(x)) * gamma + beta` over consecutive rows of `gamma.len()` values.
     pub fn gelu_layer_norm_rows(x: &[f32], gamma: &[f32], beta: &[f32], eps: f32, y: &mut [f32]) {
         let cols = gamma.len();
         for (x, y) in x.chunks_exact(cols).zip(y.chunks_exact_mut(cols)) {
-            gelu_layer_norm(x, gamma, beta, eps, y);
+            gelu(x, y);
+            let (mean, rstd) = moments(y, eps);
+            for ((y, &g), &b) in y.iter_mut().zip(gamma).zip(beta) {
+                *y = (*y - mean) * rstd * g + b;
+            }
         }
     }
 
-    /// [`gelu_layer_norm_backward`] over consecutive rows of `gamma.len()` values, adding every
-    /// row's contributions to `dgamma` and `dbeta`.
+    /// The backward pass of [`gelu_layer_norm_rows`]: writes `dx` and adds every row's
+    /// contributions to `dgamma` and `dbeta`. Per row, with `h = gelu(x)`,
+    /// `xhat = (h - mean) rstd` and `d = dy gamma`: `dh = rstd (d - mean(d) - xhat mean(d xhat))`,
+    /// `dx = dh gelu'(x)`, `dgamma += dy xhat`, `dbeta += dy`.
     pub fn gelu_layer_norm_backward_rows(
         x: &[f32],
         gamma: &[f32],
@@ -467,13 +469,35 @@ pub mod kernels {
         dbeta: &mut [f32],
     ) {
         let cols = gamma.len();
-        let mut scratch = RowScratch::new(cols);
+        let n = cols as f32;
+        // One row's h (then xhat), gelu'(x) and d, reused row after row.
+        let (mut h, mut slope, mut d) = (vec![0.0; cols], vec![0.0; cols], vec![0.0; cols]);
         for ((x, dy), dx) in x
             .chunks_exact(cols)
             .zip(dy.chunks_exact(cols))
             .zip(dx.chunks_exact_mut(cols))
         {
-            gelu_layer_norm_backward(x, gamma, eps, dy, dx, dgamma, dbeta, &mut scratch);
+            for ((h, slope), &x) in h.iter_mut().zip(slope.iter_mut()).zip(x) {
+                (*h, *slope) = gelu_and_slope(x);
+            }
+            let (mean, rstd) = moments(&h, eps);
+            for (((h, d), &dy), &g) in h.iter_mut().zip(d.iter_mut()).zip(dy).zip(gamma) {
+                *h = (*h - mean) * rstd;
+                *d = dy * g;
+            }
+            let mean_d = sum_map(&d, &d, |d, _| d) / n;
+            let mean_dxhat = sum_map(&d, &h, |d, xh| d * xh) / n;
+            for ((((dx, &d), &xh), &slope), (&dy, (dg, db))) in dx
+                .iter_mut()
+                .zip(&d)
+                .zip(&h)
+                .zip(&slope)
+                .zip(dy.iter().zip(dgamma.iter_mut().zip(dbeta.iter_mut())))
+            {
+                *dx = rstd * (d - mean_d - xh * mean_dxhat) * slope;
+                *dg += dy * xh;
+                *db += dy;
+            }
         }
     }
 
@@ -503,64 +527,6 @@ pub mod kernels {
     pub fn polyak(target: &mut [f32], online: &[f32], tau: f32) {
         for (t, &o) in target.iter_mut().zip(online) {
             *t = o * tau + *t * (1.0 - tau);
-        }
-    }
-
-    /// Per-row buffers of [`gelu_layer_norm_backward`], allocated once per block of rows.
-    pub struct RowScratch {
-        h: Vec<f32>,
-        slope: Vec<f32>,
-        dh: Vec<f32>,
-    }
-
-    impl RowScratch {
-        /// Buffers for rows of `cols` values.
-        pub fn new(cols: usize) -> Self {
-            RowScratch {
-                h: vec![0.0; cols],
-                slope: vec![0.0; cols],
-                dh: vec![0.0; cols],
-            }
-        }
-    }
-
-    /// The backward pass of one row of [`gelu_layer_norm`]: writes `dx` and adds the row's
-    /// contributions to `dgamma` and `dbeta`. With `h = gelu(x)`, `xhat = (h - mean) rstd` and
-    /// `d = dy gamma`: `dh = rstd (d - mean(d) - xhat mean(d xhat))`, `dx = dh gelu'(x)`,
-    /// `dgamma += dy xhat`, `dbeta += dy`.
-    #[allow(clippy::too_many_arguments)]
-    pub fn gelu_layer_norm_backward(
-        x: &[f32],
-        gamma: &[f32],
-        eps: f32,
-        dy: &[f32],
-        dx: &mut [f32],
-        dgamma: &mut [f32],
-        dbeta: &mut [f32],
-        s: &mut RowScratch,
-    ) {
-        let n = x.len() as f32;
-        for ((h, slope), &x) in s.h.iter_mut().zip(s.slope.iter_mut()).zip(x) {
-            (*h, *slope) = gelu_and_slope(x);
-        }
-        let (mean, rstd) = moments(&s.h, eps);
-        // h becomes xhat, dh holds d = dy gamma.
-        for (((h, d), &dy), &g) in s.h.iter_mut().zip(s.dh.iter_mut()).zip(dy).zip(gamma) {
-            *h = (*h - mean) * rstd;
-            *d = dy * g;
-        }
-        let mean_d = sum_map(&s.dh, &s.dh, |d, _| d) / n;
-        let mean_dxhat = sum_map(&s.dh, &s.h, |d, xh| d * xh) / n;
-        for ((((dx, &d), &xh), &slope), (&dy, (dg, db))) in dx
-            .iter_mut()
-            .zip(&s.dh)
-            .zip(&s.h)
-            .zip(&s.slope)
-            .zip(dy.iter().zip(dgamma.iter_mut().zip(dbeta.iter_mut())))
-        {
-            *dx = rstd * (d - mean_d - xh * mean_dxhat) * slope;
-            *dg += dy * xh;
-            *db += dy;
         }
     }
 }

@@ -419,14 +419,21 @@ impl Adam {
             c1: 1.0 / (1.0 - Self::B1.powi(t)),
             c2: 1.0 / (1.0 - Self::B2.powi(t)),
         };
+        // Every parameter lives on one device: fused on `flex`, with a factor of 1 when nothing
+        // is clipped.
+        let fused_scale = params
+            .first()
+            .filter(|p| crate::fused::applies(*p))
+            .map(|p| {
+                scale
+                    .cloned()
+                    .unwrap_or_else(|| Tensor::ones([1, 1], &p.device()))
+            });
         let mut out = Vec::with_capacity(params.len());
         for (i, g) in grads.into_iter().enumerate() {
             let (p, m, v) = (params[i].clone(), self.m[i].clone(), self.v[i].clone());
-            let [p, m, v] = if crate::fused::applies(&p) {
-                let scale = scale
-                    .cloned()
-                    .unwrap_or_else(|| Tensor::ones([1, 1], &p.device()));
-                crate::fused::adam_update(p, g, m, v, scale, step)
+            let [p, m, v] = if let Some(s) = &fused_scale {
+                crate::fused::adam_update(p, g, m, v, s.clone(), step)
             } else {
                 let g = match scale {
                     Some(s) => g * s.clone(),

@@ -2,11 +2,11 @@
 //!
 //! A build for generic x86_64 (the workspace targets x86-64-v3) cannot assume AVX-512, so these
 //! functions are compiled with `#[target_feature]` and reached only through an [`Avx512`] token,
-//! which [`Avx512::detect`] hands out after checking the CPU and the OS (cpuid and XCR0, as
-//! `std::is_x86_feature_detected!` does, but in `core`). One `zmm` register holds a 16-lane
-//! block, so each row's sum is one register, reduced in the same order whichever group the row
-//! is in: rows are independent of how they are grouped (the two-core step relies on this), and
-//! a row's tail is a zero-padded block.
+//! which [`Avx512::detect`] hands out after checking the CPU and the OS (cpuid and XCR0, in
+//! `core`: `super::cpu`). One `zmm` register holds a 16-lane block, so each row's sum is one
+//! register, reduced in the same order whichever group the row is in: rows are independent of
+//! how they are grouped (the two-core step relies on this), and a row's tail is a zero-padded
+//! block.
 //!
 //! Weights (64-byte aligned in the blob, and by [`crate::Model::load_into`] in its storage) and
 //! activations (cache-line aligned buffers) are read in whole cache lines: a 64-byte load that
@@ -14,17 +14,18 @@
 //! of the antmaze step straddle (int8 step 31.8 -> 27, f16 62 -> 56 us once aligned).
 
 use core::arch::x86_64::{
-    __cpuid, __cpuid_count, __m256i, __m512, __m512i, _mm_add_ps, _mm_cvtepi32_ps, _mm_mul_ps,
+    __cpuid_count, __m256i, __m512, __m512i, _mm_add_ps, _mm_cvtepi32_ps, _mm_mul_ps,
     _mm_set1_epi32, _mm_set1_ps, _mm_sub_epi32, _mm512_add_epi32, _mm512_add_ps, _mm512_and_si512,
     _mm512_castsi512_ps, _mm512_castsi512_si128, _mm512_cvtph_ps, _mm512_fmadd_ps,
     _mm512_maskz_loadu_epi8, _mm512_permutexvar_epi32, _mm512_permutexvar_ps,
     _mm512_reduce_add_epi32, _mm512_reduce_add_ps, _mm512_set1_epi8, _mm512_set1_epi32,
     _mm512_setr_epi32, _mm512_setzero_ps, _mm512_setzero_si512, _mm512_shuffle_epi32,
     _mm512_shuffle_f32x4, _mm512_shuffle_i32x4, _mm512_shuffle_ps, _mm512_slli_epi32,
-    _mm512_xor_si512, _xgetbv,
+    _mm512_xor_si512,
 };
 
 use super::bytes::{ActivationBytes, BYTE_BLOCK};
+use super::cpu::os_saves;
 use super::{BLOCK, int8_output};
 use crate::blob::MAX_WIDTH;
 
@@ -42,21 +43,8 @@ const ROWS: usize = 8;
 impl Avx512 {
     /// The token when the CPU has AVX-512 F and BW and the OS saves their registers.
     pub(crate) fn detect() -> Option<Avx512> {
-        if __cpuid(0).eax < 7 {
-            return None;
-        }
-        let leaf1 = __cpuid(1);
-        let osxsave = leaf1.ecx & (1 << 27) != 0;
-        if !osxsave {
-            return None;
-        }
-        #[allow(unsafe_code)]
-        // SAFETY: OSXSAVE (cpuid 1, ecx bit 27) says the CPU has XSAVE/XGETBV and the OS has
-        // enabled it.
-        let xcr0 = unsafe { _xgetbv(0) };
         // SSE, AVX, opmask, ZMM0-15 upper halves, ZMM16-31: all saved by the OS.
-        const ZMM_STATE: u64 = 0b1110_0110;
-        if xcr0 & ZMM_STATE != ZMM_STATE {
+        if !os_saves(0b1110_0110, 0) {
             return None;
         }
         let leaf7 = __cpuid_count(7, 0);

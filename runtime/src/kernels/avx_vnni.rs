@@ -8,12 +8,13 @@
 //! [`int8_output`], so the same bits as every other kernel set.
 
 use core::arch::x86_64::{
-    __cpuid, __cpuid_count, __m256i, _mm_add_epi32, _mm_cvtsi128_si32, _mm_shuffle_epi32,
-    _mm256_add_epi32, _mm256_castsi256_si128, _mm256_extracti128_si256, _mm256_set1_epi8,
-    _mm256_setzero_si256, _mm256_slli_epi32, _mm256_xor_si256, _xgetbv,
+    __cpuid_count, __m256i, _mm_add_epi32, _mm_cvtsi128_si32, _mm_shuffle_epi32, _mm256_add_epi32,
+    _mm256_castsi256_si128, _mm256_extracti128_si256, _mm256_set1_epi8, _mm256_setzero_si256,
+    _mm256_slli_epi32, _mm256_xor_si256,
 };
 
 use super::bytes::ActivationBytes;
+use super::cpu::os_saves;
 use super::int8_output;
 
 /// Proof that this CPU runs AVX2, FMA and AVX-VNNI code and the OS saves `ymm` registers; only
@@ -30,22 +31,8 @@ const ROWS: usize = 4;
 impl AvxVnni {
     /// The token when the CPU has AVX2, FMA and AVX-VNNI and the OS saves their registers.
     pub(crate) fn detect() -> Option<AvxVnni> {
-        if __cpuid(0).eax < 7 {
-            return None;
-        }
-        let leaf1 = __cpuid(1);
-        let osxsave = leaf1.ecx & (1 << 27) != 0;
-        let fma = leaf1.ecx & (1 << 12) != 0;
-        if !osxsave || !fma {
-            return None;
-        }
-        #[allow(unsafe_code)]
-        // SAFETY: OSXSAVE (cpuid 1, ecx bit 27) says the CPU has XSAVE/XGETBV and the OS has
-        // enabled it.
-        let xcr0 = unsafe { _xgetbv(0) };
-        // SSE and AVX (ymm upper halves) state saved by the OS.
-        const YMM_STATE: u64 = 0b110;
-        if xcr0 & YMM_STATE != YMM_STATE {
+        // SSE and AVX (ymm upper halves) state saved by the OS; FMA is cpuid 1, ecx bit 12.
+        if !os_saves(0b110, 1 << 12) {
             return None;
         }
         let avx2 = __cpuid_count(7, 0).ebx & (1 << 5) != 0;
