@@ -33,6 +33,27 @@ else
     echo "SKIPPED: the thumbv7em-none-eabihf standard library is not installed and rustup could not fetch it"
 fi
 
+step "Cortex-M4F: lavl-runtime under QEMU, the host's bits (runtime/cortex-m)"
+# Debian's qemu-system-arm, installed here when missing and apt can (root, package mirror).
+if ! command -v qemu-system-arm >/dev/null 2>&1 && [ "$(id -u)" = 0 ]; then
+    export DEBIAN_FRONTEND=noninteractive
+    apt-get install -y -q --no-install-recommends qemu-system-arm >/dev/null \
+        || { apt-get update -q >/dev/null && apt-get install -y -q --no-install-recommends qemu-system-arm >/dev/null; } \
+        || true
+fi
+if ! rustup target list --installed 2>/dev/null | grep -qx thumbv7em-none-eabihf; then
+    echo "SKIPPED: no thumbv7em-none-eabihf standard library (see the no_std build above)"
+elif ! command -v qemu-system-arm >/dev/null 2>&1; then
+    echo "SKIPPED: qemu-system-arm is not installed and apt could not install it"
+else
+    (
+        cd runtime/cortex-m
+        cargo fmt -- --check
+        cargo clippy --release --locked -- -D warnings
+        cargo run --release --locked
+    )
+fi
+
 step "fuzz smoke run of the blob loader"
 seconds="${LAVL_FUZZ_SECONDS:-30}"
 if [ "$seconds" = 0 ]; then

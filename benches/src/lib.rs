@@ -8,16 +8,25 @@ use lavl_runtime::blob::DType;
 use lavl_runtime::random::{RandomArch, SplitMix64};
 use lavl_runtime::{Model, Policy};
 
-/// The blob behind [`Subject::random`].
-pub fn random_blob(name: &str, dtype: DType) -> Result<Vec<u8>> {
+/// The blob behind [`Subject::random`]: the paper-sized `name` policy, or with every hidden
+/// layer `hidden` wide (how latency grows with the weights' size against the caches).
+pub fn random_blob(name: &str, dtype: DType, hidden: Option<usize>) -> Result<Vec<u8>> {
     let arch = match name {
         "antmaze" => RandomArch::antmaze(),
         "humanoid" => RandomArch::humanoid(),
         other => anyhow::bail!("--random: expected antmaze or humanoid, found {other:?}"),
     };
-    RandomArch { dtype, ..arch }
-        .blob(0x1a71)
-        .context("building the random blob")
+    let hidden = match hidden {
+        Some(w) => vec![w; arch.hidden.len()],
+        None => arch.hidden.clone(),
+    };
+    RandomArch {
+        dtype,
+        hidden,
+        ..arch
+    }
+    .blob(0x1a71)
+    .context("building the random blob")
 }
 
 /// A model's weights in 4-byte aligned memory plus inputs to feed it.
@@ -34,7 +43,12 @@ impl Subject {
     /// A paper-sized random model (`antmaze` or `humanoid`), weights from a fixed seed, weight
     /// matrices stored as `dtype` (the same weights for every dtype, before rounding).
     pub fn random(name: &str, dtype: DType) -> Result<Subject> {
-        Self::from_blob(random_blob(name, dtype)?)
+        Self::from_blob(random_blob(name, dtype, None)?)
+    }
+
+    /// [`Subject::random`] with every hidden layer `hidden` wide.
+    pub fn random_with_hidden(name: &str, dtype: DType, hidden: usize) -> Result<Subject> {
+        Self::from_blob(random_blob(name, dtype, Some(hidden))?)
     }
 
     /// A model from a blob file.
@@ -75,6 +89,19 @@ pub fn inputs(dim: usize, n: usize) -> Vec<(Vec<f32>, Vec<f32>)> {
             (o, g)
         })
         .collect()
+}
+
+/// Pins the calling thread to `cpu`.
+pub fn pin_current(cpu: usize) -> Result<()> {
+    let ids = core_affinity::get_core_ids().context("listing CPUs")?;
+    let id = ids
+        .into_iter()
+        .find(|c| c.id == cpu)
+        .with_context(|| format!("--pin: CPU {cpu} is not available"))?;
+    if !core_affinity::set_for_current(id) {
+        anyhow::bail!("--pin: could not pin to CPU {cpu}");
+    }
+    Ok(())
 }
 
 /// Runs one step (helper for the criterion bench).

@@ -667,8 +667,9 @@ pub fn inspect(blob: &[u8]) -> Result<String, LoadError> {
     }
     let _ = write!(
         s,
-        "per-step parameters read by step(): {}",
-        model.step_params()
+        "per-step parameters read by step(): {} ({} bytes)",
+        model.step_params(),
+        model.step_bytes()
     );
     Ok(s)
 }

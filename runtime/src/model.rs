@@ -32,6 +32,15 @@ impl Weights<'_> {
         }
     }
 
+    /// Bytes stored (int8: codes and row scales).
+    pub(crate) fn bytes(&self) -> usize {
+        match self {
+            Weights::F32(w) => 4 * w.len(),
+            Weights::F16(w) | Weights::Bf16(w) => 2 * w.len(),
+            Weights::I8 { q, scale } => q.len() + 4 * scale.len(),
+        }
+    }
+
     /// Output rows `r0..r1` of a matrix with `n` inputs (the caller keeps `r0 <= r1 <= out`).
     #[cfg(feature = "two-core")]
     pub(crate) fn rows(&self, r0: usize, r1: usize, n: usize) -> Self {
@@ -645,17 +654,25 @@ impl<'a> Model<'a> {
 
     /// Parameter count of the networks that `step` runs.
     pub fn step_params(&self) -> usize {
+        self.step_sum(|l| {
+            l.weight.len() + l.bias.len() + l.layer_norm.map_or(0, |(g, b)| g.len() + b.len())
+        })
+    }
+
+    /// Bytes of parameters that `step` reads (weights as stored, f32 biases and LayerNorm
+    /// parameters): what has to stay in cache for a hot step.
+    pub fn step_bytes(&self) -> usize {
+        self.step_sum(|l| {
+            l.weight.bytes()
+                + 4 * (l.bias.len() + l.layer_norm.map_or(0, |(g, b)| g.len() + b.len()))
+        })
+    }
+
+    /// `per_layer` summed over the layers of the networks that `step` runs.
+    fn step_sum(&self, per_layer: impl Fn(&Layer<'a>) -> usize) -> usize {
         let count = |n: Net| {
-            self.net(n).map_or(0, |net| {
-                net.layers
-                    .iter()
-                    .map(|l| {
-                        l.weight.len()
-                            + l.bias.len()
-                            + l.layer_norm.map_or(0, |(g, b)| g.len() + b.len())
-                    })
-                    .sum()
-            })
+            self.net(n)
+                .map_or(0, |net| net.layers.iter().map(&per_layer).sum::<usize>())
         };
         match self.kind {
             PolicyKind::Hierarchical => count(Net::HighActor) + count(Net::LowActor),

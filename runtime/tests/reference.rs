@@ -281,6 +281,40 @@ fn paper_sized_random_models_load() {
     }
 }
 
+/// The antmaze policy's per-step parameters and bytes, counted by hand from its layers:
+/// high actor 58 -> 512 -> 512 -> 512 -> 10, low actor 39 -> 512 -> 512 -> 512 -> 8 (obs 29,
+/// goal 29, subgoal 10), no LayerNorm in the actors.
+#[test]
+fn step_params_and_bytes_count_the_actors() {
+    use lavl_runtime::blob::DType;
+    let layers = |dims: &[usize]| dims.windows(2).map(|w| (w[0], w[1])).collect::<Vec<_>>();
+    let all = [
+        layers(&[58, 512, 512, 512, 10]),
+        layers(&[39, 512, 512, 512, 8]),
+    ]
+    .concat();
+    let weights: usize = all.iter().map(|(i, o)| i * o).sum();
+    let rows: usize = all.iter().map(|(_, o)| o).sum();
+    assert_eq!((weights, rows), (1_107_456, 3_090));
+    for (dtype, bytes) in [
+        (DType::F32, 4 * (weights + rows)),
+        (DType::F16, 2 * weights + 4 * rows),
+        (DType::BF16, 2 * weights + 4 * rows),
+        // Codes, one f32 scale per row, f32 biases.
+        (DType::I8, weights + 4 * rows + 4 * rows),
+    ] {
+        let arch = lavl_runtime::random::RandomArch {
+            dtype,
+            ..lavl_runtime::random::RandomArch::antmaze()
+        };
+        let blob = arch.blob(1).unwrap();
+        let mut storage = vec![0.0f32; Model::weights_len(&blob).unwrap()];
+        let model = Model::load_into(&blob, &mut storage).unwrap();
+        assert_eq!(model.step_params(), weights + rows, "{dtype:?}");
+        assert_eq!(model.step_bytes(), bytes, "{dtype:?}");
+    }
+}
+
 #[test]
 fn load_into_gives_the_same_step_at_every_storage_offset() {
     // The copy starts on a cache line whatever the storage's address (it skips up to

@@ -10,9 +10,9 @@ use std::hint::black_box;
 use std::path::PathBuf;
 use std::time::Instant;
 
-use anyhow::{Context, Result, bail};
+use anyhow::{Result, bail};
 use clap::Parser;
-use lavl_benches::{Subject, Summary, inputs};
+use lavl_benches::{Subject, Summary, inputs, pin_current};
 use lavl_runtime::blob::DType;
 use lavl_runtime::two_core::with_two_cores;
 use lavl_runtime::{Kernels, Policy, StepError};
@@ -29,6 +29,10 @@ struct Args {
     /// Weight dtype of the `--random` model (a `--policy` blob has its own).
     #[arg(long, default_value = "f32")]
     dtype: DType,
+    /// Every hidden layer of the `--random` model this wide instead of 512 (latency against
+    /// the weights' size: where they stop fitting in L2).
+    #[arg(long, value_parser = clap::value_parser!(u16).range(1..=1024))]
+    hidden: Option<u16>,
     /// Timed steps.
     #[arg(long, default_value_t = 1_000_000)]
     steps: usize,
@@ -54,13 +58,20 @@ struct Args {
 
 fn main() -> Result<()> {
     let args = Args::parse();
+    let random = |name: &str| match args.hidden {
+        Some(w) => Subject::random_with_hidden(name, args.dtype, w.into()),
+        None => Subject::random(name, args.dtype),
+    };
     let mut subject = match (&args.policy, &args.random) {
         (Some(_), None) if args.dtype != DType::F32 => {
             bail!("--dtype applies to --random; export the policy with lavl-export --dtype instead")
         }
+        (Some(_), None) if args.hidden.is_some() => {
+            bail!("--hidden applies to --random; a --policy blob has its own widths")
+        }
         (Some(p), None) => Subject::from_file(p)?,
-        (None, Some(r)) => Subject::random(r, args.dtype)?,
-        (None, None) => Subject::random("antmaze", args.dtype)?,
+        (None, Some(r)) => random(r)?,
+        (None, None) => random("antmaze")?,
         (Some(_), Some(_)) => bail!("give --policy or --random, not both"),
     };
     if args.steps == 0 {
@@ -102,6 +113,8 @@ fn main() -> Result<()> {
     if args.json {
         let mut js = serde_json::to_value(s)?;
         js["kernels"] = kernels.name().into();
+        js["step_params"] = model.step_params().into();
+        js["step_bytes"] = model.step_bytes().into();
         println!("{js}");
     } else {
         let which = args
@@ -110,33 +123,25 @@ fn main() -> Result<()> {
             .map(|p| p.display().to_string())
             .unwrap_or_else(|| {
                 let name = args.random.as_deref().unwrap_or("antmaze");
-                format!("random {name} {}", args.dtype)
+                match args.hidden {
+                    Some(w) => format!("random {name} {} hidden {w}", args.dtype),
+                    None => format!("random {name} {}", args.dtype),
+                }
             });
         println!(
-            "{which}: {} kernels, {} steps, {} thread(s), pin {:?}, evict {} bytes, {} step params",
+            "{which}: {} kernels, {} steps, {} thread(s), pin {:?}, evict {} bytes, {} step params ({} bytes)",
             kernels.name(),
             s.steps,
             args.threads,
             args.pin,
             args.evict_bytes,
-            model.step_params()
+            model.step_params(),
+            model.step_bytes()
         );
         println!(
             "median {:.1} us  p99 {:.1} us  p99.9 {:.1} us  max {:.1} us  mean {:.1} us",
             s.median_us, s.p99_us, s.p999_us, s.max_us, s.mean_us
         );
-    }
-    Ok(())
-}
-
-fn pin_current(cpu: usize) -> Result<()> {
-    let ids = core_affinity::get_core_ids().context("listing CPUs")?;
-    let id = ids
-        .into_iter()
-        .find(|c| c.id == cpu)
-        .with_context(|| format!("--pin: CPU {cpu} is not available"))?;
-    if !core_affinity::set_for_current(id) {
-        bail!("--pin: could not pin to CPU {cpu}");
     }
     Ok(())
 }
