@@ -2,7 +2,7 @@
 # Latency of the one-core antmaze step against the size of its weights: every hidden layer W
 # wide for each W, f16 / bf16 / i8 weights, printed as a markdown table (runtime/README.md,
 # "Where the weights stop fitting in L2"). `benches/size-sweep.sh [STEPS] [WIDTHS...]`
-# (defaults 200,000 steps; widths 384 416 448 480 512 544). Each cell runs RUNS times (default
+# (defaults 200,000 steps; widths 384 416 448 480 496 512 544). Each cell runs RUNS times (default
 # 3, interleaved across dtypes) and shows the median of their medians and their range. Pinned
 # to CPU 1, the kernels the CPU picks; run it on an otherwise idle machine.
 set -euo pipefail
@@ -10,8 +10,9 @@ cd "$(dirname "${BASH_SOURCE[0]}")/.."
 STEPS=${1:-200000}
 shift || true
 WIDTHS=("$@")
-[[ ${#WIDTHS[@]} -gt 0 ]] || WIDTHS=(384 416 448 480 512 544)
+[[ ${#WIDTHS[@]} -gt 0 ]] || WIDTHS=(384 416 448 480 496 512 544)
 RUNS=${RUNS:-3}
+[[ $RUNS =~ ^[1-9][0-9]*$ ]] || { echo "RUNS: expected a count of 1 or more, found '$RUNS'" >&2; exit 2; }
 cargo build --release -p lavl-benches --bin latency --quiet
 BIN=${CARGO_TARGET_DIR:-target}/release/latency
 

@@ -1,6 +1,8 @@
 #!/usr/bin/env bash
 # Everything CI checks, from a fresh clone: set-up, format, lints, docs, tests (release profile,
-# so burn is built once), the no_std build for Cortex-M, and a short fuzz run when nightly exists.
+# so burn is built once), the no_std build for Cortex-M and a run of the runtime on an emulated
+# Cortex-M4F (QEMU, installed with apt when missing and the script runs as root), and a short
+# fuzz run when nightly exists.
 # Usage: scripts/test.sh            (README's test command; .ci/run calls it)
 #        LAVL_FUZZ_SECONDS=0 scripts/test.sh   to skip the fuzz smoke run
 set -euo pipefail
@@ -26,32 +28,42 @@ step "docs"
 RUSTDOCFLAGS="-D warnings" cargo doc --release --workspace --no-deps --locked
 
 step "no_std build: lavl-runtime for thumbv7em-none-eabihf"
+thumb=no
 if rustup target list --installed 2>/dev/null | grep -qx thumbv7em-none-eabihf \
     || rustup target add thumbv7em-none-eabihf; then
+    thumb=yes
     cargo build --release --locked -p lavl-runtime --target thumbv7em-none-eabihf
 else
     echo "SKIPPED: the thumbv7em-none-eabihf standard library is not installed and rustup could not fetch it"
 fi
 
 step "Cortex-M4F: lavl-runtime under QEMU, the host's bits (runtime/cortex-m)"
-# Debian's qemu-system-arm, installed here when missing and apt can (root, package mirror).
-if ! command -v qemu-system-arm >/dev/null 2>&1 && [ "$(id -u)" = 0 ]; then
-    export DEBIAN_FRONTEND=noninteractive
-    apt-get install -y -q --no-install-recommends qemu-system-arm >/dev/null \
-        || { apt-get update -q >/dev/null && apt-get install -y -q --no-install-recommends qemu-system-arm >/dev/null; } \
-        || true
-fi
-if ! rustup target list --installed 2>/dev/null | grep -qx thumbv7em-none-eabihf; then
+if [ "$thumb" = no ]; then
     echo "SKIPPED: no thumbv7em-none-eabihf standard library (see the no_std build above)"
-elif ! command -v qemu-system-arm >/dev/null 2>&1; then
-    echo "SKIPPED: qemu-system-arm is not installed and apt could not install it"
 else
-    (
-        cd runtime/cortex-m
-        cargo fmt -- --check
-        cargo clippy --release --locked -- -D warnings
-        cargo run --release --locked
-    )
+    if ! command -v qemu-system-arm >/dev/null 2>&1; then
+        if [ "$(id -u)" = 0 ]; then
+            # Debian's package; the package lists may need a refresh on a fresh machine.
+            export DEBIAN_FRONTEND=noninteractive
+            apt-get install -y -q --no-install-recommends qemu-system-arm >/dev/null \
+                || { apt-get update -q >/dev/null \
+                    && apt-get install -y -q --no-install-recommends qemu-system-arm >/dev/null; } \
+                || echo "apt could not install qemu-system-arm"
+        else
+            echo "qemu-system-arm is missing and this script is not root, so it cannot install it"
+        fi
+    fi
+    if command -v qemu-system-arm >/dev/null 2>&1; then
+        (
+            cd runtime/cortex-m
+            cargo fmt -- --check
+            cargo clippy --release --locked -- -D warnings
+            # A hung guest must not hang CI (the firmware exits QEMU on a fault too).
+            timeout 600 cargo run --release --locked
+        )
+    else
+        echo "SKIPPED: no qemu-system-arm (Debian: apt-get install qemu-system-arm)"
+    fi
 fi
 
 step "fuzz smoke run of the blob loader"

@@ -13,7 +13,7 @@ fn bench_step(c: &mut Criterion) {
         ("antmaze", DType::I8),
         ("humanoid", DType::F32),
     ] {
-        let mut subject = Subject::random(name, dtype).unwrap();
+        let mut subject = Subject::random(name, dtype, None).unwrap();
         let (obs_dim, action_dim) = (subject.obs_dim, subject.action_dim);
         let model = subject.model().unwrap();
         let mut policy = Box::new(Policy::new(&model));

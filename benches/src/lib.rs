@@ -40,15 +40,11 @@ pub struct Subject {
 }
 
 impl Subject {
-    /// A paper-sized random model (`antmaze` or `humanoid`), weights from a fixed seed, weight
-    /// matrices stored as `dtype` (the same weights for every dtype, before rounding).
-    pub fn random(name: &str, dtype: DType) -> Result<Subject> {
-        Self::from_blob(random_blob(name, dtype, None)?)
-    }
-
-    /// [`Subject::random`] with every hidden layer `hidden` wide.
-    pub fn random_with_hidden(name: &str, dtype: DType, hidden: usize) -> Result<Subject> {
-        Self::from_blob(random_blob(name, dtype, Some(hidden))?)
+    /// A paper-sized random model (`antmaze` or `humanoid`; with every hidden layer `hidden`
+    /// wide if given), weights from a fixed seed, weight matrices stored as `dtype` (the same
+    /// weights for every dtype, before rounding).
+    pub fn random(name: &str, dtype: DType, hidden: Option<usize>) -> Result<Subject> {
+        Self::from_blob(random_blob(name, dtype, hidden)?)
     }
 
     /// A model from a blob file.
@@ -94,10 +90,11 @@ pub fn inputs(dim: usize, n: usize) -> Vec<(Vec<f32>, Vec<f32>)> {
 /// Pins the calling thread to `cpu`.
 pub fn pin_current(cpu: usize) -> Result<()> {
     let ids = core_affinity::get_core_ids().context("listing CPUs")?;
+    let available: Vec<usize> = ids.iter().map(|c| c.id).collect();
     let id = ids
         .into_iter()
         .find(|c| c.id == cpu)
-        .with_context(|| format!("--pin: CPU {cpu} is not available"))?;
+        .with_context(|| format!("--pin: expected one of CPUs {available:?}, found {cpu}"))?;
     if !core_affinity::set_for_current(id) {
         anyhow::bail!("--pin: could not pin to CPU {cpu}");
     }

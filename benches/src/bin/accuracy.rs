@@ -24,7 +24,7 @@ struct Args {
 }
 
 fn actions(name: &str, dtype: DType, states: usize) -> Result<Vec<Vec<f32>>> {
-    let mut subject = Subject::random(name, dtype)?;
+    let mut subject = Subject::random(name, dtype, None)?;
     let (obs_dim, action_dim) = (subject.obs_dim, subject.action_dim);
     let model = subject.model()?;
     let mut policy = Box::new(Policy::new(&model));

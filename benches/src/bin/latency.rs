@@ -13,7 +13,7 @@ use std::time::Instant;
 use anyhow::{Result, bail};
 use clap::Parser;
 use lavl_benches::{Subject, Summary, inputs, pin_current};
-use lavl_runtime::blob::DType;
+use lavl_runtime::blob::{DType, MAX_WIDTH};
 use lavl_runtime::two_core::with_two_cores;
 use lavl_runtime::{Kernels, Policy, StepError};
 
@@ -31,7 +31,8 @@ struct Args {
     dtype: DType,
     /// Every hidden layer of the `--random` model this wide instead of 512 (latency against
     /// the weights' size: where they stop fitting in L2).
-    #[arg(long, value_parser = clap::value_parser!(u16).range(1..=1024))]
+    #[arg(long, conflicts_with = "policy",
+          value_parser = clap::value_parser!(u16).range(1..=MAX_WIDTH as i64))]
     hidden: Option<u16>,
     /// Timed steps.
     #[arg(long, default_value_t = 1_000_000)]
@@ -58,20 +59,14 @@ struct Args {
 
 fn main() -> Result<()> {
     let args = Args::parse();
-    let random = |name: &str| match args.hidden {
-        Some(w) => Subject::random_with_hidden(name, args.dtype, w.into()),
-        None => Subject::random(name, args.dtype),
-    };
+    let hidden = args.hidden.map(usize::from);
     let mut subject = match (&args.policy, &args.random) {
         (Some(_), None) if args.dtype != DType::F32 => {
             bail!("--dtype applies to --random; export the policy with lavl-export --dtype instead")
         }
-        (Some(_), None) if args.hidden.is_some() => {
-            bail!("--hidden applies to --random; a --policy blob has its own widths")
-        }
         (Some(p), None) => Subject::from_file(p)?,
-        (None, Some(r)) => random(r)?,
-        (None, None) => random("antmaze")?,
+        (None, Some(r)) => Subject::random(r, args.dtype, hidden)?,
+        (None, None) => Subject::random("antmaze", args.dtype, hidden)?,
         (Some(_), Some(_)) => bail!("give --policy or --random, not both"),
     };
     if args.steps == 0 {

@@ -10,7 +10,7 @@ use std::time::Instant;
 
 use anyhow::{Result, bail};
 use clap::Parser;
-use lavl_benches::pin_current;
+use lavl_benches::{Summary, pin_current};
 
 #[derive(Parser, Debug)]
 #[command(about = "Time to read a buffer once, against its size (where it stops fitting in L2)")]
@@ -27,12 +27,17 @@ struct Args {
     total_bytes: usize,
 }
 
+/// One cache line, on a line boundary (a `Vec` of `[u64; 8]` is only 8-byte aligned, and loads
+/// that straddle two lines cost two).
+#[repr(C, align(64))]
+struct Line([u64; 8]);
+
 /// One pass over `buf`: eight independent sums, so the adds are not one dependency chain.
 #[inline(never)]
-fn read_once(buf: &[[u64; 8]]) -> u64 {
+fn read_once(buf: &[Line]) -> u64 {
     let mut acc = [0u64; 8];
     for line in buf {
-        for (a, v) in acc.iter_mut().zip(line) {
+        for (a, v) in acc.iter_mut().zip(&line.0) {
             *a = a.wrapping_add(*v);
         }
     }
@@ -50,9 +55,8 @@ fn main() -> Result<()> {
     println!("| buffer | one read, median | bandwidth |");
     println!("| --- | --- | --- |");
     for &kib in &args.sizes_kib {
-        // One 64-byte line per element.
         let lines = kib * 1024 / 64;
-        let buf: Vec<[u64; 8]> = (0..lines as u64).map(|i| [i; 8]).collect();
+        let buf: Vec<Line> = (0..lines as u64).map(|i| Line([i; 8])).collect();
         let repeats = (args.total_bytes / (kib * 1024)).clamp(11, 1_000_000);
         for _ in 0..3 {
             black_box(read_once(black_box(&buf)));
@@ -64,13 +68,11 @@ fn main() -> Result<()> {
                 t.elapsed().as_nanos() as u64
             })
             .collect();
-        ns.sort_unstable();
-        let median = ns[ns.len() / 2] as f64;
+        let median_us = Summary::of(&mut ns).median_us;
         println!(
-            "| {kib} KiB ({:.2} MB) | {:.1} us | {:.1} GB/s |",
+            "| {kib} KiB ({:.2} MB) | {median_us:.1} us | {:.1} GB/s |",
             (kib * 1024) as f64 / 1e6,
-            median / 1e3,
-            (kib * 1024) as f64 / median
+            (kib * 1024) as f64 / (median_us * 1e3)
         );
     }
     Ok(())

@@ -27,11 +27,12 @@ struct Args {
     /// Pin to this CPU.
     #[arg(long)]
     pin: Option<usize>,
-    /// Seconds of clock reads for the gap count.
+    /// Seconds of clock reads for the gap count (0 skips it; at most 600).
     #[arg(long, default_value_t = 10.0)]
     seconds: f64,
-    /// Gaps between clock reads longer than this count as stalls.
-    #[arg(long, default_value_t = 1000)]
+    /// Gaps between clock reads longer than this count as stalls (at least 200 ns: a clock read
+    /// takes some 20 ns).
+    #[arg(long, default_value_t = 1000, value_parser = clap::value_parser!(u64).range(200..))]
     gap_ns: u64,
     /// Fixed-work step lengths to time, microseconds.
     #[arg(long, value_delimiter = ',', default_values_t = [20.0, 50.0, 150.0])]
@@ -74,8 +75,8 @@ fn main() -> Result<()> {
     if let Some(cpu) = args.pin {
         pin_current(cpu)?;
     }
-    if !(args.seconds >= 0.0 && args.seconds.is_finite()) {
-        bail!("--seconds: expected 0 or more, found {}", args.seconds);
+    if !(0.0..=600.0).contains(&args.seconds) {
+        bail!("--seconds: expected 0 to 600, found {}", args.seconds);
     }
     if let Some(bad) = args.step_us.iter().find(|&&us| !(us > 0.0 && us < 1e6)) {
         bail!("--step-us: expected lengths in (0, 1e6) us, found {bad}");
@@ -96,12 +97,19 @@ fn count_stalls(args: &Args) {
     let run = Duration::from_secs_f64(args.seconds);
     let t0 = Instant::now();
     let mut last = t0;
-    let mut gaps: Vec<u64> = Vec::with_capacity(1 << 20);
+    // Room for a stall every 10 us, made before the loop: a push that reallocated inside it
+    // would be a stall of its own. Past that, stalls are counted but not kept.
+    let mut gaps: Vec<u64> = Vec::with_capacity((args.seconds * 100_000.0) as usize + 1);
+    let mut unkept = 0u64;
     loop {
         let now = Instant::now();
         let d = now.duration_since(last).as_nanos() as u64;
         if d > args.gap_ns {
-            gaps.push(d);
+            if gaps.len() < gaps.capacity() {
+                gaps.push(d);
+            } else {
+                unkept += 1;
+            }
         }
         last = now;
         if now.duration_since(t0) >= run {
@@ -109,6 +117,9 @@ fn count_stalls(args: &Args) {
         }
     }
     let secs = t0.elapsed().as_secs_f64();
+    if unkept > 0 {
+        println!("{unkept} more stalls than the {} kept below", gaps.len());
+    }
     let lost: u64 = gaps.iter().sum();
     println!(
         "pin {:?}, {secs:.1} s of clock reads: {} stalls over {} ns ({:.0} per second), {:.2}% of the time",

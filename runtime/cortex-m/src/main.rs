@@ -4,13 +4,14 @@
 //! must answer without panicking: a truncated blob, a NaN observation.
 //!
 //! `cargo run --release` in this folder (needs `qemu-system-arm`); exits QEMU with status 0
-//! when everything matched.
+//! only when every case ran and matched.
 
 #![no_std]
 #![no_main]
 
-use cortex_m_rt::entry;
+use cortex_m_rt::{ExceptionFrame, entry, exception};
 use cortex_m_semihosting::{debug, hprintln};
+use lavl_runtime::blob::{MAX_ACTION_DIM, MAX_DIM};
 use lavl_runtime::{Input, LoadError, Model, Policy, StepError};
 use panic_semihosting as _;
 
@@ -25,10 +26,24 @@ struct Case {
     value: &'static [u32],
 }
 
+// `CASES`, `PAIRS` (inputs per case) and the blobs.
 include!(concat!(env!("OUT_DIR"), "/cases.rs"));
 
-/// Outputs of one kind compared, a line printed for the first differing element.
+/// The dtypes build.rs writes a case for.
+const DTYPES: usize = 4;
+
+/// Whether `got` has `want`'s bits; a line for the first difference.
 fn same(case: &str, what: &str, got: &[f32], want: &[u32]) -> bool {
+    if got.len() != want.len() {
+        hprintln!(
+            "{}: {} has {} values on the target, {} on the host",
+            case,
+            what,
+            got.len(),
+            want.len()
+        );
+        return false;
+    }
     for (i, (g, w)) in got.iter().zip(want).enumerate() {
         if g.to_bits() != *w {
             hprintln!(
@@ -42,14 +57,19 @@ fn same(case: &str, what: &str, got: &[f32], want: &[u32]) -> bool {
             return false;
         }
     }
-    got.len() == want.len()
+    true
 }
 
-/// Inputs from their bits (up to 64: every case's dimension is smaller).
-fn floats(bits: &[u32], out: &mut [f32; 64]) {
+/// Inputs from their bits into the front of `out`.
+fn floats(bits: &[u32], out: &mut [f32; MAX_DIM]) {
     for (o, b) in out.iter_mut().zip(bits) {
         *o = f32::from_bits(*b);
     }
+}
+
+/// Row `p` of a table with `n` values per row, if the table has it.
+fn row(table: &'static [u32], p: usize, n: usize) -> Option<&'static [u32]> {
+    table.get(p * n..(p + 1) * n)
 }
 
 /// Checks one case; returns the number of mismatches and failures.
@@ -62,31 +82,62 @@ fn check(case: &Case) -> u32 {
         }
     };
     let meta = model.meta();
-    let (obs_dim, action_dim, subgoal_dim) = (meta.obs_dim, meta.action_dim, meta.subgoal_dim);
-    let pairs = case.action.len() / action_dim.max(1);
-    let mut policy = Policy::new(&model);
+    let (obs_dim, goal_dim, action_dim, subgoal_dim) = (
+        meta.obs_dim,
+        meta.goal_dim,
+        meta.action_dim,
+        meta.subgoal_dim,
+    );
+    let tables = [
+        ("obs", case.obs, obs_dim),
+        ("goal", case.goal, goal_dim),
+        ("action", case.action, action_dim),
+        ("subgoal", case.subgoal, subgoal_dim),
+        ("value", case.value, 1),
+    ];
     let mut bad = 0;
-    let (mut o, mut g) = ([0.0f32; 64], [0.0f32; 64]);
-    let mut action = [0.0f32; 64];
-    for p in 0..pairs {
-        floats(&case.obs[p * obs_dim..(p + 1) * obs_dim], &mut o);
-        floats(&case.goal[p * obs_dim..(p + 1) * obs_dim], &mut g);
+    for (what, table, n) in tables {
+        if table.len() != PAIRS * n {
+            hprintln!(
+                "{}: {}: expected {} x {} values from build.rs, found {}",
+                case.name,
+                what,
+                PAIRS,
+                n,
+                table.len()
+            );
+            bad += 1;
+        }
+    }
+    if bad > 0 {
+        return bad;
+    }
+    let mut policy = Policy::new(&model);
+    let (mut o, mut g) = ([0.0f32; MAX_DIM], [0.0f32; MAX_DIM]);
+    let mut action = [0.0f32; MAX_ACTION_DIM];
+    for p in 0..PAIRS {
+        // The lengths were checked above.
+        let (Some(ob), Some(gb), Some(ab), Some(sb), Some(vb)) = (
+            row(case.obs, p, obs_dim),
+            row(case.goal, p, goal_dim),
+            row(case.action, p, action_dim),
+            row(case.subgoal, p, subgoal_dim),
+            row(case.value, p, 1),
+        ) else {
+            return bad + 1;
+        };
+        floats(ob, &mut o);
+        floats(gb, &mut g);
         let a = &mut action[..action_dim];
-        if let Err(e) = policy.step(&o[..obs_dim], &g[..obs_dim], a) {
+        if let Err(e) = policy.step(&o[..obs_dim], &g[..goal_dim], a) {
             hprintln!("{}: step {} failed: {}", case.name, p, e);
             bad += 1;
             continue;
         }
-        let rows = |v: &'static [u32], n: usize| &v[p * n..(p + 1) * n];
-        bad += u32::from(!same(case.name, "action", a, rows(case.action, action_dim)));
-        bad += u32::from(!same(
-            case.name,
-            "subgoal",
-            policy.current_subgoal(),
-            rows(case.subgoal, subgoal_dim),
-        ));
-        match policy.value(&o[..obs_dim], &g[..obs_dim]) {
-            Ok(v) => bad += u32::from(!same(case.name, "value", &[v], rows(case.value, 1))),
+        bad += u32::from(!same(case.name, "action", a, ab));
+        bad += u32::from(!same(case.name, "subgoal", policy.current_subgoal(), sb));
+        match policy.value(&o[..obs_dim], &g[..goal_dim]) {
+            Ok(v) => bad += u32::from(!same(case.name, "value", &[v], vb)),
             Err(e) => {
                 hprintln!("{}: value {} failed: {}", case.name, p, e);
                 bad += 1;
@@ -94,39 +145,57 @@ fn check(case: &Case) -> u32 {
         }
     }
 
-    // What must fail, and how.
-    match Model::from_bytes(&case.blob[..case.blob.len() - 1]) {
-        Err(LoadError::Truncated { .. }) | Err(LoadError::CrcMismatch { .. }) => {}
+    // What must fail, and how. One byte short: the weight section is cut off (the length
+    // check comes before the CRC).
+    let len = case.blob.len();
+    match Model::from_bytes(&case.blob[..len - 1]) {
+        Err(LoadError::Truncated {
+            section: "weight section",
+            expected,
+            found,
+        }) if expected == len && found == len - 1 => {}
         Err(e) => {
             hprintln!(
-                "{}: a truncated blob gave an unexpected error: {}",
+                "{}: a blob 1 byte short: expected Truncated (weight section, {} bytes, found {}), found: {}",
                 case.name,
+                len,
+                len - 1,
                 e
             );
             bad += 1;
         }
         Ok(_) => {
-            hprintln!("{}: a truncated blob loaded", case.name);
+            hprintln!("{}: a blob 1 byte short loaded", case.name);
             bad += 1;
         }
     }
-    o[obs_dim / 2] = f32::NAN;
+    let nan_at = obs_dim / 2;
+    o[nan_at] = f32::NAN;
     let before = action;
-    match policy.step(&o[..obs_dim], &g[..obs_dim], &mut action[..action_dim]) {
+    let result = policy.step(&o[..obs_dim], &g[..goal_dim], &mut action[..action_dim]);
+    let untouched = action == before;
+    match result {
         Err(StepError::NonFinite {
             input: Input::Observation,
             index,
-        }) if index == obs_dim / 2 && action == before => {}
+        }) if index == nan_at && untouched => {}
         other => {
-            hprintln!("{}: a NaN observation gave {:?}", case.name, other.err());
+            hprintln!(
+                "{}: a NaN at observation[{}]: expected NonFinite(Observation, {}) with the action untouched, found {:?} with the action {}",
+                case.name,
+                nan_at,
+                nan_at,
+                other,
+                if untouched { "untouched" } else { "written" }
+            );
             bad += 1;
         }
     }
     hprintln!(
         "{:>4}: blob {} bytes, {} steps and values: {}",
         case.name,
-        case.blob.len(),
-        pairs,
+        len,
+        PAIRS,
         if bad == 0 {
             "same bits as the host"
         } else {
@@ -142,7 +211,15 @@ fn main() -> ! {
         "lavl-runtime on a Cortex-M4F (QEMU mps2-an386): Policy {} bytes",
         Policy::SIZE_BYTES
     );
-    let bad: u32 = CASES.iter().map(check).sum();
+    let mut bad: u32 = CASES.iter().map(check).sum();
+    if CASES.len() != DTYPES {
+        hprintln!(
+            "expected {} cases from build.rs, found {}",
+            DTYPES,
+            CASES.len()
+        );
+        bad += 1;
+    }
     if bad == 0 {
         hprintln!("all {} dtypes: the same bits as the host", CASES.len());
         debug::exit(debug::EXIT_SUCCESS);
@@ -150,6 +227,16 @@ fn main() -> ! {
         hprintln!("{} mismatches or failures", bad);
         debug::exit(debug::EXIT_FAILURE);
     }
+    loop {
+        cortex_m::asm::wfi();
+    }
+}
+
+/// A fault ends the run as a failure (the default handler spins, and QEMU with it).
+#[exception]
+unsafe fn HardFault(frame: &ExceptionFrame) -> ! {
+    hprintln!("HardFault at pc {:#010x}", frame.pc());
+    debug::exit(debug::EXIT_FAILURE);
     loop {
         cortex_m::asm::wfi();
     }
