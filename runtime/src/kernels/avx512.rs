@@ -143,8 +143,7 @@ fn float_sums<const R: usize, T: Copy + Default>(
     // function's target features and then not inlined.
     let mut blocks: [&[[T; BLOCK]]; R] = [&[]; R];
     for r in 0..R {
-        let c = rows[r].as_chunks::<BLOCK>().0;
-        blocks[r] = &c[..xc.len().min(c.len())];
+        blocks[r] = &rows[r].as_chunks::<BLOCK>().0[..xc.len()];
     }
     let mut acc = [_mm512_setzero_ps(); R];
     for (k, xb) in xc.iter().enumerate() {
@@ -324,7 +323,7 @@ impl EvenOdd {
     }
 }
 
-/// The sums of `R` bf16 rows. A 32-value block read as 16 u32 lanes holds two bf16 per lane:
+/// The sums of `R` bf16 rows of `xs.len` values. A 32-value block read as 16 u32 lanes holds two bf16 per lane:
 /// shifted left 16 bits the even one is an f32, masked to the top half the odd one, so a
 /// block costs a shift, an AND and two FMAs against `x`'s even and odd elements, where a
 /// widening move and a shift per 16 values cost a third more (antmaze bf16 step 68 -> 62.5 us).
@@ -332,11 +331,13 @@ impl EvenOdd {
 #[target_feature(enable = "avx512f,avx512bw")]
 fn bf16_sums<const R: usize>(rows: [&[u16]; R], xs: &EvenOdd) -> [f32; R] {
     const PAIR: usize = 2 * BLOCK;
-    let n_full = xs.len / PAIR;
+    let n_full = (xs.len / PAIR).min(xs.blocks.len());
+    // Each row's whole blocks, exactly `n_full` of them (rows hold `xs.len` values), so the
+    // loop indexes them without a check or a fallback per block (i8 step 19.6 -> 18.9 us for
+    // the same change there).
     let mut full: [&[[u16; PAIR]]; R] = [&[]; R];
     for r in 0..R {
-        let c = rows[r].as_chunks::<PAIR>().0;
-        full[r] = &c[..n_full.min(c.len())];
+        full[r] = &rows[r].as_chunks::<PAIR>().0[..n_full];
     }
     let high = _mm512_set1_epi32(0xffff_0000u32 as i32);
     let mut acc = [_mm512_setzero_ps(); R];
@@ -346,15 +347,10 @@ fn bf16_sums<const R: usize>(rows: [&[u16]; R], xs: &EvenOdd) -> [f32; R] {
         let odd = _mm512_castsi512_ps(_mm512_and_si512(v, high));
         *acc = _mm512_fmadd_ps(odd, xo, _mm512_fmadd_ps(even, xe, *acc));
     };
-    for k in 0..n_full.min(xs.blocks.len()) {
-        let xe = f32x16(&xs.blocks[k][0]);
-        let xo = f32x16(&xs.blocks[k][1]);
+    for (k, [xe, xo]) in xs.blocks[..n_full].iter().enumerate() {
+        let (xe, xo) = (f32x16(xe), f32x16(xo));
         for r in 0..R {
-            let wb = match full[r].get(k) {
-                Some(b) => *b,
-                None => [0; PAIR],
-            };
-            fma2(&mut acc[r], wb, xe, xo);
+            fma2(&mut acc[r], full[r][k], xe, xo);
         }
     }
     if !xs.len.is_multiple_of(PAIR) {
@@ -408,7 +404,7 @@ fn partial_block(bytes: &[i8]) -> __m512i {
     }
 }
 
-/// The per-lane sums of `R` int8 rows against the codes, `w . code + 32768 sum(hi)` once a
+/// The per-lane sums of `R` int8 rows (`xb.len` weights each) against the codes, `w . code + 32768 sum(hi)` once a
 /// row's 16 lanes are added. Per 64-weight block, two `vpdpbusd` (64 byte products summed in
 /// fours into 16 i32 lanes, unsigned x signed): the low bytes against the weights, and the
 /// weights offset to unsigned (`w + 128`, an XOR of the sign bit) against the signed high
@@ -421,23 +417,20 @@ fn partial_block(bytes: &[i8]) -> __m512i {
 #[target_feature(enable = "avx512f,avx512bw,avx512vnni")]
 fn int_sums<const R: usize>(rows: [&[i8]; R], xb: &ActivationBytes) -> [__m512i; R] {
     let n_full = (xb.len / BYTE_BLOCK).min(xb.hi.len());
+    // Exactly `n_full` whole blocks per row (rows hold `xb.len` weights): no check or zero
+    // fallback per block in the loop (antmaze step 19.6 -> 18.9 us).
     let mut full: [&[[i8; BYTE_BLOCK]]; R] = [&[]; R];
     for r in 0..R {
-        let c = rows[r].as_chunks::<BYTE_BLOCK>().0;
-        full[r] = &c[..n_full.min(c.len())];
+        full[r] = &rows[r].as_chunks::<BYTE_BLOCK>().0[..n_full];
     }
     let sign = _mm512_set1_epi8(i8::MIN);
     let mut hi = [_mm512_setzero_si512(); R];
     let mut lo = [_mm512_setzero_si512(); R];
-    for k in 0..n_full {
-        let xh: __m512i = bytemuck::cast(xb.hi[k]);
-        let xl: __m512i = bytemuck::cast(xb.lo[k]);
+    for (k, (xh, xl)) in xb.hi[..n_full].iter().zip(&xb.lo[..n_full]).enumerate() {
+        let xh: __m512i = bytemuck::cast(*xh);
+        let xl: __m512i = bytemuck::cast(*xl);
         for r in 0..R {
-            let wb = match full[r].get(k) {
-                Some(b) => *b,
-                None => [0; BYTE_BLOCK],
-            };
-            let wv: __m512i = bytemuck::cast(wb);
+            let wv: __m512i = bytemuck::cast(full[r][k]);
             hi[r] = dpbusd(hi[r], _mm512_xor_si512(wv, sign), xh);
             lo[r] = dpbusd(lo[r], xl, wv);
         }

@@ -93,7 +93,7 @@ fn lane_sum(v: __m256i) -> i32 {
     _mm_cvtsi128_si32(s)
 }
 
-/// `w . code + 32768 sum(hi)` of `R` rows (wrapping i32): per 32-weight block, one `vpdpbusd`
+/// `w . code + 32768 sum(hi)` of `R` rows of `xb.len` weights (wrapping i32): per 32-weight block, one `vpdpbusd`
 /// of the weights offset to unsigned (`w XOR 0x80`) against the signed high bytes and one of
 /// the unsigned low bytes against the weights.
 #[inline]
@@ -102,10 +102,11 @@ fn int_sums<const R: usize>(rows: [&[i8]; R], xb: &ActivationBytes) -> [i32; R] 
     let (xh_blocks, _) = xb.hi.as_flattened().as_chunks::<YMM_BYTES>();
     let (xl_blocks, _) = xb.lo.as_flattened().as_chunks::<YMM_BYTES>();
     let n_full = (xb.len / YMM_BYTES).min(xh_blocks.len());
+    // Each row's whole blocks, exactly `n_full` of them (rows hold `xb.len` weights), so the
+    // loop below indexes them without a check per block.
     let mut full: [&[[i8; YMM_BYTES]]; R] = [&[]; R];
     for r in 0..R {
-        let c = rows[r].as_chunks::<YMM_BYTES>().0;
-        full[r] = &c[..n_full.min(c.len())];
+        full[r] = &rows[r].as_chunks::<YMM_BYTES>().0[..n_full];
     }
     let sign = _mm256_set1_epi8(i8::MIN);
     let mut hi = [_mm256_setzero_si256(); R];
@@ -114,11 +115,7 @@ fn int_sums<const R: usize>(rows: [&[i8]; R], xb: &ActivationBytes) -> [i32; R] 
         let xh: __m256i = bytemuck::cast(xh_blocks[k]);
         let xl: __m256i = bytemuck::cast(xl_blocks[k]);
         for r in 0..R {
-            let wb = match full[r].get(k) {
-                Some(b) => *b,
-                None => [0; YMM_BYTES],
-            };
-            let wv: __m256i = bytemuck::cast(wb);
+            let wv: __m256i = bytemuck::cast(full[r][k]);
             hi[r] = dpbusd(hi[r], _mm256_xor_si256(wv, sign), xh);
             lo[r] = dpbusd(lo[r], xl, wv);
         }
