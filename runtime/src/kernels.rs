@@ -319,6 +319,48 @@ pub fn dense_bf16(w: &[u16], b: &[f32], x: &[f32], y: &mut [f32]) {
     );
 }
 
+/// Rows per group and values per block of the grouped bf16 layout that [`crate::Model::load_into`]
+/// stores on CPUs with the AVX-512 kernels: the matrix in groups of [`GROUP_ROWS`] rows, each
+/// group's 32-value (64-byte) blocks in the order the kernel reads them: block 0 of rows 0..8,
+/// block 1 of rows 0..8, and so on. One sequential stream instead of 8 interleaved rows, which
+/// the L2 streamer prefetches (benches `weight_layout`).
+pub(crate) const GROUP_ROWS: usize = 8;
+/// See [`GROUP_ROWS`].
+pub(crate) const GROUP_BLOCK: usize = 32;
+
+/// Whether an `out x n` bf16 matrix is stored grouped: whole groups and whole blocks only, so
+/// the layout needs no padding (other matrices stay row-major).
+pub(crate) fn groups_bf16(out: usize, n: usize) -> bool {
+    out > 0 && n > 0 && out.is_multiple_of(GROUP_ROWS) && n.is_multiple_of(GROUP_BLOCK)
+}
+
+/// Where row-major element `(o, i)` of a grouped `_ x n` matrix is stored.
+pub(crate) fn grouped_index(o: usize, i: usize, n: usize) -> usize {
+    let (g, r) = (o / GROUP_ROWS, o % GROUP_ROWS);
+    let (k, j) = (i / GROUP_BLOCK, i % GROUP_BLOCK);
+    g * GROUP_ROWS * n + (k * GROUP_ROWS + r) * GROUP_BLOCK + j
+}
+
+/// [`dense_bf16`] on a grouped matrix (see [`GROUP_ROWS`]): each row gathered into row-major
+/// order and run through the same code, so the same bits as [`dense_bf16`] on the row-major
+/// matrix. The portable path for a grouped model switched to the generic kernels.
+pub(crate) fn dense_bf16_grouped(w: &[u16], b: &[f32], x: &[f32], y: &mut [f32]) {
+    let n = x.len();
+    let mut row = [0u16; crate::blob::MAX_WIDTH];
+    let Some(row) = row.get_mut(..n) else {
+        return;
+    };
+    for (o, yo) in y.iter_mut().enumerate() {
+        let group = &w[(o / GROUP_ROWS) * GROUP_ROWS * n..];
+        let r = o % GROUP_ROWS;
+        for (k, dst) in row.chunks_exact_mut(GROUP_BLOCK).enumerate() {
+            let at = (k * GROUP_ROWS + r) * GROUP_BLOCK;
+            dst.copy_from_slice(&group[at..at + GROUP_BLOCK]);
+        }
+        dense_bf16(row, &b[o..o + 1], x, core::slice::from_mut(yo));
+    }
+}
+
 /// [`dense`] for symmetric int8 weights: `y[o] = scale[o] * s_x * (q[o] . q_x) + b[o]`, where
 /// `q_x` is `x` quantised to 16 bits per step (see [`quantise_activations`]) and the dot
 /// product is an exact i32 sum, so every kernel set gives the same result bit for bit.
@@ -690,7 +732,76 @@ mod tests {
         (q, scale)
     }
 
+    #[test]
+    fn grouped_index_is_a_permutation_in_reading_order() {
+        // 16 x 64: two groups of 8 rows, two blocks per row.
+        let (out, n) = (16, 64);
+        let mut seen = std::vec![false; out * n];
+        for o in 0..out {
+            for i in 0..n {
+                let at = grouped_index(o, i, n);
+                assert!(!seen[at], "({o}, {i}) -> {at} taken twice");
+                seen[at] = true;
+            }
+        }
+        // Block 0 of rows 0..8, then block 1 of row 0; group 1 after all of group 0.
+        assert_eq!(grouped_index(0, 31, n), 31);
+        assert_eq!(grouped_index(1, 0, n), 32);
+        assert_eq!(grouped_index(7, 31, n), 8 * 32 - 1);
+        assert_eq!(grouped_index(0, 32, n), 8 * 32);
+        assert_eq!(grouped_index(8, 0, n), 8 * 64);
+        assert!(groups_bf16(8, 32) && groups_bf16(512, 512));
+        assert!(!groups_bf16(10, 512) && !groups_bf16(512, 58) && !groups_bf16(0, 32));
+    }
+
+    /// A grouped matrix and its row-major original.
+    fn grouped_case() -> impl Strategy<
+        Value = (
+            usize,
+            std::vec::Vec<u16>,
+            std::vec::Vec<u16>,
+            std::vec::Vec<f32>,
+            std::vec::Vec<f32>,
+        ),
+    > {
+        (1usize..=3, 1usize..=4).prop_flat_map(|(groups, blocks)| {
+            let (out, n) = (groups * GROUP_ROWS, blocks * GROUP_BLOCK);
+            (
+                proptest::collection::vec(-1.0f32..1.0, out * n),
+                proptest::collection::vec(-1.0f32..1.0, out),
+                proptest::collection::vec(-2.0f32..2.0, n),
+            )
+                .prop_map(move |(w, b, x)| {
+                    let rows: std::vec::Vec<u16> = w
+                        .iter()
+                        .map(|&v| half::bf16::from_f32(v).to_bits())
+                        .collect();
+                    let mut grouped = std::vec![0u16; out * n];
+                    for o in 0..out {
+                        for i in 0..n {
+                            grouped[grouped_index(o, i, n)] = rows[o * n + i];
+                        }
+                    }
+                    (out, rows, grouped, b, x)
+                })
+        })
+    }
+
     proptest! {
+        #[test]
+        fn grouped_bf16_gives_the_row_major_bits_on_every_kernel_set(
+            (out, rows, grouped, b, x) in grouped_case()
+        ) {
+            for k in kernel_sets() {
+                let (mut want, mut got) = ([0.0f32; 24], [0.0f32; 24]);
+                Weights::Bf16(&rows).dense(k, &b, &x, &mut want[..out]);
+                Weights::Bf16Grouped(&grouped).dense(k, &b, &x, &mut got[..out]);
+                for o in 0..out {
+                    prop_assert_eq!(got[o].to_bits(), want[o].to_bits(), "{:?} row {}", k, o);
+                }
+            }
+        }
+
         #[test]
         fn dense_matches_f64((n, m, w, b, x) in dense_case()) {
             for k in kernel_sets() {

@@ -15,6 +15,9 @@ pub(crate) enum Weights<'a> {
     F16(&'a [u16]),
     /// bfloat16 bit patterns.
     Bf16(&'a [u16]),
+    /// bfloat16 bit patterns in the grouped layout ([`kernels::GROUP_ROWS`]), as
+    /// [`Model::load_into`] stores them where the AVX-512 kernels run.
+    Bf16Grouped(&'a [u16]),
     /// Symmetric int8 with one f32 scale per output row.
     I8 {
         q: &'a [i8],
@@ -27,7 +30,7 @@ impl Weights<'_> {
     pub(crate) fn len(&self) -> usize {
         match self {
             Weights::F32(w) => w.len(),
-            Weights::F16(w) | Weights::Bf16(w) => w.len(),
+            Weights::F16(w) | Weights::Bf16(w) | Weights::Bf16Grouped(w) => w.len(),
             Weights::I8 { q, .. } => q.len(),
         }
     }
@@ -36,12 +39,13 @@ impl Weights<'_> {
     pub(crate) fn bytes(&self) -> usize {
         match self {
             Weights::F32(w) => 4 * w.len(),
-            Weights::F16(w) | Weights::Bf16(w) => 2 * w.len(),
+            Weights::F16(w) | Weights::Bf16(w) | Weights::Bf16Grouped(w) => 2 * w.len(),
             Weights::I8 { q, scale } => q.len() + 4 * scale.len(),
         }
     }
 
-    /// Output rows `r0..r1` of a matrix with `n` inputs (the caller keeps `r0 <= r1 <= out`).
+    /// Output rows `r0..r1` of a matrix with `n` inputs (the caller keeps `r0 <= r1 <= out`,
+    /// and for a grouped matrix both on group boundaries, where its rows are contiguous).
     #[cfg(feature = "two-core")]
     pub(crate) fn rows(&self, r0: usize, r1: usize, n: usize) -> Self {
         let (a, b) = (r0 * n, r1 * n);
@@ -49,6 +53,13 @@ impl Weights<'_> {
             Weights::F32(w) => Weights::F32(&w[a..b]),
             Weights::F16(w) => Weights::F16(&w[a..b]),
             Weights::Bf16(w) => Weights::Bf16(&w[a..b]),
+            Weights::Bf16Grouped(w) => {
+                debug_assert!(
+                    r0.is_multiple_of(kernels::GROUP_ROWS)
+                        && (r1.is_multiple_of(kernels::GROUP_ROWS) || b == w.len())
+                );
+                Weights::Bf16Grouped(&w[a..b])
+            }
             Weights::I8 { q, scale } => Weights::I8 {
                 q: &q[a..b],
                 scale: &scale[r0..r1],
@@ -64,11 +75,13 @@ impl Weights<'_> {
             (Some(Simd::Avx512(k)), Weights::F32(w)) => k.dense(w, b, x, y),
             (Some(Simd::Avx512(k)), Weights::F16(w)) => k.dense_f16(w, b, x, y),
             (Some(Simd::Avx512(k)), Weights::Bf16(w)) => k.dense_bf16(w, b, x, y),
+            (Some(Simd::Avx512(k)), Weights::Bf16Grouped(w)) => k.dense_bf16_grouped(w, b, x, y),
             (Some(Simd::Avx512(k)), Weights::I8 { q, scale }) => k.dense_i8(q, scale, b, x, y),
             (Some(Simd::AvxVnni(k)), Weights::I8 { q, scale }) => k.dense_i8(q, scale, b, x, y),
             (_, Weights::F32(w)) => kernels::dense(w, b, x, y),
             (_, Weights::F16(w)) => kernels::dense_f16(w, b, x, y),
             (_, Weights::Bf16(w)) => kernels::dense_bf16(w, b, x, y),
+            (_, Weights::Bf16Grouped(w)) => kernels::dense_bf16_grouped(w, b, x, y),
             (_, Weights::I8 { q, scale }) => kernels::dense_i8(q, scale, b, x, y),
         }
     }
@@ -264,8 +277,69 @@ impl<'a> Model<'a> {
             w[..tail.len()].copy_from_slice(tail);
             storage[words.len()] = f32::from_le_bytes(w);
         }
+        // Where the AVX-512 kernels run, bf16 matrices are stored grouped (kernels::GROUP_ROWS):
+        // the blob validated first, then each such matrix copied again from the blob in that
+        // order, then the model built on the result with those matrices tagged.
+        let group = Kernels::best() == Kernels::Avx512;
+        let mut grouped: Vec<(usize, usize, usize), { 6 * MAX_LAYERS }> = Vec::new();
+        if group {
+            let model: Model<'_> = Model::build(
+                raw.header.clone(),
+                raw.crc,
+                raw.data.len(),
+                &storage[..need],
+            )?;
+            let base = storage.as_ptr() as usize;
+            for layer in model.nets.iter().flatten().flat_map(|n| n.layers.iter()) {
+                if let Weights::Bf16(w) = layer.weight
+                    && kernels::groups_bf16(layer.out_dim, layer.in_dim)
+                {
+                    // In u16 units from the start of the weights' storage.
+                    let start = (w.as_ptr() as usize - base) / 2;
+                    let _ = grouped.push((start, layer.out_dim, layer.in_dim));
+                }
+            }
+        }
+        let halves: &mut [u16] = bytemuck::cast_slice_mut(&mut storage[..need]);
+        for &(start, out, n) in &grouped {
+            for o in 0..out {
+                for i in 0..n {
+                    let at = 2 * (start + o * n + i);
+                    let v = u16::from_le_bytes([raw.data[at], raw.data[at + 1]]);
+                    halves[start + kernels::grouped_index(o, i, n)] = v;
+                }
+            }
+        }
         let data: &'a [f32] = &storage[..need];
-        Self::build(raw.header, raw.crc, raw.data.len(), data)
+        let mut model = Self::build(raw.header, raw.crc, raw.data.len(), data)?;
+        if group {
+            model.tag_grouped();
+        }
+        Ok(model)
+    }
+
+    /// Marks the bf16 matrices [`Model::load_into`] stored grouped (the same test it used).
+    fn tag_grouped(&mut self) {
+        for net in self.nets.iter_mut().flatten() {
+            for layer in net.layers.iter_mut() {
+                if let Weights::Bf16(w) = layer.weight
+                    && kernels::groups_bf16(layer.out_dim, layer.in_dim)
+                {
+                    layer.weight = Weights::Bf16Grouped(w);
+                }
+            }
+        }
+    }
+
+    /// How many weight matrices are stored in the grouped bf16 layout (see
+    /// [`Model::load_into`]); 0 for a model read in place.
+    pub fn grouped_matrices(&self) -> usize {
+        self.nets
+            .iter()
+            .flatten()
+            .flat_map(|n| n.layers.iter())
+            .filter(|l| matches!(l.weight, Weights::Bf16Grouped(_)))
+            .count()
     }
 
     fn build(

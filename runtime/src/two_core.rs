@@ -133,7 +133,12 @@ fn rows_of(out: usize, tid: usize) -> (usize, usize) {
     if out <= REPLICATED_ROWS {
         return (0, out);
     }
-    let half = out.div_ceil(2);
+    // On a group boundary, where a grouped bf16 matrix's rows are contiguous
+    // (kernels::GROUP_ROWS); any split gives the same bits.
+    let half = out
+        .div_ceil(2)
+        .next_multiple_of(kernels::GROUP_ROWS)
+        .min(out);
     if tid == 0 { (0, half) } else { (half, out) }
 }
 

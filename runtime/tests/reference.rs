@@ -315,6 +315,60 @@ fn step_params_and_bytes_count_the_actors() {
     }
 }
 
+/// `load_into` stores a bf16 policy's whole-group matrices grouped where the AVX-512 kernels
+/// run (`Model::grouped_matrices`); read in place, the same blob stays row-major. Both give the
+/// same actions, subgoals and values bit for bit on every kernel set, the grouped model
+/// switched to the generic kernels included.
+#[test]
+fn grouped_bf16_storage_acts_like_the_blob_read_in_place() {
+    use lavl_runtime::blob::DType;
+    // Widths 96 and 64 group (multiples of 8 rows and 32 inputs); the first layers (14, 17, 7
+    // and 10 inputs) and the 10- and 3-row outputs stay row-major, the 16-row latent outputs
+    // of the value networks group.
+    let arch = lavl_runtime::random::RandomArch {
+        obs_dim: 7,
+        action_dim: 3,
+        hidden: vec![96, 64, 64],
+        dtype: DType::BF16,
+        ..lavl_runtime::random::RandomArch::pointmaze_small()
+    };
+    let blob = arch.blob(3).unwrap();
+    let words = aligned(&blob);
+    let mut in_place = Model::from_bytes(as_bytes(&words, blob.len())).unwrap();
+    let mut storage = vec![0.0f32; Model::weights_len(&blob).unwrap()];
+    let mut copied = Model::load_into(&blob, &mut storage).unwrap();
+    assert_eq!(in_place.grouped_matrices(), 0);
+    if Kernels::best() == Kernels::Avx512 {
+        // 2 per actor and for rep (96 -> 64, 64 -> 64), 3 per value network (+ 64 -> 16).
+        assert_eq!(copied.grouped_matrices(), 2 + 2 + 2 + 3 + 3);
+    } else {
+        assert_eq!(copied.grouped_matrices(), 0);
+    }
+    let mut rng = SplitMix64(9);
+    for kernels in [Kernels::Generic, Kernels::Avx512] {
+        if !in_place.use_kernels(kernels) || !copied.use_kernels(kernels) {
+            continue;
+        }
+        let (mut a, mut b) = (Policy::new(&in_place), Policy::new(&copied));
+        for _ in 0..8 {
+            let obs = random_vec(&mut rng, 7, 2.0);
+            let goal = random_vec(&mut rng, 7, 2.0);
+            let (mut want, mut got) = ([0.0f32; 3], [0.0f32; 3]);
+            a.step(&obs, &goal, &mut want).unwrap();
+            b.step(&obs, &goal, &mut got).unwrap();
+            let bits = |v: &[f32]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+            assert_eq!(bits(&got), bits(&want), "{kernels:?} action");
+            assert_eq!(
+                bits(b.current_subgoal()),
+                bits(a.current_subgoal()),
+                "{kernels:?} subgoal"
+            );
+            let (va, vb) = (a.value(&obs, &goal).unwrap(), b.value(&obs, &goal).unwrap());
+            assert_eq!(vb.to_bits(), va.to_bits(), "{kernels:?} value");
+        }
+    }
+}
+
 #[test]
 fn load_into_gives_the_same_step_at_every_storage_offset() {
     // The copy starts on a cache line whatever the storage's address (it skips up to

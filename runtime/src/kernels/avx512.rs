@@ -81,6 +81,16 @@ impl Avx512 {
         }
     }
 
+    /// [`super::dense_bf16_grouped`] on AVX-512: the same sums as [`Avx512::dense_bf16`] on
+    /// the row-major matrix, read as one sequential stream.
+    pub(crate) fn dense_bf16_grouped(self, w: &[u16], b: &[f32], x: &[f32], y: &mut [f32]) {
+        #[allow(unsafe_code)]
+        // SAFETY: as in `dense`.
+        unsafe {
+            dense_bf16_grouped(w, b, x, y)
+        }
+    }
+
     /// [`super::gelu_in_place`] in 16-lane registers: the same operations per element (no
     /// fused multiply-add), so the same bits as the portable loop, which the x86-64-v3 build
     /// vectorises only 8 lanes wide.
@@ -387,6 +397,42 @@ fn dense_bf16(w: &[u16], b: &[f32], x: &[f32], y: &mut [f32]) {
     for yo in rest {
         *yo = bf16_sums::<1>([&w[o * n..(o + 1) * n]], &xs)[0] + b[o];
         o += 1;
+    }
+}
+
+/// The grouped bf16 kernel: per group of 8 rows, its blocks in storage order (block `k` of
+/// rows 0..8, then block `k + 1`), each row's sum built block by block in the same order as
+/// [`bf16_sums`] on the row-major matrix (whole blocks only: [`super::groups_bf16`]), so the
+/// same bits. A group's weights are one sequential run of memory.
+#[target_feature(enable = "avx512f,avx512bw")]
+fn dense_bf16_grouped(w: &[u16], b: &[f32], x: &[f32], y: &mut [f32]) {
+    const PAIR: usize = 2 * BLOCK;
+    const _: () = assert!(PAIR == super::GROUP_BLOCK && ROWS == super::GROUP_ROWS);
+    let xs = EvenOdd::split(x);
+    let n_full = (xs.len / PAIR).min(xs.blocks.len());
+    let high = _mm512_set1_epi32(0xffff_0000u32 as i32);
+    let (groups, _) = y.as_chunks_mut::<ROWS>();
+    let (biases, _) = b.as_chunks::<ROWS>();
+    let (blocks, _) = w.as_chunks::<PAIR>();
+    let (blocks, _) = blocks.as_chunks::<ROWS>();
+    for (g, (ys, bs)) in groups.iter_mut().zip(biases).enumerate() {
+        let Some(group) = blocks.get(g * n_full..(g + 1) * n_full) else {
+            return;
+        };
+        let mut acc = [_mm512_setzero_ps(); ROWS];
+        for (blk, [xe, xo]) in group.iter().zip(&xs.blocks[..n_full]) {
+            let (xe, xo) = (f32x16(xe), f32x16(xo));
+            for r in 0..ROWS {
+                let v: __m512i = bytemuck::cast(blk[r]);
+                let even = _mm512_castsi512_ps(_mm512_slli_epi32::<16>(v));
+                let odd = _mm512_castsi512_ps(_mm512_and_si512(v, high));
+                acc[r] = _mm512_fmadd_ps(odd, xo, _mm512_fmadd_ps(even, xe, acc[r]));
+            }
+        }
+        let sums = sums8(acc);
+        for r in 0..ROWS {
+            ys[r] = sums[r] + bs[r];
+        }
     }
 }
 
