@@ -148,25 +148,52 @@ fn rows_with<const R: usize, T: Copy>(
     finish: impl Fn(usize, f32) -> f32,
 ) {
     let n = x.len();
-    let (xc, xr) = x.as_chunks::<BLOCK>();
-    // Each row's blocks, cut to exactly xc.len() so the indexing below needs no bounds checks.
+    let full = n / BLOCK;
+    // Each row's blocks, cut to exactly `full` so the indexing needs no bounds checks.
     let rows: [&[T]; R] = core::array::from_fn(|r| &w[r * n..(r + 1) * n]);
     let blocks: [&[[T; BLOCK]]; R] = core::array::from_fn(|r| {
         let c = rows[r].as_chunks::<BLOCK>().0;
-        &c[..xc.len().min(c.len())]
+        &c[..full.min(c.len())]
     });
+    sums_with::<R, T>(
+        |r, k| &blocks[r][k],
+        |r| &rows[r][full * BLOCK..],
+        x,
+        ys,
+        o0,
+        widen,
+        conv,
+        finish,
+    );
+}
+
+/// The arithmetic of [`rows_with`] for `R` rows whose `k`-th 16-value block is `block(r, k)`
+/// and whose last `x.len() % 16` values are `tail(r)`, wherever they are stored: the same
+/// operations in the same order for any storage, hence the same bits.
+#[allow(clippy::too_many_arguments)]
+#[inline(always)]
+fn sums_with<'w, const R: usize, T: Copy + 'w>(
+    block: impl Fn(usize, usize) -> &'w [T; BLOCK],
+    tail: impl Fn(usize) -> &'w [T],
+    x: &[f32],
+    ys: &mut [f32],
+    o0: usize,
+    widen: impl Fn(&[T; BLOCK]) -> [f32; BLOCK],
+    conv: impl Fn(T) -> f32,
+    finish: impl Fn(usize, f32) -> f32,
+) {
+    let (xc, xr) = x.as_chunks::<BLOCK>();
     let mut acc = [[0.0f32; BLOCK]; R];
     for (k, xb) in xc.iter().enumerate() {
-        for r in 0..R {
-            multiply_add(&mut acc[r], &widen(&blocks[r][k]), xb);
+        for (r, acc) in acc.iter_mut().enumerate() {
+            multiply_add(acc, &widen(block(r, k)), xb);
         }
     }
-    for r in 0..R {
-        let mut tail = 0.0f32;
-        for (a, b) in rows[r][xc.len() * BLOCK..].iter().zip(xr) {
-            tail += conv(*a) * b;
+    for (r, acc) in acc.iter_mut().enumerate() {
+        let mut tail_sum = 0.0f32;
+        for (a, b) in tail(r).iter().zip(xr) {
+            tail_sum += conv(*a) * b;
         }
-        let acc = &mut acc[r];
         let mut width = BLOCK;
         while width > 1 {
             width /= 2;
@@ -175,7 +202,7 @@ fn rows_with<const R: usize, T: Copy>(
             }
         }
         if let Some(y) = ys.get_mut(r) {
-            *y = finish(o0 + r, acc[0] + tail);
+            *y = finish(o0 + r, acc[0] + tail_sum);
         }
     }
 }
@@ -341,23 +368,39 @@ pub(crate) fn grouped_index(o: usize, i: usize, n: usize) -> usize {
     g * GROUP_ROWS * n + (k * GROUP_ROWS + r) * GROUP_BLOCK + j
 }
 
-/// [`dense_bf16`] on a grouped matrix (see [`GROUP_ROWS`]): each row gathered into row-major
-/// order and run through the same code, so the same bits as [`dense_bf16`] on the row-major
-/// matrix. The portable path for a grouped model switched to the generic kernels.
+/// [`dense_bf16`] on a grouped matrix (see [`GROUP_ROWS`]; whole blocks, so no tails): each
+/// row's 16-value blocks found where the layout put them and summed by the same code as the
+/// row-major kernel, so the same bits. The portable path for a grouped model switched to the
+/// generic kernels.
+// Not inlined, like `dense_bf16`.
+#[inline(never)]
 pub(crate) fn dense_bf16_grouped(w: &[u16], b: &[f32], x: &[f32], y: &mut [f32]) {
+    const HALVES: usize = GROUP_BLOCK / BLOCK;
     let n = x.len();
-    let mut row = [0u16; crate::blob::MAX_WIDTH];
-    let Some(row) = row.get_mut(..n) else {
-        return;
-    };
-    for (o, yo) in y.iter_mut().enumerate() {
-        let group = &w[(o / GROUP_ROWS) * GROUP_ROWS * n..];
-        let r = o % GROUP_ROWS;
-        for (k, dst) in row.chunks_exact_mut(GROUP_BLOCK).enumerate() {
-            let at = (k * GROUP_ROWS + r) * GROUP_BLOCK;
-            dst.copy_from_slice(&group[at..at + GROUP_BLOCK]);
+    let widen = |c: &[u16; BLOCK]| widen_each(c, bf16_to_f32);
+    let (groups, _) = y.as_chunks_mut::<GROUP_ROWS>();
+    for (g, ys) in groups.iter_mut().enumerate() {
+        let group = w[g * GROUP_ROWS * n..(g + 1) * GROUP_ROWS * n]
+            .as_chunks::<BLOCK>()
+            .0;
+        let o0 = g * GROUP_ROWS;
+        for (part, ys) in ys.chunks_exact_mut(ROWS).enumerate() {
+            let r0 = part * ROWS;
+            // 16-value block k of row r0 + r: half k % 2 of the group's block k / 2 of it.
+            let block = |r: usize, k: usize| {
+                &group[((k / HALVES) * GROUP_ROWS + r0 + r) * HALVES + k % HALVES]
+            };
+            sums_with::<ROWS, u16>(
+                block,
+                |_| &[],
+                x,
+                ys,
+                o0 + r0,
+                widen,
+                bf16_to_f32,
+                |o, d| d + b[o],
+            );
         }
-        dense_bf16(row, &b[o..o + 1], x, core::slice::from_mut(yo));
     }
 }
 
