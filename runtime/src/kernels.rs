@@ -61,6 +61,9 @@ impl Avx512 {
     pub(crate) fn dense_bf16(self, _: &[u16], _: &[f32], _: &[f32], _: &mut [f32]) {
         match self {}
     }
+    pub(crate) fn dense_bf16_grouped(self, _: &[u16], _: &[f32], _: &[f32], _: &mut [f32]) {
+        match self {}
+    }
     pub(crate) fn dense_i8(self, _: &[i8], _: &[f32], _: &[f32], _: &[f32], _: &mut [f32]) {
         match self {}
     }
@@ -376,7 +379,9 @@ pub(crate) fn grouped_index(o: usize, i: usize, n: usize) -> usize {
 #[inline(never)]
 pub(crate) fn dense_bf16_grouped(w: &[u16], b: &[f32], x: &[f32], y: &mut [f32]) {
     const HALVES: usize = GROUP_BLOCK / BLOCK;
+    const _: () = assert!(GROUP_ROWS.is_multiple_of(ROWS) && GROUP_BLOCK.is_multiple_of(BLOCK));
     let n = x.len();
+    debug_assert!(w.len() == n * y.len() && groups_bf16(y.len(), n));
     let widen = |c: &[u16; BLOCK]| widen_each(c, bf16_to_f32);
     let (groups, _) = y.as_chunks_mut::<GROUP_ROWS>();
     for (g, ys) in groups.iter_mut().enumerate() {

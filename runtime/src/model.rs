@@ -7,7 +7,7 @@ use crate::error::LoadError;
 use crate::kernels::{self, Avx512, AvxVnni, Simd};
 use crate::names::{Net, Param};
 
-/// A weight matrix, row-major `[out][in]`, in its stored dtype.
+/// A weight matrix `[out][in]` in its stored dtype: row-major, except `Bf16Grouped`.
 #[derive(Clone, Copy, Debug)]
 pub(crate) enum Weights<'a> {
     F32(&'a [f32]),
@@ -85,6 +85,18 @@ impl Weights<'_> {
             (_, Weights::I8 { q, scale }) => kernels::dense_i8(q, scale, b, x, y),
         }
     }
+}
+
+/// The byte span of a weight matrix (int8: its codes) from `base`.
+fn weight_span(w: &Weights<'_>, base: usize) -> (usize, usize) {
+    let (p, bytes) = match *w {
+        Weights::F32(v) => (v.as_ptr() as usize, 4 * v.len()),
+        Weights::F16(v) | Weights::Bf16(v) | Weights::Bf16Grouped(v) => {
+            (v.as_ptr() as usize, 2 * v.len())
+        }
+        Weights::I8 { q, .. } => (q.as_ptr() as usize, q.len()),
+    };
+    (p - base, p - base + bytes)
 }
 
 /// One dense layer, ready for the kernels.
@@ -255,7 +267,22 @@ impl<'a> Model<'a> {
 
     /// Loads a blob by copying its weights into `storage` (any alignment of `blob` works; on
     /// big-endian targets this converts from the little-endian blob).
+    ///
+    /// Where [`Kernels::best`] is AVX-512 the copy is not byte for byte: bf16 matrices of whole
+    /// 8-row groups and 32-value blocks are stored in the order that kernel reads them
+    /// ([`Model::grouped_matrices`] counts them), with the same results on every kernel set.
     pub fn load_into(blob: &[u8], storage: &'a mut [f32]) -> Result<Model<'a>, LoadError> {
+        Self::load_into_grouping(blob, storage, Kernels::best() == Kernels::Avx512)
+    }
+
+    /// [`Model::load_into`] with the bf16 grouping chosen by the caller: for tests of the
+    /// grouped layout on any CPU.
+    #[doc(hidden)]
+    pub fn load_into_grouping(
+        blob: &[u8],
+        storage: &'a mut [f32],
+        group: bool,
+    ) -> Result<Model<'a>, LoadError> {
         let raw = blob::parse(blob)?;
         let need = raw.data.len().div_ceil(4);
         if storage.len() < need + Self::ALIGN_SLACK {
@@ -277,29 +304,16 @@ impl<'a> Model<'a> {
             w[..tail.len()].copy_from_slice(tail);
             storage[words.len()] = f32::from_le_bytes(w);
         }
-        // Where the AVX-512 kernels run, bf16 matrices are stored grouped (kernels::GROUP_ROWS):
-        // the blob validated first, then each such matrix copied again from the blob in that
-        // order, then the model built on the result with those matrices tagged.
-        let group = Kernels::best() == Kernels::Avx512;
-        let mut grouped: Vec<(usize, usize, usize), { 6 * MAX_LAYERS }> = Vec::new();
-        if group {
-            let model: Model<'_> = Model::build(
-                raw.header.clone(),
-                raw.crc,
-                raw.data.len(),
-                &storage[..need],
-            )?;
-            let base = storage.as_ptr() as usize;
-            for layer in model.nets.iter().flatten().flat_map(|n| n.layers.iter()) {
-                if let Weights::Bf16(w) = layer.weight
-                    && kernels::groups_bf16(layer.out_dim, layer.in_dim)
-                {
-                    // In u16 units from the start of the weights' storage.
-                    let start = (w.as_ptr() as usize - base) / 2;
-                    let _ = grouped.push((start, layer.out_dim, layer.in_dim));
-                }
-            }
-        }
+        let data_len = raw.data.len();
+        let grouped = if group {
+            // Validate first, on the plain copy, and pick the matrices to group.
+            let model: Model<'_> =
+                Model::build(raw.header.clone(), raw.crc, data_len, &storage[..need])?;
+            model.groupable(storage.as_ptr() as usize)
+        } else {
+            Vec::new()
+        };
+        // Each picked matrix copied again from the blob, in the grouped order.
         let halves: &mut [u16] = bytemuck::cast_slice_mut(&mut storage[..need]);
         for &(start, out, n) in &grouped {
             for o in 0..out {
@@ -311,19 +325,60 @@ impl<'a> Model<'a> {
             }
         }
         let data: &'a [f32] = &storage[..need];
-        let mut model = Self::build(raw.header, raw.crc, raw.data.len(), data)?;
-        if group {
-            model.tag_grouped();
-        }
+        let mut model = Self::build(raw.header, raw.crc, data_len, data)?;
+        model.tag_grouped(data.as_ptr() as usize, &grouped);
         Ok(model)
     }
 
-    /// Marks the bf16 matrices [`Model::load_into`] stored grouped (the same test it used).
-    fn tag_grouped(&mut self) {
+    /// The bf16 matrices to store grouped, as (start in u16 units from `base`, out, in): whole
+    /// groups and blocks (`kernels::groups_bf16`), and no byte shared with any other tensor (a
+    /// blob may point two tensors at the same bytes; rewriting them for one would change the
+    /// other).
+    fn groupable(&self, base: usize) -> Vec<(usize, usize, usize), { 6 * MAX_LAYERS }> {
+        let layers = || self.nets.iter().flatten().flat_map(|n| n.layers.iter());
+        let span = |p: usize, bytes: usize| (p - base, p - base + bytes);
+        let overlaps = |(a0, a1): (usize, usize), (b0, b1): (usize, usize)| a0 < b1 && b0 < a1;
+        let mut picked = Vec::new();
+        for (li, layer) in layers().enumerate() {
+            let Weights::Bf16(w) = layer.weight else {
+                continue;
+            };
+            if !kernels::groups_bf16(layer.out_dim, layer.in_dim) {
+                continue;
+            }
+            let mine = span(w.as_ptr() as usize, 2 * w.len());
+            let shared = layers().enumerate().any(|(lj, other)| {
+                let floats = |t: &[f32]| span(t.as_ptr() as usize, 4 * t.len());
+                let mut spans: Vec<(usize, usize), 5> = Vec::new();
+                if lj != li {
+                    let _ = spans.push(weight_span(&other.weight, base));
+                }
+                let _ = spans.push(floats(other.bias));
+                if let Some((g, b)) = other.layer_norm {
+                    let _ = spans.push(floats(g));
+                    let _ = spans.push(floats(b));
+                }
+                if let Weights::I8 { scale, .. } = other.weight {
+                    let _ = spans.push(floats(scale));
+                }
+                spans.iter().any(|&s| overlaps(mine, s))
+            });
+            if !shared {
+                // Capacity is every layer of every network: cannot overflow.
+                let _ = picked.push((mine.0 / 2, layer.out_dim, layer.in_dim));
+            }
+        }
+        picked
+    }
+
+    /// Marks the matrices `load_into` stored grouped (`grouped`, from [`Model::groupable`]).
+    fn tag_grouped(&mut self, base: usize, grouped: &[(usize, usize, usize)]) {
         for net in self.nets.iter_mut().flatten() {
             for layer in net.layers.iter_mut() {
                 if let Weights::Bf16(w) = layer.weight
-                    && kernels::groups_bf16(layer.out_dim, layer.in_dim)
+                    && grouped
+                        .iter()
+                        .any(|&(start, ..)| 2 * start == w.as_ptr() as usize - base)
                 {
                     layer.weight = Weights::Bf16Grouped(w);
                 }

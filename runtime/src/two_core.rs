@@ -22,7 +22,7 @@ use std::fmt;
 use crate::blob::{MAX_DIM, MAX_WIDTH};
 use crate::error::StepError;
 use crate::kernels;
-use crate::model::{Model, Network, PolicyKind};
+use crate::model::{Model, Network, PolicyKind, Weights};
 use crate::names::Net;
 use crate::policy::{check_step, clip_action};
 
@@ -127,19 +127,23 @@ fn spin(spins: &mut u32) {
 /// README).
 const REPLICATED_ROWS: usize = 32;
 
-/// Rows of an `out`-row layer that thread `tid` computes: the first half (rounded up) for 0,
-/// all of them for a layer of at most [`REPLICATED_ROWS`].
-fn rows_of(out: usize, tid: usize) -> (usize, usize) {
+/// Rows of an `out`-row layer that thread `tid` computes: the first half (rounded up, to a
+/// multiple of `granule`) for 0, all of them for a layer of at most [`REPLICATED_ROWS`].
+fn rows_of(out: usize, tid: usize, granule: usize) -> (usize, usize) {
     if out <= REPLICATED_ROWS {
         return (0, out);
     }
-    // On a group boundary, where a grouped bf16 matrix's rows are contiguous
-    // (kernels::GROUP_ROWS); any split gives the same bits.
-    let half = out
-        .div_ceil(2)
-        .next_multiple_of(kernels::GROUP_ROWS)
-        .min(out);
+    let half = out.div_ceil(2).next_multiple_of(granule).min(out);
     if tid == 0 { (0, half) } else { (half, out) }
+}
+
+/// The split granule of a layer: a grouped bf16 matrix's rows are contiguous only in whole
+/// groups (kernels::GROUP_ROWS); any split gives the same bits.
+fn granule(weight: &Weights<'_>) -> usize {
+    match weight {
+        Weights::Bf16Grouped(_) => kernels::GROUP_ROWS,
+        _ => 1,
+    }
 }
 
 /// Whether a network has a layer split between the threads (so its run has a barrier).
@@ -166,7 +170,7 @@ impl Worker<'_> {
         let n_layers = net.layers.len();
         let mut cur = 0; // ping buffer holding the latest full activation; input first
         for (i, layer) in net.layers.iter().enumerate() {
-            let (r0, r1) = rows_of(layer.out_dim, self.tid);
+            let (r0, r1) = rows_of(layer.out_dim, self.tid, granule(&layer.weight));
             let local = &mut *self.local;
             let src: &[f32] = if i == 0 {
                 &local.input[..layer.in_dim]

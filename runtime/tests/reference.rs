@@ -335,17 +335,19 @@ fn grouped_bf16_storage_acts_like_the_blob_read_in_place() {
     let blob = arch.blob(3).unwrap();
     let words = aligned(&blob);
     let mut in_place = Model::from_bytes(as_bytes(&words, blob.len())).unwrap();
-    let mut storage = vec![0.0f32; Model::weights_len(&blob).unwrap()];
-    let mut copied = Model::load_into(&blob, &mut storage).unwrap();
+    let mut plain_storage = vec![0.0f32; Model::weights_len(&blob).unwrap()];
+    let plain = Model::load_into(&blob, &mut plain_storage).unwrap();
+    let avx512 = Kernels::best() == Kernels::Avx512;
+    // 2 per actor and for rep (96 -> 64, 64 -> 64), 3 per value network (+ 64 -> 16).
+    let all = 2 + 2 + 2 + 3 + 3;
+    assert_eq!(plain.grouped_matrices(), if avx512 { all } else { 0 });
     assert_eq!(in_place.grouped_matrices(), 0);
-    if Kernels::best() == Kernels::Avx512 {
-        // 2 per actor and for rep (96 -> 64, 64 -> 64), 3 per value network (+ 64 -> 16).
-        assert_eq!(copied.grouped_matrices(), 2 + 2 + 2 + 3 + 3);
-    } else {
-        assert_eq!(copied.grouped_matrices(), 0);
-    }
+    // Forced, so that the layout and the generic kernels' grouped path run on any CPU.
+    let mut storage = vec![0.0f32; Model::weights_len(&blob).unwrap()];
+    let mut copied = Model::load_into_grouping(&blob, &mut storage, true).unwrap();
+    assert_eq!(copied.grouped_matrices(), all);
     let mut rng = SplitMix64(9);
-    for kernels in [Kernels::Generic, Kernels::Avx512] {
+    for kernels in [Kernels::Generic, Kernels::Avx512, Kernels::AvxVnni] {
         if !in_place.use_kernels(kernels) || !copied.use_kernels(kernels) {
             continue;
         }

@@ -81,7 +81,8 @@ LavlStatus lavl_weights_len(const uint8_t *blob, size_t blob_len, size_t *out_le
 // Validates `blob` and builds a policy handle in `handle_mem`.
 //
 // With `storage` non-NULL the weights are copied into it (`storage_len` floats, at least
-// `lavl_weights_len`); the blob may then be freed. With `storage` NULL the blob is read in
+// `lavl_weights_len`; on AVX-512 CPUs some bf16 matrices in the kernel's reading order); the
+// blob may then be freed. With `storage` NULL the blob is read in
 // place: it must be 4-byte aligned and outlive the handle. On failure `*out` is left NULL and,
 // when `message` is non-NULL, a NUL-terminated reason (field, expected, found) is written to it.
 //

@@ -408,6 +408,7 @@ fn dense_bf16(w: &[u16], b: &[f32], x: &[f32], y: &mut [f32]) {
 fn dense_bf16_grouped(w: &[u16], b: &[f32], x: &[f32], y: &mut [f32]) {
     const PAIR: usize = 2 * BLOCK;
     const _: () = assert!(PAIR == super::GROUP_BLOCK && ROWS == super::GROUP_ROWS);
+    debug_assert!(w.len() == x.len() * y.len() && super::groups_bf16(y.len(), x.len()));
     let xs = EvenOdd::split(x);
     let n_full = (xs.len / PAIR).min(xs.blocks.len());
     let high = _mm512_set1_epi32(0xffff_0000u32 as i32);
