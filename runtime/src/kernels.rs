@@ -373,8 +373,8 @@ pub(crate) fn grouped_index(o: usize, i: usize, n: usize) -> usize {
 
 /// [`dense_bf16`] on a grouped matrix (see [`GROUP_ROWS`]; whole blocks, so no tails): each
 /// row's 16-value blocks found where the layout put them and summed by the same code as the
-/// row-major kernel, so the same bits. The portable path for a grouped model switched to the
-/// generic kernels.
+/// row-major kernel, so the same bits. The path of a grouped model switched to the generic or
+/// the AVX-VNNI kernels (which have no bf16 kernel of their own).
 // Not inlined, like `dense_bf16`.
 #[inline(never)]
 pub(crate) fn dense_bf16_grouped(w: &[u16], b: &[f32], x: &[f32], y: &mut [f32]) {

@@ -44,6 +44,20 @@ impl Weights<'_> {
         }
     }
 
+    /// Byte offsets `(start, end)` of the matrix (int8: its codes) from address `base`.
+    fn span(&self, base: usize) -> (usize, usize) {
+        let p = match *self {
+            Weights::F32(v) => v.as_ptr() as usize,
+            Weights::F16(v) | Weights::Bf16(v) | Weights::Bf16Grouped(v) => v.as_ptr() as usize,
+            Weights::I8 { q, .. } => q.as_ptr() as usize,
+        };
+        let bytes = match *self {
+            Weights::I8 { q, .. } => q.len(),
+            _ => self.bytes(),
+        };
+        (p - base, p - base + bytes)
+    }
+
     /// Output rows `r0..r1` of a matrix with `n` inputs (the caller keeps `r0 <= r1 <= out`,
     /// and for a grouped matrix both on group boundaries, where its rows are contiguous).
     #[cfg(feature = "two-core")]
@@ -87,18 +101,6 @@ impl Weights<'_> {
     }
 }
 
-/// The byte span of a weight matrix (int8: its codes) from `base`.
-fn weight_span(w: &Weights<'_>, base: usize) -> (usize, usize) {
-    let (p, bytes) = match *w {
-        Weights::F32(v) => (v.as_ptr() as usize, 4 * v.len()),
-        Weights::F16(v) | Weights::Bf16(v) | Weights::Bf16Grouped(v) => {
-            (v.as_ptr() as usize, 2 * v.len())
-        }
-        Weights::I8 { q, .. } => (q.as_ptr() as usize, q.len()),
-    };
-    (p - base, p - base + bytes)
-}
-
 /// One dense layer, ready for the kernels.
 #[derive(Clone, Copy, Debug)]
 pub(crate) struct Layer<'a> {
@@ -107,6 +109,28 @@ pub(crate) struct Layer<'a> {
     pub(crate) weight: Weights<'a>,
     pub(crate) bias: &'a [f32],
     pub(crate) layer_norm: Option<(&'a [f32], &'a [f32])>,
+}
+
+impl Layer<'_> {
+    /// Byte spans, from address `base`, of every tensor the layer reads.
+    fn spans(&self, base: usize) -> Vec<(usize, usize), 5> {
+        let floats = |t: &[f32]| {
+            let p = t.as_ptr() as usize - base;
+            (p, p + 4 * t.len())
+        };
+        // At most weight, bias, gamma, beta and int8 scales: the capacity, so no push fails.
+        let mut spans = Vec::new();
+        let _ = spans.push(self.weight.span(base));
+        let _ = spans.push(floats(self.bias));
+        if let Some((g, b)) = self.layer_norm {
+            let _ = spans.push(floats(g));
+            let _ = spans.push(floats(b));
+        }
+        if let Weights::I8 { scale, .. } = self.weight {
+            let _ = spans.push(floats(scale));
+        }
+        spans
+    }
 }
 
 /// One network's layers.
@@ -333,37 +357,24 @@ impl<'a> Model<'a> {
     /// The bf16 matrices to store grouped, as (start in u16 units from `base`, out, in): whole
     /// groups and blocks (`kernels::groups_bf16`), and no byte shared with any other tensor (a
     /// blob may point two tensors at the same bytes; rewriting them for one would change the
-    /// other).
+    /// other): its span overlaps exactly one tensor's, its own.
     fn groupable(&self, base: usize) -> Vec<(usize, usize, usize), { 6 * MAX_LAYERS }> {
         let layers = || self.nets.iter().flatten().flat_map(|n| n.layers.iter());
-        let span = |p: usize, bytes: usize| (p - base, p - base + bytes);
         let overlaps = |(a0, a1): (usize, usize), (b0, b1): (usize, usize)| a0 < b1 && b0 < a1;
         let mut picked = Vec::new();
-        for (li, layer) in layers().enumerate() {
-            let Weights::Bf16(w) = layer.weight else {
+        for layer in layers() {
+            let Weights::Bf16(_) = layer.weight else {
                 continue;
             };
             if !kernels::groups_bf16(layer.out_dim, layer.in_dim) {
                 continue;
             }
-            let mine = span(w.as_ptr() as usize, 2 * w.len());
-            let shared = layers().enumerate().any(|(lj, other)| {
-                let floats = |t: &[f32]| span(t.as_ptr() as usize, 4 * t.len());
-                let mut spans: Vec<(usize, usize), 5> = Vec::new();
-                if lj != li {
-                    let _ = spans.push(weight_span(&other.weight, base));
-                }
-                let _ = spans.push(floats(other.bias));
-                if let Some((g, b)) = other.layer_norm {
-                    let _ = spans.push(floats(g));
-                    let _ = spans.push(floats(b));
-                }
-                if let Weights::I8 { scale, .. } = other.weight {
-                    let _ = spans.push(floats(scale));
-                }
-                spans.iter().any(|&s| overlaps(mine, s))
-            });
-            if !shared {
+            let mine = layer.weight.span(base);
+            let overlapping = layers()
+                .flat_map(|other| other.spans(base))
+                .filter(|&s| overlaps(mine, s))
+                .count();
+            if overlapping == 1 {
                 // Capacity is every layer of every network: cannot overflow.
                 let _ = picked.push((mine.0 / 2, layer.out_dim, layer.in_dim));
             }

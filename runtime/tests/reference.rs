@@ -371,6 +371,54 @@ fn grouped_bf16_storage_acts_like_the_blob_read_in_place() {
     }
 }
 
+/// A blob may point two tensors at the same bytes; a matrix that shares bytes with another
+/// tensor (here the high actor's output bias, placed inside its last hidden matrix) stays
+/// row-major, so rewriting it cannot change the other tensor.
+#[test]
+fn a_matrix_sharing_bytes_with_another_tensor_stays_row_major() {
+    use lavl_runtime::blob::{self, DType, write::assemble};
+    let arch = lavl_runtime::random::RandomArch {
+        obs_dim: 7,
+        action_dim: 3,
+        hidden: vec![96, 64, 64],
+        dtype: DType::BF16,
+        ..lavl_runtime::random::RandomArch::pointmaze_small()
+    };
+    let plain = arch.blob(3).unwrap();
+    let raw = blob::parse(&plain).unwrap();
+    let mut header = raw.header.clone();
+    let high = header
+        .nets
+        .iter_mut()
+        .find(|n| n.net == Net::HighActor)
+        .unwrap();
+    // Layer 2 is 64 x 64 (grouped when alone); layer 3 is the 10-row output.
+    let inside = high.layers[2].weight.offset + 64;
+    high.layers[3].bias.offset = inside;
+    let blob = assemble(&header, raw.data).unwrap();
+    let words = aligned(&blob);
+    let mut in_place = Model::from_bytes(as_bytes(&words, blob.len())).unwrap();
+    let mut storage = vec![0.0f32; Model::weights_len(&blob).unwrap()];
+    let mut copied = Model::load_into_grouping(&blob, &mut storage, true).unwrap();
+    // 12 matrices group in this architecture (see the test above); the shared one does not.
+    assert_eq!(copied.grouped_matrices(), 11);
+    let mut rng = SplitMix64(4);
+    for kernels in [Kernels::Generic, Kernels::Avx512] {
+        if !in_place.use_kernels(kernels) || !copied.use_kernels(kernels) {
+            continue;
+        }
+        let (mut a, mut b) = (Policy::new(&in_place), Policy::new(&copied));
+        for _ in 0..4 {
+            let obs = random_vec(&mut rng, 7, 2.0);
+            let goal = random_vec(&mut rng, 7, 2.0);
+            let (mut want, mut got) = ([0.0f32; 3], [0.0f32; 3]);
+            a.step(&obs, &goal, &mut want).unwrap();
+            b.step(&obs, &goal, &mut got).unwrap();
+            assert_eq!(want.map(f32::to_bits), got.map(f32::to_bits), "{kernels:?}");
+        }
+    }
+}
+
 #[test]
 fn load_into_gives_the_same_step_at_every_storage_offset() {
     // The copy starts on a cache line whatever the storage's address (it skips up to

@@ -333,10 +333,9 @@ impl EvenOdd {
     }
 }
 
-/// The sums of `R` bf16 rows of `xs.len` values. A 32-value block read as 16 u32 lanes holds two bf16 per lane:
-/// shifted left 16 bits the even one is an f32, masked to the top half the odd one, so a
-/// block costs a shift, an AND and two FMAs against `x`'s even and odd elements, where a
-/// widening move and a shift per 16 values cost a third more (antmaze bf16 step 68 -> 62.5 us).
+/// The sums of `R` bf16 rows of `xs.len` values, a 32-value block at a time
+/// ([`bf16_block_fma`]: a shift, an AND and two FMAs, where a widening move and a shift per 16
+/// values cost a third more: antmaze bf16 step 68 -> 62.5 us).
 #[inline]
 #[target_feature(enable = "avx512f,avx512bw")]
 fn bf16_sums<const R: usize>(rows: [&[u16]; R], xs: &EvenOdd) -> [f32; R] {
@@ -349,18 +348,11 @@ fn bf16_sums<const R: usize>(rows: [&[u16]; R], xs: &EvenOdd) -> [f32; R] {
     for r in 0..R {
         full[r] = &rows[r].as_chunks::<PAIR>().0[..n_full];
     }
-    let high = _mm512_set1_epi32(0xffff_0000u32 as i32);
     let mut acc = [_mm512_setzero_ps(); R];
-    let fma2 = |acc: &mut __m512, wb: [u16; PAIR], xe: __m512, xo: __m512| {
-        let v: __m512i = bytemuck::cast(wb);
-        let even = _mm512_castsi512_ps(_mm512_slli_epi32::<16>(v));
-        let odd = _mm512_castsi512_ps(_mm512_and_si512(v, high));
-        *acc = _mm512_fmadd_ps(odd, xo, _mm512_fmadd_ps(even, xe, *acc));
-    };
     for (k, [xe, xo]) in xs.blocks[..n_full].iter().enumerate() {
         let (xe, xo) = (f32x16(xe), f32x16(xo));
         for r in 0..R {
-            fma2(&mut acc[r], full[r][k], xe, xo);
+            acc[r] = bf16_block_fma(acc[r], full[r][k], xe, xo);
         }
     }
     if !xs.len.is_multiple_of(PAIR) {
@@ -371,10 +363,26 @@ fn bf16_sums<const R: usize>(rows: [&[u16]; R], xs: &EvenOdd) -> [f32; R] {
                 Some(c) if xs.len >= PAIR => *c,
                 _ => tail_block(rows[r]),
             };
-            fma2(&mut acc[r], wb, xe, xo);
+            acc[r] = bf16_block_fma(acc[r], wb, xe, xo);
         }
     }
     sums(acc)
+}
+
+/// `acc` plus one 32-value bf16 block times `x`'s even and odd elements: read as 16 u32 lanes,
+/// shifted left 16 bits the even value of each lane is an f32, masked to the top half the odd
+/// one. The one step both bf16 kernels (row-major and grouped) take per block, so their sums
+/// are the same operations.
+#[inline]
+#[target_feature(enable = "avx512f,avx512bw")]
+fn bf16_block_fma(acc: __m512, wb: [u16; 2 * BLOCK], xe: __m512, xo: __m512) -> __m512 {
+    let v: __m512i = bytemuck::cast(wb);
+    let even = _mm512_castsi512_ps(_mm512_slli_epi32::<16>(v));
+    let odd = _mm512_castsi512_ps(_mm512_and_si512(
+        v,
+        _mm512_set1_epi32(0xffff_0000u32 as i32),
+    ));
+    _mm512_fmadd_ps(odd, xo, _mm512_fmadd_ps(even, xe, acc))
 }
 
 #[target_feature(enable = "avx512f,avx512bw")]
@@ -411,7 +419,6 @@ fn dense_bf16_grouped(w: &[u16], b: &[f32], x: &[f32], y: &mut [f32]) {
     debug_assert!(w.len() == x.len() * y.len() && super::groups_bf16(y.len(), x.len()));
     let xs = EvenOdd::split(x);
     let n_full = (xs.len / PAIR).min(xs.blocks.len());
-    let high = _mm512_set1_epi32(0xffff_0000u32 as i32);
     let (groups, _) = y.as_chunks_mut::<ROWS>();
     let (biases, _) = b.as_chunks::<ROWS>();
     let (blocks, _) = w.as_chunks::<PAIR>();
@@ -424,10 +431,7 @@ fn dense_bf16_grouped(w: &[u16], b: &[f32], x: &[f32], y: &mut [f32]) {
         for (blk, [xe, xo]) in group.iter().zip(&xs.blocks[..n_full]) {
             let (xe, xo) = (f32x16(xe), f32x16(xo));
             for r in 0..ROWS {
-                let v: __m512i = bytemuck::cast(blk[r]);
-                let even = _mm512_castsi512_ps(_mm512_slli_epi32::<16>(v));
-                let odd = _mm512_castsi512_ps(_mm512_and_si512(v, high));
-                acc[r] = _mm512_fmadd_ps(odd, xo, _mm512_fmadd_ps(even, xe, acc[r]));
+                acc[r] = bf16_block_fma(acc[r], blk[r], xe, xo);
             }
         }
         let sums = sums8(acc);
