@@ -40,6 +40,10 @@
 #                        metrics.jsonl into docs/results/DS--seedS.curves.png (default 0: off)
 #   --curve-episodes N   evaluation episodes per task of each curve point (default 10)
 #   --config FILE        extra lavl-train config (TOML/JSON: batch_size, value_hidden, ...)
+#   --gait G             the ant expert's gait for antmaze datasets (reflex or trot, see
+#                        docs/ant-expert.md): data/DS-G-v0.npz, runs/DS-G/..., results named
+#                        DS-G--AGENT--seedS, the table row "DS (G expert)"; default: none, the
+#                        generator's default gait and the names without a gait
 #   --quick              smoke run: 20-episode datasets, 300 steps, batch 64, 2 x 64 nets,
 #                        2 evaluation episodes per task; everything under runs/quick/ (data,
 #                        runs, results, results.md), nothing under docs/
@@ -60,6 +64,7 @@ EPISODES=50
 EVAL_EVERY=0
 CURVE_EPISODES=10
 CONFIG=
+GAIT=
 QUICK=0
 TRAIN=1
 TABLE_ONLY=0
@@ -73,6 +78,7 @@ while [[ $# -gt 0 ]]; do
         --eval-every) EVAL_EVERY=$2; shift 2 ;;
         --curve-episodes) CURVE_EPISODES=$2; shift 2 ;;
         --config) CONFIG=$(realpath "$2"); shift 2 ;;
+        --gait) GAIT=$2; shift 2 ;;
         --quick) QUICK=1; shift ;;
         --no-train) TRAIN=0; shift ;;
         --table-only) TABLE_ONLY=1; shift ;;
@@ -149,27 +155,36 @@ IFS=, read -ra AGENT_LIST <<< "$AGENTS"
 IFS=, read -ra SEED_LIST <<< "$SEEDS"
 
 for ds in "${DS_LIST[@]}"; do
-    data=$DATA/$ds-v0.npz
-    states=$RUNS/$ds/states.npz
-    traj=$RUNS/$ds/traj.npz
-    mkdir -p "$RUNS/$ds"
+    # With --gait, an antmaze dataset's files and names carry the gait that made it.
+    tag=$ds
+    gen_gait=()
+    record_gait=()
+    if [[ -n $GAIT && $ds == antmaze-* ]]; then
+        tag=$ds-$GAIT
+        gen_gait=(--gait "$GAIT")
+        record_gait=(--expert "$GAIT")
+    fi
+    data=$DATA/$tag-v0.npz
+    states=$RUNS/$tag/states.npz
+    traj=$RUNS/$tag/traj.npz
+    mkdir -p "$RUNS/$tag"
     # Shared per-dataset files under a lock, so two instances (e.g. one per core with different
     # --agents) do not make them at the same time.
-    exec 9> "$RUNS/$ds/.lock"
+    exec 9> "$RUNS/$tag/.lock"
     flock 9
     if [[ ! -e $data ]]; then
-        log "dataset $ds"
-        run "$SIM_HARNESS" generate --env "$ds" --seed 0 "${GEN_ARGS[@]}" --quiet --out "$data"
+        log "dataset $tag"
+        run "$SIM_HARNESS" generate --env "$ds" --seed 0 "${gen_gait[@]}" "${GEN_ARGS[@]}" --quiet --out "$data"
     fi
     [[ -e $states ]] || run "$SIM_HARNESS" value-states --env "$ds" --task 1 --out "$states"
-    [[ -e $traj ]] || run "$SIM_HARNESS" trajectories --env "$ds" --episodes "$TRAJ_EPISODES" --seed 0 --quiet --out "$traj"
+    [[ -e $traj ]] || run "$SIM_HARNESS" trajectories --env "$ds" "${gen_gait[@]}" --episodes "$TRAJ_EPISODES" --seed 0 --quiet --out "$traj"
     flock -u 9
     for seed in "${SEED_LIST[@]}"; do
         panels=()
         curves=()
         for agent in "${AGENT_LIST[@]}"; do
-            name=$ds--$agent--seed$seed
-            dir=$RUNS/$ds/$agent/seed$seed
+            name=$tag--$agent--seed$seed
+            dir=$RUNS/$tag/$agent/seed$seed
             ck=$dir/checkpoint.safetensors
             train_base=("$LAVL_TRAIN" --dataset "$data" --agent "$agent" --preset "$ds" --seed "$seed"
                         --out "$dir" --no-progress)
@@ -233,9 +248,9 @@ for ds in "${DS_LIST[@]}"; do
                 run python3 scripts/results_table.py kendall --trajectories "$traj" --values "$vtraj" --out "$kendall"
             fi
             record=(python3 scripts/results_table.py record --run "$dir" --eval "$eval_json"
-                    --dataset "$ds" --dataset-file "$data" --agent "$agent" --seed "$seed"
+                    --dataset "$ds" "${record_gait[@]}" --dataset-file "$data" --agent "$agent" --seed "$seed"
                     --out "$RESULTS/$name.record.json"
-                    --command "$(show "$SIM_HARNESS" generate --env "$ds" --seed 0 "${GEN_ARGS[@]}" --out "$data")"
+                    --command "$(show "$SIM_HARNESS" generate --env "$ds" --seed 0 "${gen_gait[@]}" "${GEN_ARGS[@]}" --out "$data")"
                     --command "$train_shown" --command "$(show "${export_cmd[@]}")"
                     --command "$(show "${eval_cmd[@]}")")
             [[ -e $kendall ]] && record+=(--kendall "$kendall")
@@ -244,10 +259,10 @@ for ds in "${DS_LIST[@]}"; do
             curves+=(--run "${agent^^}=$dir" --final "$eval_json")
         done
         if [[ ${#panels[@]} -gt 0 ]]; then
-            run "$SIM_HARNESS" plot-values --states "$states" "${panels[@]}" --out "$RESULTS/$ds--seed$seed.values.png"
+            run "$SIM_HARNESS" plot-values --states "$states" "${panels[@]}" --out "$RESULTS/$tag--seed$seed.values.png"
         fi
         if [[ ${#curves[@]} -gt 0 ]] && "$SIM_HARNESS" plot-curves --help > /dev/null 2>&1; then
-            run "$SIM_HARNESS" plot-curves --title "$ds, seed $seed" "${curves[@]}" --out "$RESULTS/$ds--seed$seed.curves.png"
+            run "$SIM_HARNESS" plot-curves --title "$tag, seed $seed" "${curves[@]}" --out "$RESULTS/$tag--seed$seed.curves.png"
         fi
     done
 done

@@ -2,7 +2,7 @@
 """Results bookkeeping for scripts/results.sh (Python 3 standard library only).
 
   results_table.py record --run RUN_DIR --eval EVAL.json --dataset DS --agent A --seed S \
-                          --out RECORD.json [--kendall KENDALL.json] [--command CMD ...]
+                          --out RECORD.json [--expert GAIT] [--kendall KENDALL.json] [--command CMD ...]
       One record per (dataset, agent, seed): the evaluation report's success rates (sim-harness
       --json), the training budget read from the run folder (config.json, metrics.jsonl) and the
       commands that produced them.
@@ -175,6 +175,7 @@ def cmd_record(a):
     rec = {
         "dataset": a.dataset,
         "agent": a.agent,
+        **({"expert": a.expert} if a.expert else {}),
         "seed": a.seed,
         "success_rate": ev["success_rate"],
         "task_success": [t["success_rate"] for t in ev["tasks"]],
@@ -238,12 +239,14 @@ def cmd_table(a):
             recs.append(json.load(f))
     groups = {}
     for r in recs:
-        groups.setdefault((r["dataset"], r["agent"]), []).append(r)
+        # Datasets of one name made by different experts (the ant's gaits) are separate rows.
+        ds = r["dataset"] + (f" ({r['expert']} expert)" if r.get("expert") else "")
+        groups.setdefault((ds, r["dataset"], r["agent"]), []).append(r)
     lines = [
         "| dataset | agent | ours: success % (mean +- std over seeds) | seeds | per seed | budget (steps x batch, widths) | eval | Kendall order consistency (V on expert trajectories) | paper |",
         "| --- | --- | --- | --- | --- | --- | --- | --- | --- |",
     ]
-    for (ds, agent), rs in sorted(groups.items(), key=lambda kv: (kv[0][0], AGENT_ORDER.get(kv[0][1], 9))):
+    for (ds, name, agent), rs in sorted(groups.items(), key=lambda kv: (kv[0][0], AGENT_ORDER.get(kv[0][2], 9))):
         rs.sort(key=lambda r: r["seed"])
         mean, sd = spread([100.0 * r["success_rate"] for r in rs])
         ours = f"{mean:.1f}" + (f" +- {sd:.1f}" if sd is not None else "")
@@ -252,7 +255,7 @@ def cmd_table(a):
         evals = sorted({f"5 x {r['episodes_per_task']}" for r in rs})
         ks = [r["kendall"]["kendall_mean"] for r in rs if "kendall" in r]
         kend = f"{sum(ks) / len(ks):.3f}" if ks else "-"
-        paper = PAPER.get(ds, {}).get(agent)
+        paper = PAPER.get(name, {}).get(agent)
         paper_s = f"{paper[0]} +- {paper[1]}" if paper else "-"
         lines.append(f"| {ds} | {agent.upper()} | {ours} | {len(rs)} | {per_seed} | {'; '.join(budgets)} | {', '.join(evals)} | {kend} | {paper_s} |")
     if not groups:
@@ -309,6 +312,7 @@ def main():
     r.add_argument("--dataset-file")
     r.add_argument("--agent", required=True)
     r.add_argument("--seed", type=int, required=True)
+    r.add_argument("--expert", help="the scripted expert that made the dataset, e.g. reflex or trot")
     r.add_argument("--kendall")
     r.add_argument("--command", action="append")
     r.add_argument("--out", required=True)

@@ -1,5 +1,8 @@
-//! Scripted experts: the pointmaze oracle (`generate_locomaze.py`) and the scripted ant trot of
-//! `shared/spec/ant-expert.md`, both steered by the BFS oracle subgoal.
+//! Scripted experts, all steered by the BFS oracle subgoal: the pointmaze oracle
+//! (`generate_locomaze.py`) and two ant gaits (docs/ant-expert.md): the reflex gait, whose
+//! phase is read from the hips' current state so that its action is a function of the
+//! observation and the target direction alone (the default), and the clocked trot, whose phase
+//! is a clock the observation does not show.
 
 use std::f64::consts::PI;
 
@@ -20,7 +23,7 @@ fn unit(d: [f64; 2]) -> [f64; 2] {
     [d[0] / n, d[1] / n]
 }
 
-/// Parameters of the scripted trot (ant-expert.md, "Tuned parameters").
+/// Gait parameters, tuned for the trot (docs/ant-expert.md, "Parameters").
 #[derive(Clone, Copy, Debug, PartialEq, serde::Serialize)]
 pub struct TrotParams {
     /// Gait frequency (Hz).
@@ -55,6 +58,34 @@ impl TrotParams {
     };
 }
 
+/// How the ant expert's gait phase is found each step.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default, clap::ValueEnum, serde::Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum AntGait {
+    /// Phase read from the hips' current angles and velocities, plus a fixed lead: the action is
+    /// a function of the observation and the target direction (Markov), so a policy that sees
+    /// the observation can clone it.
+    #[default]
+    Reflex,
+    /// Phase from a clock advancing `2 pi f` per second from a random start: hidden state.
+    Trot,
+}
+
+impl AntGait {
+    /// The name used on the command line and in reports.
+    pub fn name(self) -> &'static str {
+        match self {
+            AntGait::Reflex => "reflex",
+            AntGait::Trot => "trot",
+        }
+    }
+}
+
+/// Phase lead of the reflex gait: the commanded phase runs this far ahead of the one read from
+/// the hips (radians). Leads of 1.5 to 2.0 rad give the clocked trot's speed in an open arena;
+/// 0.5 rad does not start a gait (docs/ant-expert.md, control law step 4).
+pub const REFLEX_LEAD: f64 = 2.0;
+
 /// Which expert drives the agent.
 #[derive(Clone, Debug)]
 pub enum Expert {
@@ -63,14 +94,18 @@ pub enum Expert {
         /// Gaussian action noise std.
         sigma: f64,
     },
-    /// Antmaze: scripted trot towards the oracle subgoal.
+    /// Antmaze: scripted gait towards the oracle subgoal.
     Ant {
         /// Gait parameters.
         params: TrotParams,
+        /// How the phase is found.
+        gait: AntGait,
         /// Gaussian action noise std.
         sigma: f64,
-        /// Clock phase at the current step (leg 1), radians in [0, 2 pi).
+        /// Gait phase (leg 1) of the last action, radians in [0, 2 pi).
         phase: f64,
+        /// The trot's clock: the phase of its next action.
+        clock: f64,
     },
 }
 
@@ -79,14 +114,16 @@ const ANT_DT: f64 = 0.1;
 
 impl Expert {
     /// The OGBench-style expert for `agent` (noise 0.5 for point, 0.2 for ant), or `None` for the
-    /// humanoid, which cannot be scripted (ant-expert.md, caveats).
+    /// humanoid, which cannot be scripted (docs/ant-expert.md, "Limits").
     pub fn for_agent(agent: Agent) -> Option<Self> {
         match agent {
             Agent::Point => Some(Expert::Point { sigma: 0.5 }),
             Agent::Ant => Some(Expert::Ant {
                 params: TrotParams::TUNED,
+                gait: AntGait::default(),
                 sigma: 0.2,
                 phase: 0.0,
+                clock: 0.0,
             }),
             Agent::Humanoid => None,
         }
@@ -100,14 +137,30 @@ impl Expert {
         self
     }
 
-    /// Episode start: a random gait phase for the ant.
-    pub fn reset<R: Rng>(&mut self, rng: &mut R) {
-        if let Expert::Ant { phase, .. } = self {
-            *phase = rng.random_range(0.0..2.0 * PI);
+    /// Selects the ant's gait (no effect on the point expert).
+    pub fn with_gait(mut self, g: AntGait) -> Self {
+        if let Expert::Ant { gait, .. } = &mut self {
+            *gait = g;
+        }
+        self
+    }
+
+    /// The ant's gait, `None` for the point expert.
+    pub fn gait(&self) -> Option<AntGait> {
+        match self {
+            Expert::Point { .. } => None,
+            Expert::Ant { gait, .. } => Some(*gait),
         }
     }
 
-    /// Gait phase at the current step (0 for the point expert).
+    /// Episode start: a random clock phase for the trot.
+    pub fn reset<R: Rng>(&mut self, rng: &mut R) {
+        if let Expert::Ant { clock, .. } = self {
+            *clock = rng.random_range(0.0..2.0 * PI);
+        }
+    }
+
+    /// Gait phase of the last action (0 for the point expert).
     pub fn phase(&self) -> f64 {
         match self {
             Expert::Point { .. } => 0.0,
@@ -116,7 +169,7 @@ impl Expert {
     }
 
     /// Computes the (noisy, clipped) action for the env's current state and goal, writing it in
-    /// actuator order into `out`, and advances the gait clock.
+    /// actuator order into `out`, and advances the trot's clock.
     pub fn act<R: Rng>(&mut self, env: &Env, rng: &mut R, out: &mut [f64]) {
         let xy = env.xy();
         let goal = env.goal_xy();
@@ -128,20 +181,42 @@ impl Expert {
             }
             Expert::Ant {
                 params,
+                gait,
                 sigma,
                 phase,
+                clock,
             } => {
                 // Inside the goal cell aim at the goal point itself, not the cell centre
-                // (ant-expert.md step 1: without it success drops to about 95%).
-                let target = if Maze::xy_to_ij(xy) == Maze::xy_to_ij(goal) {
+                // (docs/ant-expert.md, control law step 1).
+                let in_goal_cell = Maze::xy_to_ij(xy) == Maze::xy_to_ij(goal);
+                let target = if in_goal_cell {
                     goal
                 } else {
                     env.maze().oracle_subgoal(xy, goal)
                 };
                 let d = unit([target[0] - xy[0], target[1] - xy[1]]);
-                trot(params, *phase, env.qpos(), env.qvel(), d, out);
+                let (qpos, qvel) = (env.qpos(), env.qvel());
+                let mut gains = leg_gains(params, qpos, qvel, d);
+                *phase = match gait {
+                    AntGait::Reflex => {
+                        let dist = (target[0] - xy[0]).hypot(target[1] - xy[1]);
+                        let approach = if in_goal_cell {
+                            (dist / 1.5).clamp(0.4, 1.0)
+                        } else {
+                            1.0
+                        };
+                        let level = upright_factor(qpos) * approach;
+                        gains.iter_mut().for_each(|c| *c *= level);
+                        reflex_phase(params, qpos, qvel, &gains)
+                    }
+                    AntGait::Trot => {
+                        let now = *clock;
+                        *clock = (now + 2.0 * PI * params.f * ANT_DT).rem_euclid(2.0 * PI);
+                        now
+                    }
+                };
+                gait_torques(params, *phase, qpos, qvel, &gains, out);
                 add_noise_clip(out, *sigma, rng);
-                *phase = (*phase + 2.0 * PI * params.f * ANT_DT).rem_euclid(2.0 * PI);
             }
         }
     }
@@ -160,24 +235,75 @@ fn add_noise_clip<R: Rng>(out: &mut [f64], sigma: f64, rng: &mut R) {
     }
 }
 
-/// The trot control law (ant-expert.md, "Control law"): PD torques towards the gait's joint
-/// targets, legs steered so that the body moves along world direction `d`. Writes the
-/// noise-free action in actuator order (hip4, ankle4, hip1, ankle1, hip2, ankle2, hip3, ankle3).
-pub fn trot(p: &TrotParams, phase: f64, qpos: &[f64], qvel: &[f64], d: [f64; 2], out: &mut [f64]) {
+/// Leg k's unit hip direction in the body frame: a positive hip angle moves its foot along
+/// `(-sin theta_k, cos theta_k)`, legs at body angles 45, 135, 225, 315 degrees.
+fn hip_tangent(k: usize) -> [f64; 2] {
+    let theta = (45.0 + 90.0 * k as f64).to_radians();
+    [-theta.sin(), theta.cos()]
+}
+
+/// Per-leg steering gains (docs/ant-expert.md, control law step 3): how strongly each hip swings,
+/// and with which sign, to move the body along world direction `d`; a yaw-rate damping term is
+/// shared by all legs.
+pub fn leg_gains(p: &TrotParams, qpos: &[f64], qvel: &[f64], d: [f64; 2]) -> [f64; 4] {
     let (w, x, y, z) = (qpos[3], qpos[4], qpos[5], qpos[6]);
     let yaw = (2.0 * (w * z + x * y)).atan2(1.0 - 2.0 * (y * y + z * z));
     let (s, c) = yaw.sin_cos();
     // World -> body frame: rotate by -yaw.
     let db = [c * d[0] + s * d[1], -s * d[0] + c * d[1]];
     let yaw_term = -p.k_yaw * qvel[5];
+    core::array::from_fn(|k| {
+        let t = hip_tangent(k);
+        (-(t[0] * db[0] + t[1] * db[1]) - yaw_term).clamp(-1.5, 1.5)
+    })
+}
+
+/// The reflex gait's righting reflex: steering scaled down when the torso tilts (world z of its
+/// up axis from 0.95 down to 0.8) or rises (height from 0.65 up to 0.8, where the crouched gait
+/// runs near 0.5), so that an ant tipped or thrown up by a bounce stops swinging its hips and
+/// stands on its ankles until it settles.
+pub fn upright_factor(qpos: &[f64]) -> f64 {
+    let (w, x, y, z) = (qpos[3], qpos[4], qpos[5], qpos[6]);
+    let up_z = 1.0 - 2.0 * (x * x + y * y) / (w * w + x * x + y * y + z * z);
+    let tilt = ((up_z - 0.8) / 0.15).clamp(0.0, 1.0);
+    let height = ((0.8 - qpos[2]) / 0.15).clamp(0.0, 1.0);
+    tilt.min(height)
+}
+
+/// Legs 2 and 4 run half a cycle behind legs 1 and 3 (diagonal pairs).
+const LEG_OFFSETS: [f64; 4] = [0.0, PI, 0.0, PI];
+
+/// The reflex gait's phase: the trot drives hip k towards `A c_k sin(phi + offset_k)`, so
+/// `X = sum_k sign_k c_k hip_k` moves as `sin(phi)` and its rate as `2 pi f cos(phi)` (sign_k =
+/// cos(offset_k)); the phase read back from them, `atan2(X, X' / (2 pi f))`, lags the commanded
+/// one, and commanding it plus [`REFLEX_LEAD`] keeps the legs cycling. A function of the state
+/// and the gains only.
+pub fn reflex_phase(p: &TrotParams, qpos: &[f64], qvel: &[f64], gains: &[f64; 4]) -> f64 {
+    let (mut x, mut v) = (0.0, 0.0);
+    for (k, &ck) in gains.iter().enumerate() {
+        let w = LEG_OFFSETS[k].cos() * ck;
+        x += w * qpos[7 + 2 * k];
+        v += w * qvel[6 + 2 * k];
+    }
+    let omega = 2.0 * PI * p.f;
+    (x.atan2(v / omega) + REFLEX_LEAD).rem_euclid(2.0 * PI)
+}
+
+/// The gait's PD law (docs/ant-expert.md, control law steps 5 and 6): torques towards the joint
+/// targets of gait phase `phase` with steering `gains`. Writes the noise-free action in actuator
+/// order (hip4, ankle4, hip1, ankle1, hip2, ankle2, hip3, ankle3).
+pub fn gait_torques(
+    p: &TrotParams,
+    phase: f64,
+    qpos: &[f64],
+    qvel: &[f64],
+    gains: &[f64; 4],
+    out: &mut [f64],
+) {
     let ankle_sign = [1.0, -1.0, -1.0, 1.0];
-    let offsets = [0.0, PI, 0.0, PI];
     let mut torque = [0.0f64; 8]; // qpos order: hip1, ankle1, ..., hip4, ankle4
-    for k in 0..4 {
-        let theta = (45.0 + 90.0 * k as f64).to_radians();
-        let t = [-theta.sin(), theta.cos()];
-        let ck = (-(t[0] * db[0] + t[1] * db[1]) - yaw_term).clamp(-1.5, 1.5);
-        let phi = phase + offsets[k];
+    for (k, &ck) in gains.iter().enumerate() {
+        let phi = phase + LEG_OFFSETS[k];
         let hip_target = p.a * ck * phi.sin();
         let ankle_target =
             ankle_sign[k] * (p.m + p.b * ck.abs().clamp(0.3, 1.0) * (phi + p.psi).cos());

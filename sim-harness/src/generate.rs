@@ -7,7 +7,7 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
 use crate::env::{Agent, DatasetKind, Env, EnvError, EnvSpec, add_noise};
-use crate::expert::Expert;
+use crate::expert::{AntGait, Expert};
 use crate::maze::{Cell, Maze};
 use crate::npy::{self, Array, Data, NpyError};
 
@@ -30,6 +30,8 @@ pub struct GenConfig {
     pub assets: PathBuf,
     /// Action noise override (default: 0.5 point, 0.2 ant).
     pub sigma: Option<f64>,
+    /// The ant expert's gait (ignored for the point expert).
+    pub gait: AntGait,
 }
 
 /// Errors of generation.
@@ -43,7 +45,7 @@ pub enum GenError {
     Npy(#[from] NpyError),
     /// No scripted expert.
     #[error(
-        "no scripted expert for {0}: the humanoid needs a trained walking policy (see shared/spec/ant-expert.md); only pointmaze and antmaze datasets can be generated"
+        "no scripted expert for {0}: the humanoid needs a trained walking policy (docs/ant-expert.md, Limits); only pointmaze and antmaze datasets can be generated"
     )]
     NoExpert(String),
     /// Bad settings.
@@ -62,10 +64,12 @@ pub struct Episode {
     pub qpos: Vec<f32>,
     /// qvel before each action.
     pub qvel: Vec<f32>,
-    /// Gait clock phase before each action (ant only).
+    /// Gait phase of each action (ant only).
     pub gait_phase: Vec<f32>,
     /// Number of goals reached.
     pub goals_reached: usize,
+    /// The torso was upside down (up-axis z below 0) at some step (agents with a torso only).
+    pub flipped: bool,
     /// Rows.
     pub steps: usize,
 }
@@ -85,6 +89,8 @@ pub struct GenSummary {
     pub steps: usize,
     /// Mean goals reached per train episode.
     pub mean_goals_per_episode: f64,
+    /// Train and validation episodes in which the torso was upside down at some step.
+    pub flipped_episodes: usize,
 }
 
 /// The RNG of episode `index` under master `seed`.
@@ -133,10 +139,10 @@ pub fn run_episode(
         ep.observations.extend(ob.iter().map(|&x| x as f32));
         ep.qpos.extend(env.qpos().iter().map(|&x| x as f32));
         ep.qvel.extend(env.qvel().iter().map(|&x| x as f32));
+        expert.act(env, rng, &mut action);
         if matches!(expert, Expert::Ant { .. }) {
             ep.gait_phase.push(expert.phase() as f32);
         }
-        expert.act(env, rng, &mut action);
         ep.actions.extend(action.iter().map(|&x| x as f32));
         let info = env.step(&action)?;
         if info.success && kind == DatasetKind::Navigate {
@@ -145,6 +151,7 @@ pub fn run_episode(
             env.set_goal_xy(add_noise(Maze::ij_to_xy(g), rng));
         }
         env.observe(&mut ob);
+        ep.flipped |= env.torso_up_z().is_some_and(|z| z < 0.0);
     }
     Ok(ep)
 }
@@ -157,7 +164,8 @@ pub fn generate_episodes(
     progress: &(dyn Fn() + Sync),
 ) -> Result<Vec<Episode>, GenError> {
     let expert = Expert::for_agent(cfg.spec.agent)
-        .ok_or_else(|| GenError::NoExpert(cfg.spec.agent.prefix().to_string()))?;
+        .ok_or_else(|| GenError::NoExpert(cfg.spec.agent.prefix().to_string()))?
+        .with_gait(cfg.gait);
     let expert = match cfg.sigma {
         Some(s) => expert.with_sigma(s),
         None => expert,
@@ -283,11 +291,13 @@ pub fn generate(
     let n_val = cfg.episodes / 10;
     let train = generate_episodes(cfg, 0, cfg.episodes, progress)?;
     let mean_goals = train.iter().map(|e| e.goals_reached as f64).sum::<f64>() / train.len() as f64;
+    let mut flipped = train.iter().filter(|e| e.flipped).count();
     write(out, &to_arrays(cfg.spec.agent, &train, nq, nv))?;
     drop(train);
     let val = generate_episodes(cfg, cfg.episodes, n_val, progress)?;
     let vp = val_path(out);
     write(&vp, &to_arrays(cfg.spec.agent, &val, nq, nv))?;
+    flipped += val.iter().filter(|e| e.flipped).count();
     Ok(GenSummary {
         train_path: out.to_path_buf(),
         val_path: vp,
@@ -295,6 +305,7 @@ pub fn generate(
         val_episodes: n_val,
         steps: cfg.steps,
         mean_goals_per_episode: mean_goals,
+        flipped_episodes: flipped,
     })
 }
 

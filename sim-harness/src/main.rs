@@ -11,7 +11,7 @@ use indicatif::{ProgressBar, ProgressStyle};
 
 use sim_harness::env::{DatasetKind, Env, EnvSpec, default_assets_dir};
 use sim_harness::eval::{self, Controller, EvalConfig, Report};
-use sim_harness::expert::Expert;
+use sim_harness::expert::{AntGait, Expert};
 use sim_harness::generate::{self, GenConfig};
 use sim_harness::maze::Maze;
 use sim_harness::policy::{RuntimeController, check_model};
@@ -79,6 +79,10 @@ struct EvalArgs {
     /// Expert action noise std (default: the dataset's, 0.5 point / 0.2 ant).
     #[arg(long, requires = "expert")]
     expert_sigma: Option<f64>,
+    /// The ant expert's gait: `reflex` (phase read from the joints, the default) or `trot`
+    /// (phase from a hidden clock).
+    #[arg(long, value_enum, default_value_t = AntGait::Reflex, requires = "expert")]
+    gait: AntGait,
     /// Env id, e.g. antmaze-large-navigate-v0 or antmaze-large (default: the model's env id).
     #[arg(long)]
     env: Option<String>,
@@ -155,6 +159,10 @@ struct GenArgs {
     /// Expert action noise std override.
     #[arg(long)]
     sigma: Option<f64>,
+    /// The ant expert's gait: `reflex` (phase read from the joints, the default) or `trot`
+    /// (phase from a hidden clock).
+    #[arg(long, value_enum, default_value_t = AntGait::Reflex)]
+    gait: AntGait,
     /// Directory with the OGBench agent XMLs.
     #[arg(long)]
     assets: Option<PathBuf>,
@@ -294,6 +302,9 @@ struct TrajArgs {
     /// Expert action noise std (default 0: the noise-free expert, closest to optimal).
     #[arg(long, default_value_t = 0.0)]
     sigma: f64,
+    /// The ant expert's gait: `reflex` (the default) or `trot`.
+    #[arg(long, value_enum, default_value_t = AntGait::Reflex)]
+    gait: AntGait,
     /// Episode cap (default: OGBench's eval cap).
     #[arg(long)]
     max_steps: Option<usize>,
@@ -447,8 +458,13 @@ fn run_eval(a: EvalArgs) -> Result<()> {
             let ex = match a.expert_sigma {
                 Some(s) => ex.with_sigma(s),
                 None => ex,
+            }
+            .with_gait(a.gait);
+            let name = match ex.gait() {
+                Some(g) => format!("expert ({} gait)", g.name()),
+                None => "expert".to_string(),
             };
-            (Box::new(ex), "expert".to_string())
+            (Box::new(ex), name)
         }
     };
     let report = eval::evaluate(&mut env, ctrl.as_mut(), &name, &cfg, &mut progress)?;
@@ -537,6 +553,7 @@ fn run_generate(a: GenArgs) -> Result<()> {
         threads,
         assets: a.assets.unwrap_or_else(default_assets_dir),
         sigma: a.sigma,
+        gait: a.gait,
     };
     let total = cfg.episodes + cfg.episodes / 10;
     let pb = bar(total as u64, a.quiet, &spec.id());
@@ -544,14 +561,15 @@ fn run_generate(a: GenArgs) -> Result<()> {
     let s = generate::generate(&cfg, &a.out, &progress)?;
     pb.finish_and_clear();
     println!(
-        "{}: {} train episodes x {} rows -> {}; {} val episodes -> {}; mean goals reached per train episode {:.2}",
+        "{}: {} train episodes x {} rows -> {}; {} val episodes -> {}; mean goals reached per train episode {:.2}; episodes with the torso upside down {}",
         spec.id(),
         s.train_episodes,
         s.steps,
         s.train_path.display(),
         s.val_episodes,
         s.val_path.display(),
-        s.mean_goals_per_episode
+        s.mean_goals_per_episode,
+        s.flipped_episodes
     );
     Ok(())
 }
@@ -756,6 +774,7 @@ fn run_trajectories(a: TrajArgs) -> Result<()> {
         tasks: a.tasks.clone(),
         sigma: a.sigma,
         max_steps: a.max_steps,
+        gait: a.gait,
     };
     let n_tasks = if a.tasks.is_empty() { 5 } else { a.tasks.len() };
     let pb = bar((n_tasks * a.episodes) as u64, a.quiet, &spec.id());

@@ -11,7 +11,7 @@ use rand::Rng;
 use rand_distr::{Distribution, StandardNormal};
 
 use crate::env::{Agent, Env, EnvError, EnvSpec};
-use crate::expert::{Expert, oracle_direction};
+use crate::expert::{AntGait, Expert, oracle_direction};
 use crate::generate::episode_rng;
 use crate::maze::Maze;
 use crate::npy::{self, Array, Data, NpyError};
@@ -547,6 +547,8 @@ pub struct TrajConfig {
     pub sigma: f64,
     /// Step cap (default: the env's evaluation cap).
     pub max_steps: Option<usize>,
+    /// The ant expert's gait.
+    pub gait: AntGait,
 }
 
 /// The point's oracle, aiming at the goal point itself inside the goal cell (as the ant expert
@@ -574,7 +576,7 @@ fn point_towards_goal<R: Rng>(env: &Env, sigma: f64, rng: &mut R, out: &mut [f64
 
 /// Runs the scripted expert on the evaluation tasks and records every episode: the observation
 /// before each action and the one after the last, until success or the cap. The ant uses the
-/// dataset expert (its trot aims at the goal point inside the goal cell); the point uses the
+/// dataset expert (its gait aims at the goal point inside the goal cell); the point uses the
 /// oracle direction, aiming at the goal point inside the goal cell.
 pub fn trajectories(
     env: &mut Env,
@@ -588,7 +590,8 @@ pub fn trajectories(
             expected: "a pointmaze or antmaze env (the humanoid has no scripted expert)".into(),
             found: env.spec().id(),
         })?
-        .with_sigma(cfg.sigma);
+        .with_sigma(cfg.sigma)
+        .with_gait(cfg.gait);
     let ids: Vec<usize> = if cfg.tasks.is_empty() {
         (1..=5).collect()
     } else {

@@ -323,6 +323,7 @@ fn trajectories_reach_their_goals_and_match_the_evaluation_episodes() {
         tasks: vec![1, 4],
         sigma: 0.0,
         max_steps: None,
+        gait: Default::default(),
     };
     let mut calls = 0;
     let t = values::trajectories(&mut e, &cfg, &mut || calls += 1).unwrap();
