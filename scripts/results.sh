@@ -39,6 +39,10 @@
 #                        RUN/curve/stepK.eval.json; plot-curves draws them with the losses of
 #                        metrics.jsonl into docs/results/DS--seedS.curves.png (default 0: off)
 #   --curve-episodes N   evaluation episodes per task of each curve point (default 10)
+#   --oracle-subgoals D  with --eval-every, LAVL only: also evaluate each curve checkpoint's
+#                        low-level actor on the BFS oracle's subgoals D ahead (sim-harness
+#                        --oracle-subgoals D) into RUN/oracle-curve/stepK.eval.json, which says
+#                        whether the low level can follow subgoals at all
 #   --config FILE        extra lavl-train config (TOML/JSON: batch_size, value_hidden, ...)
 #   --gait G             the ant expert's gait for antmaze datasets (reflex or trot, see
 #                        docs/ant-expert.md): data/DS-G-v0.npz, runs/DS-G/..., results named
@@ -63,6 +67,7 @@ STEPS=1000000
 EPISODES=50
 EVAL_EVERY=0
 CURVE_EPISODES=10
+ORACLE_SUBGOALS=
 CONFIG=
 GAIT=
 QUICK=0
@@ -77,6 +82,7 @@ while [[ $# -gt 0 ]]; do
         --episodes) EPISODES=$2; shift 2 ;;
         --eval-every) EVAL_EVERY=$2; shift 2 ;;
         --curve-episodes) CURVE_EPISODES=$2; shift 2 ;;
+        --oracle-subgoals) ORACLE_SUBGOALS=$2; shift 2 ;;
         --config) CONFIG=$(realpath "$2"); shift 2 ;;
         --gait) GAIT=$2; shift 2 ;;
         --quick) QUICK=1; shift ;;
@@ -211,8 +217,16 @@ for ds in "${DS_LIST[@]}"; do
                         fi
                         mkdir -p "$dir/curve"
                         curve_export=("$LAVL_EXPORT" "$ck" --out "$dir/curve/policy.bin")
+                        oracle=$([[ -n $ORACLE_SUBGOALS && $agent == lavl ]] && echo yes || true)
+                        # The oracle's subgoals go through `rep`, which --with-value exports.
+                        [[ -n $oracle ]] && curve_export+=(--with-value)
                         run "${curve_export[@]}"
                         run "$SIM_HARNESS" --policy "$dir/curve/policy.bin" --episodes "$CURVE_EPISODES" --seed 0 --quiet --json "$point"
+                        if [[ -n $oracle ]]; then
+                            mkdir -p "$dir/oracle-curve"
+                            run "$SIM_HARNESS" --policy "$dir/curve/policy.bin" --oracle-subgoals "$ORACLE_SUBGOALS" \
+                                --episodes "$CURVE_EPISODES" --seed 0 --quiet --json "$dir/oracle-curve/step$target.eval.json"
+                        fi
                     done
                     [[ -e $ck ]] && train_cmd+=(--resume)
                 fi

@@ -79,8 +79,9 @@ pub struct Episode {
 pub struct GenSummary {
     /// Train file.
     pub train_path: PathBuf,
-    /// Validation file.
-    pub val_path: PathBuf,
+    /// Validation file; `None` when there are too few train episodes for one validation episode
+    /// (`episodes / 10` is 0), so that no empty file is written.
+    pub val_path: Option<PathBuf>,
     /// Train episodes.
     pub train_episodes: usize,
     /// Validation episodes.
@@ -294,10 +295,15 @@ pub fn generate(
     let mut flipped = train.iter().filter(|e| e.flipped).count();
     write(out, &to_arrays(cfg.spec.agent, &train, nq, nv))?;
     drop(train);
-    let val = generate_episodes(cfg, cfg.episodes, n_val, progress)?;
-    let vp = val_path(out);
-    write(&vp, &to_arrays(cfg.spec.agent, &val, nq, nv))?;
-    flipped += val.iter().filter(|e| e.flipped).count();
+    let vp = if n_val > 0 {
+        let val = generate_episodes(cfg, cfg.episodes, n_val, progress)?;
+        let vp = val_path(out);
+        write(&vp, &to_arrays(cfg.spec.agent, &val, nq, nv))?;
+        flipped += val.iter().filter(|e| e.flipped).count();
+        Some(vp)
+    } else {
+        None
+    };
     Ok(GenSummary {
         train_path: out.to_path_buf(),
         val_path: vp,

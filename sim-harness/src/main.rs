@@ -14,7 +14,7 @@ use sim_harness::eval::{self, Controller, EvalConfig, Report};
 use sim_harness::expert::{AntGait, Expert};
 use sim_harness::generate::{self, GenConfig};
 use sim_harness::maze::Maze;
-use sim_harness::policy::{RuntimeController, check_model};
+use sim_harness::policy::{RuntimeController, Subgoals, check_model};
 use sim_harness::{curves, npy, plot, replay, valueplot, values};
 
 #[derive(Parser, Debug)]
@@ -73,6 +73,12 @@ struct EvalArgs {
     /// Policy blob (lavl-runtime format) to evaluate.
     #[arg(long, conflicts_with = "expert")]
     policy: Option<PathBuf>,
+    /// Drive the policy's low-level actor with the BFS oracle's subgoals instead of its own
+    /// high-level actor (a diagnostic of the low level alone; LAVL blobs, which carry `rep`):
+    /// the subgoal is the point this far along the oracle's path (world units; 2.7 is the
+    /// median 25-step displacement of the reflex ant dataset).
+    #[arg(long, requires = "policy", value_name = "DISTANCE")]
+    oracle_subgoals: Option<f64>,
     /// Evaluate the scripted expert instead of a policy.
     #[arg(long)]
     expert: bool,
@@ -440,14 +446,27 @@ fn run_eval(a: EvalArgs) -> Result<()> {
     let pb = bar((n_tasks * a.episodes) as u64, a.quiet, &spec.id());
     let mut progress = |_t: usize, _s: bool| pb.inc(1);
     let (mut ctrl, name): (Box<dyn Controller>, String) = match &model {
-        Some(m) => (
-            Box::new(RuntimeController::new(m)),
-            format!(
-                "policy:{} ({} kernels)",
-                a.policy.as_ref().unwrap().display(),
-                m.kernels().name()
-            ),
-        ),
+        Some(m) => {
+            let subgoals = match a.oracle_subgoals {
+                Some(distance) => Subgoals::Oracle { distance },
+                None => Subgoals::Policy,
+            };
+            let ctrl = RuntimeController::new(m)
+                .with_subgoals(subgoals)
+                .map_err(anyhow::Error::msg)?;
+            let oracle = match a.oracle_subgoals {
+                Some(d) => format!(", oracle subgoals {d} ahead"),
+                None => String::new(),
+            };
+            (
+                Box::new(ctrl),
+                format!(
+                    "policy:{} ({} kernels{oracle})",
+                    a.policy.as_ref().unwrap().display(),
+                    m.kernels().name()
+                ),
+            )
+        }
         None => {
             let ex = Expert::for_agent(spec.agent).with_context(|| {
                 format!(
@@ -560,14 +579,19 @@ fn run_generate(a: GenArgs) -> Result<()> {
     let progress = || pb.inc(1);
     let s = generate::generate(&cfg, &a.out, &progress)?;
     pb.finish_and_clear();
+    let val = match &s.val_path {
+        Some(p) => format!("{} val episodes -> {}", s.val_episodes, p.display()),
+        None => format!(
+            "no validation file (episodes / 10 = 0 for {} train episodes)",
+            s.train_episodes
+        ),
+    };
     println!(
-        "{}: {} train episodes x {} rows -> {}; {} val episodes -> {}; mean goals reached per train episode {:.2}; episodes with the torso upside down {}",
+        "{}: {} train episodes x {} rows -> {}; {val}; mean goals reached per train episode {:.2}; episodes with the torso upside down {}",
         spec.id(),
         s.train_episodes,
         s.steps,
         s.train_path.display(),
-        s.val_episodes,
-        s.val_path.display(),
         s.mean_goals_per_episode,
         s.flipped_episodes
     );

@@ -248,6 +248,33 @@ impl Maze {
         Self::ij_to_xy(best)
     }
 
+    /// The point `length` along the oracle's path from `xy` to `goal_xy`: towards the oracle
+    /// subgoal, then from cell centre to cell centre, and to the goal point itself inside the
+    /// goal cell (where the path ends: a shorter path gives the goal).
+    pub fn oracle_path_point(&self, xy: [f64; 2], goal_xy: [f64; 2], length: f64) -> [f64; 2] {
+        let (mut p, mut left) = (xy, length);
+        let goal_cell = Self::xy_to_ij(goal_xy);
+        // Each leg ends on a new cell's centre, so a path visits at most every cell once.
+        for _ in 0..=self.rows() * self.cols() {
+            let target = if Self::xy_to_ij(p) == goal_cell {
+                goal_xy
+            } else {
+                self.oracle_subgoal(p, goal_xy)
+            };
+            let (dx, dy) = (target[0] - p[0], target[1] - p[1]);
+            let d = dx.hypot(dy);
+            if d >= left && d > 0.0 {
+                return [p[0] + dx / d * left, p[1] + dy / d * left];
+            }
+            if target == goal_xy || d == 0.0 {
+                return target;
+            }
+            left -= d;
+            p = target;
+        }
+        p
+    }
+
     /// The five evaluation tasks `(init cell, goal cell)` (`set_tasks`).
     pub fn tasks(&self) -> [(Cell, Cell); 5] {
         match self.size {
@@ -368,5 +395,37 @@ mod tests {
         assert_eq!(Maze::xy_to_ij([1.99, -1.99]), (1, 1));
         assert_eq!(Maze::xy_to_ij([2.01, 6.01]), (3, 2));
         assert_eq!(Maze::ij_to_xy((3, 2)), [4.0, 8.0]);
+    }
+
+    #[test]
+    fn oracle_path_point_follows_the_oracle_to_the_goal() {
+        let m = Maze::new(MazeSize::Medium);
+        let close = |a: [f64; 2], b: [f64; 2]| (a[0] - b[0]).hypot(a[1] - b[1]) < 1e-9;
+        let start = Maze::ij_to_xy((1, 1));
+        let goal = [20.3, 19.6]; // in cell (6, 6)
+        let next = m.oracle_subgoal(start, goal);
+        // Short: straight towards the oracle subgoal.
+        let p = m.oracle_path_point(start, goal, 1.5);
+        let d = (next[0] - start[0]) / 4.0;
+        let e = (next[1] - start[1]) / 4.0;
+        assert!(close(p, [start[0] + 1.5 * d, start[1] + 1.5 * e]), "{p:?}");
+        // Past a cell centre: the rest of the length from that centre (a whole leg is 4 units).
+        assert!(close(
+            m.oracle_path_point(start, goal, 5.5),
+            m.oracle_path_point(next, goal, 1.5)
+        ));
+        // Longer than the path: the goal point itself.
+        assert_eq!(m.oracle_path_point(start, goal, 1000.0), goal);
+        // Inside the goal cell: towards the goal point, not the cell centre.
+        let inside = [21.0, 20.0];
+        let p = m.oracle_path_point(inside, goal, 0.1);
+        let n = (goal[0] - inside[0]).hypot(goal[1] - inside[1]);
+        assert!(close(
+            p,
+            [
+                inside[0] + 0.1 * (goal[0] - inside[0]) / n,
+                inside[1] + 0.1 * (goal[1] - inside[1]) / n
+            ]
+        ));
     }
 }

@@ -79,11 +79,27 @@ pub fn check_model(
     Ok(())
 }
 
+/// Where a hierarchical policy's subgoals come from.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Subgoals {
+    /// Its own high-level actor (the policy as shipped).
+    Policy,
+    /// The BFS oracle (a diagnostic of the low level alone): the goal vector of the point
+    /// `distance` along the oracle's path ([`crate::maze::Maze::oracle_path_point`]), i.e. the
+    /// current observation with its xy replaced by that point, encoded by the blob's `rep`.
+    Oracle {
+        /// Path distance of the subgoal ahead of the agent (world units).
+        distance: f64,
+    },
+}
+
 /// A loaded LAVL policy acting through the runtime (f32 in, f32 out).
 pub struct RuntimeController<'m, 'a> {
     policy: lavl_runtime::Policy<'m, 'a>,
+    subgoals: Subgoals,
     obs: Vec<f32>,
     goal: Vec<f32>,
+    subgoal: Vec<f32>,
     action: Vec<f32>,
 }
 
@@ -93,10 +109,40 @@ impl<'m, 'a> RuntimeController<'m, 'a> {
         let m = model.meta();
         RuntimeController {
             policy: lavl_runtime::Policy::new(model),
+            subgoals: Subgoals::Policy,
             obs: vec![0.0; m.obs_dim],
             goal: vec![0.0; m.goal_dim],
+            subgoal: vec![0.0; m.subgoal_dim],
             action: vec![0.0; m.action_dim],
         }
+    }
+
+    /// Takes subgoals from `subgoals`; the oracle needs a hierarchical blob with the `rep`
+    /// network (LAVL) and a goal laid out like the observation with xy first (the mazes).
+    pub fn with_subgoals(mut self, subgoals: Subgoals) -> Result<Self, String> {
+        if let Subgoals::Oracle { distance } = subgoals {
+            let model = self.policy.model();
+            if model.kind() != lavl_runtime::PolicyKind::Hierarchical
+                || !model.has(lavl_runtime::names::Net::Rep)
+            {
+                return Err(format!(
+                    "oracle subgoals need a hierarchical blob with the `rep` network (LAVL), found a {} blob of agent `{}`",
+                    if model.kind() == lavl_runtime::PolicyKind::Flat {
+                        "flat"
+                    } else {
+                        "hierarchical"
+                    },
+                    model.header().provenance.agent
+                ));
+            }
+            if !(distance.is_finite() && distance > 0.0) {
+                return Err(format!(
+                    "oracle subgoal distance: expected a positive number, found {distance}"
+                ));
+            }
+        }
+        self.subgoals = subgoals;
+        Ok(self)
     }
 }
 
@@ -107,7 +153,7 @@ impl Controller for RuntimeController<'_, '_> {
 
     fn act(
         &mut self,
-        _env: &Env,
+        env: &Env,
         obs: &[f64],
         goal: &[f64],
         _rng: &mut ChaCha8Rng,
@@ -119,9 +165,24 @@ impl Controller for RuntimeController<'_, '_> {
         for (d, s) in self.goal.iter_mut().zip(goal) {
             *d = *s as f32;
         }
-        self.policy
-            .step(&self.obs, &self.goal, &mut self.action)
-            .map_err(|e| e.to_string())?;
+        match self.subgoals {
+            Subgoals::Policy => self.policy.step(&self.obs, &self.goal, &mut self.action),
+            Subgoals::Oracle { distance } => {
+                let p = env
+                    .maze()
+                    .oracle_path_point(env.xy(), env.goal_xy(), distance);
+                self.goal.copy_from_slice(&self.obs);
+                self.goal[0] = p[0] as f32;
+                self.goal[1] = p[1] as f32;
+                self.policy
+                    .encode_goal(&self.goal, &mut self.subgoal)
+                    .and_then(|()| {
+                        self.policy
+                            .action(&self.obs, &self.subgoal, &mut self.action)
+                    })
+            }
+        }
+        .map_err(|e| e.to_string())?;
         for (d, s) in out.iter_mut().zip(&self.action) {
             *d = *s as f64;
         }

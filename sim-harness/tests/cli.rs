@@ -163,6 +163,23 @@ fn generate_then_evaluate_random_policy() {
 }
 
 #[test]
+fn fewer_than_ten_episodes_write_no_empty_validation_file() {
+    // episodes / 10 = 0 validation episodes: no `-val` file at all (an empty one made the
+    // trainer refuse the dataset), and the summary says so.
+    let dir = tempfile::tempdir().unwrap();
+    let data = dir.path().join("small.npz");
+    let out = run_ok(
+        bin()
+            .args(["generate", "--env", "pointmaze-medium", "--episodes", "3"])
+            .args(["--max-steps", "20", "--seed", "1", "--quiet", "--out"])
+            .arg(&data),
+    );
+    assert!(data.exists());
+    assert!(!dir.path().join("small-val.npz").exists());
+    assert!(out.contains("no validation file"), "{out}");
+}
+
+#[test]
 fn ant_generate_has_gait_phase_and_replays() {
     let dir = tempfile::tempdir().unwrap();
     let data = dir.path().join("ant.npz");

@@ -247,6 +247,10 @@ fn train(mut args: TrainArgs) -> anyhow::Result<()> {
     let val = if val_path.exists() {
         Some(Dataset::load_npz(&val_path)?)
     } else {
+        eprintln!(
+            "no validation file {} beside the dataset: training without validation losses",
+            val_path.display()
+        );
         None
     };
     let device = args.backend.device()?;
