@@ -38,7 +38,7 @@ impl Agent {
             Agent::Humanoid => "humanoid.xml",
         }
     }
-    /// Observation dimension (ogbench.md 1.4).
+    /// Observation dimension (docs/ogbench.md 1.4).
     pub fn obs_dim(self) -> usize {
         match self {
             Agent::Point => 2,
@@ -207,7 +207,7 @@ impl EnvSpec {
         }
     }
 
-    /// Dataset defaults `(train episodes, episode length)` from `commands.sh` (ogbench.md 2.4).
+    /// Dataset defaults `(train episodes, episode length)` from `commands.sh` (docs/ogbench.md 2.4).
     pub fn dataset_defaults(&self, kind: DatasetKind) -> (usize, usize) {
         match (self.agent, kind, self.maze) {
             (Agent::Humanoid, DatasetKind::Navigate, MazeSize::Giant) => (1000, 4001),
@@ -401,7 +401,7 @@ impl Env {
         self.data.forward();
     }
 
-    /// `mj_resetData` followed by the agent's `reset_model` noise (ogbench.md 1.5 item 5).
+    /// `mj_resetData` followed by the agent's `reset_model` noise (docs/ogbench.md 1.5 item 5).
     pub fn base_reset<R: Rng>(&mut self, rng: &mut R) -> Result<(), EnvError> {
         self.data.reset();
         let (nq, nv) = (self.nq(), self.nv());
@@ -493,7 +493,7 @@ impl Env {
         })
     }
 
-    /// Writes the current observation (ogbench.md 1.4) into `out`.
+    /// Writes the current observation (docs/ogbench.md 1.4) into `out`.
     pub fn observe(&self, out: &mut Vec<f64>) {
         out.clear();
         let qpos = self.data.qpos();
@@ -538,7 +538,7 @@ impl Env {
     }
 
     /// From the current (base-reset) state: apply `actions`, move to `goal_xy`, and return the
-    /// observation there: OGBench's goal observation (ogbench.md 1.5 item 3).
+    /// observation there: OGBench's goal observation (docs/ogbench.md 1.5 item 3).
     pub fn goal_obs_after(
         &mut self,
         actions: &[Vec<f64>],
@@ -605,7 +605,7 @@ mod tests {
 
     #[test]
     fn dataset_defaults_and_caps_match_spec() {
-        // ogbench.md 2.4 (episodes x rows) and 1.3 (eval caps).
+        // docs/ogbench.md 2.4 (episodes x rows) and 1.3 (eval caps).
         for (id, eps, rows, cap) in [
             ("pointmaze-medium-navigate-v0", 1000, 1001, 1000),
             ("pointmaze-giant-navigate-v0", 500, 2001, 1000),

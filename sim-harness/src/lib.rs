@@ -1,8 +1,8 @@
 //! OGBench locomaze environments on MuJoCo, scripted experts, dataset generation in OGBench's
 //! `.npz` layout, and evaluation of `lavl_runtime` policies on the five OGBench tasks.
 //!
-//! Facts re-implemented here are in `shared/spec/ogbench.md` (sections 1 and 2) and
-//! `shared/spec/ant-expert.md`. The MuJoCo library and the agent XMLs come from
+//! Facts re-implemented here are in `docs/ogbench.md` (sections 1 and 2) and
+//! `docs/ant-expert.md`. The MuJoCo library and the agent XMLs come from
 //! `scripts/setup-mujoco.sh`.
 #![warn(missing_docs)]
 

@@ -324,7 +324,7 @@ mod tests {
 
     #[test]
     fn counts_match_spec() {
-        // ogbench.md 1.1: free / vertex cells.
+        // docs/ogbench.md 1.1: free / vertex cells.
         for (size, free, vertex) in [
             (MazeSize::Medium, 26, 21),
             (MazeSize::Large, 46, 22),
@@ -338,7 +338,7 @@ mod tests {
 
     #[test]
     fn task_path_lengths_match_spec() {
-        // ogbench.md 1.6: BFS path lengths of the five tasks.
+        // docs/ogbench.md 1.6: BFS path lengths of the five tasks.
         for (size, lens) in [
             (MazeSize::Medium, [10, 10, 6, 10, 8]),
             (MazeSize::Large, [15, 19, 12, 14, 15]),

@@ -1,4 +1,4 @@
-//! Reset distributions and task resets against the numbers in `shared/spec/ogbench.md` 1.3-1.5
+//! Reset distributions and task resets against the numbers in `docs/ogbench.md` 1.3-1.5
 //! (the golden files fix the dynamics from a given state; these check how states are drawn).
 
 use rand::SeedableRng;
