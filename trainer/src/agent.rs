@@ -1,4 +1,4 @@
-//! The three agents: network layouts and losses (ogbench.md 4.3, 4.4, 5.1, 5.2).
+//! The three agents: network layouts and losses (docs/ogbench.md 4.3, 4.4; docs/lavl.md 2 to 6).
 //!
 //! A loss gets three parameter lists: `online` (possibly autodiff leaves; the gradient flows
 //! only through these), `plain` (the same values without autodiff, for gradient-stopped calls
@@ -17,7 +17,7 @@ use crate::sampler::{BatchIndices, BatchSpec, gather_actions, gather_obs};
 use crate::value_arch::{IQE_COMPONENT_DIM, bilinear_value, dot_value, iqe_value, mrn_value};
 use burn::tensor::Device;
 
-/// LAN distance epsilon: `d = sqrt(sum (phi_S - phi_G)^2 + 1e-6)` (ogbench.md 5.1), the runtime's
+/// LAN distance epsilon: `d = sqrt(sum (phi_S - phi_G)^2 + 1e-6)` (docs/lavl.md 2), the runtime's
 /// constant so that trainer and runtime values agree.
 pub const LAN_EPS: f64 = lavl_runtime::LAN_EPS as f64;
 
@@ -417,7 +417,7 @@ impl Agent {
 
     /// V(s, g) `[B, 1]` of any agent with online parameters `params`: LAVL's value of its
     /// `value_arch`; for HIQL and GCIVL the mean of the two value heads, the value their actor
-    /// losses take advantages of (ogbench.md 4.3, 4.4; HIQL with `phi([s; g])`).
+    /// losses take advantages of (docs/ogbench.md 4.3, 4.4; HIQL with `phi([s; g])`).
     pub fn value(&self, params: &[Tensor<2>], obs: Tensor<2>, goals: Tensor<2>) -> Tensor<2> {
         match self.config.agent {
             AgentKind::Lavl => self.lavl_value(params, obs, goals),

@@ -1,4 +1,4 @@
-//! Training configuration and the per-dataset presets (ogbench.md 4.8 and 5.3, lavl.md).
+//! Training configuration and the per-dataset presets (docs/lavl.md 7, docs/ogbench.md 4.6).
 
 use serde::{Deserialize, Serialize};
 

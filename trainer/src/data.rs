@@ -1,4 +1,4 @@
-//! OGBench `.npz` datasets with compact-dataset semantics (ogbench.md 2.3).
+//! OGBench `.npz` datasets with compact-dataset semantics (docs/ogbench.md 2.3).
 //!
 //! All rows are kept; a row is *valid* (may be a batch index) when its `terminals` flag is 0, i.e.
 //! every row except the last of each episode. Row `t + 1` is the next observation of row `t`.
@@ -22,7 +22,7 @@ pub struct Dataset {
     pub action_dim: usize,
     /// Rows that may be drawn as batch indices (`terminals == 0`).
     pub valid_rows: Vec<u32>,
-    /// For each row, the last valid row of its episode (`F(idx)` in ogbench.md 4.2).
+    /// For each row, the last valid row of its episode (`F(idx)` in docs/ogbench.md 4.2).
     pub final_valid_row: Vec<u32>,
     /// Where the data came from (file name or a synthetic label).
     pub source: String,

@@ -19,7 +19,7 @@ pub struct ForwardOut {
     /// Low-actor (or flat actor) mean clipped to the action bounds.
     pub action: Vec<f32>,
     /// LAVL's value (LAVL only): for `value_arch` `lan`
-    /// `-sqrt(sum (phi_S(s) - phi_G(phi(g)))^2 + 1e-6)` (epsilon as in ogbench.md 5.1, see
+    /// `-sqrt(sum (phi_S(s) - phi_G(phi(g)))^2 + 1e-6)` (epsilon as in docs/lavl.md 2, see
     /// [`crate::agent::LAN_EPS`]), otherwise the variant's value ([`crate::value_arch`]).
     pub value: Option<f32>,
 }
@@ -177,7 +177,7 @@ pub const VALUE_BATCH: usize = 4096;
 /// `subgoal` is the high-actor mean rescaled to norm `sqrt(subgoal_dim)`, `action` the low-actor
 /// mean given that subgoal, clipped to the checkpoint's action bounds, and `value` (LAVL only)
 /// `-sqrt(sum (phi_S(s) - phi_G(phi(g)))^2 + 1e-6)`: the trainer's epsilon, inside the square root,
-/// as in ogbench.md 5.1.
+/// as in docs/lavl.md 2.
 pub fn forward_checkpoint(path: &Path, obs: &[f32], goal: &[f32]) -> Result<ForwardOut> {
     ForwardModel::load(path)?.forward(obs, goal)
 }

@@ -1,7 +1,8 @@
 //! Evaluation metrics on value functions.
 
-/// Kendall order consistency (lavl.md): the fraction of pairs `i < j` along a trajectory with
-/// `V(s_j, g) > V(s_i, g)`, i.e. the count scaled by `2 / (T (T + 1))` where `T + 1` = states.
+/// Kendall order consistency (docs/lavl.md 10): the fraction of pairs `i < j` along a trajectory
+/// with `V(s_j, g) > V(s_i, g)`, i.e. the count scaled by `2 / (T (T + 1))` where `T + 1` =
+/// states.
 pub fn kendall_order_consistency(values: &[f32]) -> f64 {
     let n = values.len();
     if n < 2 {

@@ -1,4 +1,4 @@
-//! Goal samplers and batch index sampling (ogbench.md 4.2 and 5.2).
+//! Goal samplers and batch index sampling (docs/ogbench.md 4.2, docs/lavl.md 5).
 //!
 //! Everything here works on row indices; [`gather_obs`] and [`gather_actions`] turn them into
 //! row-major buffers (see [`crate::agent::DeviceBatch::upload`]).

@@ -1,5 +1,5 @@
-//! The value heads of LAVL's architecture ablations (lavl.md "Networks", the paper's appendices
-//! "Quasimetric Value Architectures" and "More Ablation Experiments", ogbench.md 4.5).
+//! The value heads of LAVL's architecture ablations (docs/lavl.md 9, from the paper's appendices
+//! "Quasimetric Value Architectures" and "More Ablation Experiments"; docs/ogbench.md 4.5).
 //!
 //! Each function maps row-aligned encodings `[B, n]` of states and goals to `V(s, g)` `[B, 1]`.
 //! Which encoders produce the encodings is [`crate::agent::Agent`]'s business: LAN, `dot` and

@@ -1,4 +1,4 @@
-//! Presets against the published tables (lavl.md "Task hyperparameters", ogbench.md 4.8 and 5.3).
+//! Presets against the published tables (docs/lavl.md 7, docs/ogbench.md 4.6).
 
 use lavl_trainer::config::{AgentKind, Config, DATASETS};
 use lavl_trainer::sampler::GoalMix;

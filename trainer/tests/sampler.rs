@@ -1,4 +1,4 @@
-//! Goal samplers against their definitions (ogbench.md 4.2, 5.2).
+//! Goal samplers against their definitions (docs/ogbench.md 4.2, docs/lavl.md 5).
 
 use std::path::Path;
 
