@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # Regenerates docs/results.md's table and the value-landscape PNGs from the project's own
-# commands (issue 5). For every dataset, agent and seed:
+# commands. For every dataset, agent and seed:
 #
 #   1. sim-harness generate --env DS --seed 0 --out data/DS-v0.npz      (OGBench's sizes; skipped
 #      when the file exists)
@@ -28,7 +28,8 @@
 #
 # Usage: scripts/results.sh [options]
 #   --datasets a,b,...   default: antmaze-medium-navigate,pointmaze-giant-stitch,
-#                        antmaze-giant-navigate,pointmaze-medium-navigate (issue 5's order)
+#                        antmaze-giant-navigate,pointmaze-medium-navigate (the datasets of
+#                        the first results table, in that order)
 #   --agents a,b,...     default: lavl,hiql,gcivl
 #   --seeds 0,1,...      training seeds (default 0)
 #   --steps N            gradient steps (default 1000000, the paper's)

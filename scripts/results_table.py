@@ -32,8 +32,8 @@ import zipfile
 BEGIN = "<!-- results-table:begin (scripts/results_table.py writes this part) -->"
 END = "<!-- results-table:end -->"
 
-# The paper's Table "Full benchmark table" (table:full_results in lavl-paper.tex): success %,
-# mean and +- over 8 seeds, on OGBench's published (SAC-expert) datasets.
+# The LAVL paper's table "Full benchmark table" (docs/lavl.md 11): success %, mean and +- over
+# 8 seeds, on OGBench's published (SAC-expert) datasets.
 PAPER = {
     "pointmaze-medium-navigate": {"gcivl": (63, 6), "hiql": (79, 5), "lavl": (92, 1)},
     "pointmaze-large-navigate": {"gcivl": (45, 5), "hiql": (58, 5), "lavl": (93, 3)},

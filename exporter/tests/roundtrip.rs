@@ -10,7 +10,8 @@ use lavl_runtime::names::{Net, Param};
 use lavl_runtime::random::SplitMix64;
 use lavl_runtime::{Model, Policy};
 
-/// The bound on |runtime - f64 reference| for every output.
+/// The required bound on |runtime - f64 reference| for every output (the exporter's acceptance
+/// criterion).
 const TOLERANCE: f64 = 1e-5;
 
 fn inputs(rng: &mut SplitMix64, n: usize) -> Vec<f32> {

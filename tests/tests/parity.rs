@@ -15,7 +15,8 @@ use lavl_trainer::config::AgentKind;
 use safetensors::SafeTensors;
 use safetensors::tensor::TensorView;
 
-/// The bound on |trainer - runtime| for every output.
+/// The required bound on |trainer - runtime| for every output (the parity acceptance
+/// criterion).
 const TOLERANCE: f32 = 1e-5;
 
 fn perturb(path: &Path, seed: u64) {
