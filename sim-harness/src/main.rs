@@ -74,9 +74,10 @@ struct EvalArgs {
     #[arg(long, conflicts_with = "expert")]
     policy: Option<PathBuf>,
     /// Drive the policy's low-level actor with the BFS oracle's subgoals instead of its own
-    /// high-level actor (a diagnostic of the low level alone; LAVL blobs, which carry `rep`):
-    /// the subgoal is the point this far along the oracle's path (world units; 2.7 is the
-    /// median 25-step displacement of the reflex ant dataset).
+    /// high-level actor (a diagnostic of the low level alone; LAVL blobs exported with
+    /// --with-value, which carry `rep`, or flat blobs, given the subgoal as their goal): the
+    /// subgoal is the point this far along the oracle's path (world units; 2.7 is the median
+    /// 25-step displacement of the reflex ant dataset).
     #[arg(long, requires = "policy", value_name = "DISTANCE")]
     oracle_subgoals: Option<f64>,
     /// Evaluate the scripted expert instead of a policy.

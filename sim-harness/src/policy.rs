@@ -86,7 +86,8 @@ pub enum Subgoals {
     Policy,
     /// The BFS oracle (a diagnostic of the low level alone): the goal vector of the point
     /// `distance` along the oracle's path ([`crate::maze::Maze::oracle_path_point`]), i.e. the
-    /// current observation with its xy replaced by that point, encoded by the blob's `rep`.
+    /// current observation with its xy replaced by that point, encoded by the blob's `rep` (or
+    /// given to a flat policy as its goal).
     Oracle {
         /// Path distance of the subgoal ahead of the agent (world units).
         distance: f64,
@@ -117,21 +118,17 @@ impl<'m, 'a> RuntimeController<'m, 'a> {
         }
     }
 
-    /// Takes subgoals from `subgoals`; the oracle needs a hierarchical blob with the `rep`
-    /// network (LAVL) and a goal laid out like the observation with xy first (the mazes).
+    /// Takes subgoals from `subgoals`. The oracle needs a goal laid out like the observation with
+    /// xy first (the mazes) and either a flat blob (it then acts on the oracle's point as its
+    /// goal) or a hierarchical one with the `rep` network (LAVL) to encode it.
     pub fn with_subgoals(mut self, subgoals: Subgoals) -> Result<Self, String> {
         if let Subgoals::Oracle { distance } = subgoals {
             let model = self.policy.model();
-            if model.kind() != lavl_runtime::PolicyKind::Hierarchical
-                || !model.has(lavl_runtime::names::Net::Rep)
+            if model.kind() == lavl_runtime::PolicyKind::Hierarchical
+                && !model.has(lavl_runtime::names::Net::Rep)
             {
                 return Err(format!(
-                    "oracle subgoals need a hierarchical blob with the `rep` network (LAVL), found a {} blob of agent `{}`",
-                    if model.kind() == lavl_runtime::PolicyKind::Flat {
-                        "flat"
-                    } else {
-                        "hierarchical"
-                    },
+                    "oracle subgoals: a hierarchical blob needs the `rep` network (a LAVL blob exported with --with-value), found a blob of agent `{}` without it",
                     model.header().provenance.agent
                 ));
             }
@@ -174,12 +171,16 @@ impl Controller for RuntimeController<'_, '_> {
                 self.goal.copy_from_slice(&self.obs);
                 self.goal[0] = p[0] as f32;
                 self.goal[1] = p[1] as f32;
-                self.policy
-                    .encode_goal(&self.goal, &mut self.subgoal)
-                    .and_then(|()| {
-                        self.policy
-                            .action(&self.obs, &self.subgoal, &mut self.action)
-                    })
+                if self.policy.model().kind() == lavl_runtime::PolicyKind::Flat {
+                    self.policy.step(&self.obs, &self.goal, &mut self.action)
+                } else {
+                    self.policy
+                        .encode_goal(&self.goal, &mut self.subgoal)
+                        .and_then(|()| {
+                            self.policy
+                                .action(&self.obs, &self.subgoal, &mut self.action)
+                        })
+                }
             }
         }
         .map_err(|e| e.to_string())?;
