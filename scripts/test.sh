@@ -1,8 +1,8 @@
 #!/usr/bin/env bash
 # Everything CI checks, from a fresh clone: set-up, format, lints, docs, tests (release profile,
-# so burn is built once), the no_std build for Cortex-M and a run of the runtime on an emulated
-# Cortex-M4F (QEMU, installed with apt when missing and the script runs as root), and a short
-# fuzz run when nightly exists.
+# so burn is built once), the Python package (its wheel, installed into .venv, and pytest), the
+# no_std build for Cortex-M and a run of the runtime on an emulated Cortex-M4F (QEMU, installed
+# with apt when missing and the script runs as root), and a short fuzz run when nightly exists.
 # Usage: scripts/test.sh            (README's test command; .ci/run calls it)
 #        LAVL_FUZZ_SECONDS=0 scripts/test.sh   to skip the fuzz smoke run
 set -euo pipefail
@@ -26,6 +26,17 @@ cargo clippy --release --workspace --all-targets --locked -- -D warnings
 
 step "docs"
 RUSTDOCFLAGS="-D warnings" cargo doc --release --workspace --no-deps --locked
+
+step "Python package: wheel (maturin) into .venv with numpy, pytest, OGBench; pytest"
+scripts/setup-python.sh
+reference="$(mktemp -d)"
+# The Rust runtime's outputs the bit-for-bit tests compare with (already built by `cargo test`).
+cargo run --quiet --release --locked -p lavl-python --example reference -- "$reference"
+# From the repository root, so `import lavl` is the installed wheel, not python/lavl's sources.
+# pytest exits 5 when it collects no test, which `set -e` fails like any other non-zero code.
+LAVL_REFERENCE_DIR="$reference" LAVL_SIM_HARNESS="${LAVL_SIM_HARNESS:-${CARGO_TARGET_DIR:-target}/release/sim-harness}" \
+    "${LAVL_VENV:-.venv}/bin/python" -m pytest -p no:cacheprovider python/tests
+rm -rf "$reference"
 
 step "no_std build: lavl-runtime for thumbv7em-none-eabihf"
 thumb=no
