@@ -81,6 +81,13 @@ struct Owned {
     storage: *mut [f32],
 }
 
+// What the `Send` and `Sync` claims below rest on, checked by the compiler.
+const _: () = {
+    const fn send_sync<T: Send + Sync>() {}
+    send_sync::<Model<'static>>();
+    send_sync::<RtPolicy<'static, 'static>>();
+};
+
 // SAFETY: `Owned` exclusively owns the storage and the model its pointers name (nothing else
 // holds them); `Model` and `Policy` are plain data (slices, numbers, CPU-feature tokens), Send
 // and Sync themselves, so moving `Owned` to another thread or sharing `&Owned` (which only reads
