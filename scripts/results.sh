@@ -44,6 +44,11 @@
 #                        low-level actor on the BFS oracle's subgoals D ahead (sim-harness
 #                        --oracle-subgoals D) into RUN/oracle-curve/stepK.eval.json, which says
 #                        whether the low level can follow subgoals at all
+#   --keep DIR           keep each run's latest state in DIR/NAME/ (checkpoint, config.json,
+#                        metrics.jsonl, curve points and command.txt, the results.sh command
+#                        that makes it: a few MB, meant to be committed), replaced after every
+#                        chunk; a run whose folder has no checkpoint starts from DIR/NAME/ when
+#                        that exists, so a long run continues across sessions and clones
 #   --config FILE        extra lavl-train config (TOML/JSON: batch_size, value_hidden, ...)
 #   --gait G             the ant expert's gait for antmaze datasets (reflex or trot, see
 #                        docs/ant-expert.md): data/DS-G-v0.npz, runs/DS-G/..., results named
@@ -60,6 +65,11 @@
 set -euo pipefail
 cd "$(dirname "${BASH_SOURCE[0]}")/.."
 ROOT=$PWD
+# The command as --keep records it, with the folder overrides it ran under.
+RESULTS_CMD="scripts/results.sh$(printf ' %q' "$@")"
+for v in RESULTS_MD RESULTS RUNS DATA; do
+    [[ -n ${!v:-} ]] && RESULTS_CMD="$v=${!v} $RESULTS_CMD"
+done
 
 DATASETS=antmaze-medium-navigate,pointmaze-giant-stitch,antmaze-giant-navigate,pointmaze-medium-navigate
 AGENTS=lavl,hiql,gcivl
@@ -70,6 +80,7 @@ EVAL_EVERY=0
 CURVE_EPISODES=10
 ORACLE_SUBGOALS=
 CONFIG=
+KEEP=
 GAIT=
 QUICK=0
 TRAIN=1
@@ -86,6 +97,7 @@ while [[ $# -gt 0 ]]; do
         --oracle-subgoals) ORACLE_SUBGOALS=$2; shift 2 ;;
         --config) CONFIG=$(realpath "$2"); shift 2 ;;
         --gait) GAIT=$2; shift 2 ;;
+        --keep) KEEP=$2; shift 2 ;;
         --quick) QUICK=1; shift ;;
         --no-train) TRAIN=0; shift ;;
         --table-only) TABLE_ONLY=1; shift ;;
@@ -134,6 +146,35 @@ show() {
     printf '%s' "${s//$ROOT\//}"
 }
 table() { run python3 scripts/results_table.py table --results "$RESULTS" --out "$RESULTS_MD"; }
+# --keep: a run's state as a folder that replaces the kept one whole (a stop between two
+# copies leaves the previous state, never a mix).
+keep_save() { # RUN_DIR NAME
+    [[ -n $KEEP ]] || return 0
+    local src=$1 dst=$KEEP/$2 tmp f d
+    mkdir -p "$KEEP"
+    tmp=$(mktemp -d "$KEEP/.$2.XXXXXX")
+    for f in checkpoint.safetensors config.json metrics.jsonl; do
+        [[ -e $src/$f ]] && cp "$src/$f" "$tmp/"
+    done
+    for d in curve oracle-curve; do
+        if compgen -G "$src/$d/*.eval.json" > /dev/null; then
+            mkdir -p "$tmp/$d"
+            cp "$src/$d/"*.eval.json "$tmp/$d/"
+        fi
+    done
+    printf '%s\n' "$RESULTS_CMD" > "$tmp/command.txt"
+    rm -rf "$dst.old"
+    [[ -e $dst ]] && mv "$dst" "$dst.old"
+    mv "$tmp" "$dst"
+    rm -rf "$dst.old"
+}
+keep_restore() { # RUN_DIR NAME
+    [[ -n $KEEP && ! -e $1/checkpoint.safetensors && -e $KEEP/$2/checkpoint.safetensors ]] || return 0
+    mkdir -p "$1"
+    cp -r "$KEEP/$2/." "$1/"
+    rm -f "$1/command.txt"
+    echo "  restored $1 from $KEEP/$2 at step $(python3 scripts/results_table.py ckpt-step "$1/checkpoint.safetensors")"
+}
 
 if [[ $TABLE_ONLY == 1 ]]; then table; exit 0; fi
 
@@ -199,6 +240,7 @@ for ds in "${DS_LIST[@]}"; do
             train_cmd=("${train_base[@]}" --steps "$STEPS")
             # Recorded without --resume: the command that makes the run from nothing.
             train_shown=$(show "${train_cmd[@]}")
+            [[ $TRAIN == 1 ]] && keep_restore "$dir" "$name"
             [[ -e $ck && $EVAL_EVERY == 0 ]] && train_cmd+=(--resume)
             if [[ $TRAIN == 1 ]]; then
                 # Curve points: the run is trained up to each multiple of --eval-every in turn
@@ -228,11 +270,13 @@ for ds in "${DS_LIST[@]}"; do
                             run "$SIM_HARNESS" --policy "$dir/curve/policy.bin" --oracle-subgoals "$ORACLE_SUBGOALS" \
                                 --episodes "$CURVE_EPISODES" --seed 0 --quiet --json "$dir/oracle-curve/step$target.eval.json"
                         fi
+                        keep_save "$dir" "$name"
                     done
                     [[ -e $ck ]] && train_cmd+=(--resume)
                 fi
                 log "train $name"
                 run "${train_cmd[@]}"
+                keep_save "$dir" "$name"
             fi
             if [[ ! -e $ck ]]; then
                 echo "  no checkpoint at $ck: skipped" >&2

@@ -9,8 +9,12 @@ use serde::Serialize;
 
 use crate::env::{Env, EnvError};
 use crate::expert::Expert;
+use crate::faults::{Fault, FaultReport, FaultState};
 use crate::generate::episode_rng;
 use crate::maze::Cell;
+
+/// First RNG stream of the faults' episode streams (above every evaluation and dataset stream).
+const FAULT_STREAMS: u64 = 1 << 40;
 
 /// Something that maps (observation, goal) to an action.
 pub trait Controller {
@@ -60,6 +64,8 @@ pub struct EvalConfig {
     pub keep_paths: bool,
     /// Tasks to run (1-based); empty = all five.
     pub tasks: Vec<usize>,
+    /// Faults injected between the simulation and the controller.
+    pub faults: Vec<Fault>,
 }
 
 /// Latency summary in microseconds.
@@ -158,6 +164,8 @@ pub struct Report {
     pub physics_step: Latency,
     /// Real-time pacing summary (when requested).
     pub realtime: Option<RealtimeReport>,
+    /// What the injected faults did (when any were given).
+    pub faults: Option<FaultReport>,
     /// Wall time of the whole run in seconds.
     pub wall_s: f64,
 }
@@ -194,6 +202,9 @@ pub enum EvalError {
     /// Bad task id.
     #[error("task id {0} out of range: expected 1..=5")]
     Task(usize),
+    /// Bad fault list.
+    #[error("--fault: {0}")]
+    Fault(String),
 }
 
 /// Runs the evaluation. `progress` is called after every episode.
@@ -217,8 +228,12 @@ pub fn evaluate(
     let mut misses = 0usize;
     let mut paced = 0usize;
     let mut results = Vec::new();
+    let mut faults =
+        FaultState::new(cfg.faults.clone(), env.action_dim()).map_err(EvalError::Fault)?;
+    let mut command = vec![0.0; env.action_dim()];
     let mut action = vec![0.0; env.action_dim()];
     let mut obs = Vec::with_capacity(env.obs_dim());
+    let mut sensed = Vec::with_capacity(env.obs_dim());
     for &tid in &ids {
         let (init, goal_cell) = *tasks.get(tid.wrapping_sub(1)).ok_or(EvalError::Task(tid))?;
         let mut eps = Vec::new();
@@ -227,6 +242,11 @@ pub fn evaluate(
             let (o, goal) = env.reset_task(init, goal_cell, &mut rng)?;
             obs.clone_from(&o);
             ctrl.reset(&mut rng);
+            // The faults draw from a stream of their own, so the episode's start, goal and any
+            // expert noise are those of the run without faults.
+            let stream = FAULT_STREAMS + (tid as u64) * 1_000_000 + e as u64;
+            faults.reset(episode_rng(cfg.seed, stream), &obs);
+            command.iter_mut().for_each(|a| *a = 0.0);
             let start = env.xy();
             let mut path = if cfg.keep_paths {
                 vec![start]
@@ -237,18 +257,31 @@ pub fn evaluate(
             let mut length = 0;
             let mut next_deadline = Instant::now();
             for step in 0..cap {
+                faults.sense(&obs, &mut sensed);
                 let t0 = Instant::now();
-                ctrl.act(env, &obs, &goal, &mut rng, &mut action)
-                    .map_err(|msg| EvalError::Controller {
-                        task: tid,
-                        episode: e,
-                        step,
-                        msg,
-                    })?;
-                for a in action.iter_mut() {
+                let held = command.clone();
+                match ctrl.act(env, &sensed, &goal, &mut rng, &mut command) {
+                    Ok(()) => {}
+                    // A controller's documented fallback for a reading it refuses: hold its
+                    // last command.
+                    Err(_) if sensed.iter().any(|x| !x.is_finite()) => {
+                        command.copy_from_slice(&held);
+                        faults.report.fallbacks += 1;
+                    }
+                    Err(msg) => {
+                        return Err(EvalError::Controller {
+                            task: tid,
+                            episode: e,
+                            step,
+                            msg,
+                        });
+                    }
+                }
+                for a in command.iter_mut() {
                     *a = a.clamp(-1.0, 1.0);
                 }
                 let t1 = Instant::now();
+                faults.actuate(&command, &mut action);
                 let info = env.step(&action)?;
                 env.observe(&mut obs);
                 let t2 = Instant::now();
@@ -324,6 +357,7 @@ pub fn evaluate(
             deadline_misses: misses,
             steps: paced,
         }),
+        faults: (!faults.is_empty()).then_some(faults.report),
         wall_s: start_wall.elapsed().as_secs_f64(),
     })
 }

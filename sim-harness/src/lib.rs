@@ -10,6 +10,7 @@ pub mod curves;
 pub mod env;
 pub mod eval;
 pub mod expert;
+pub mod faults;
 pub mod generate;
 pub mod maze;
 pub mod mjcf;

@@ -80,6 +80,13 @@ struct EvalArgs {
     /// 25-step displacement of the reflex ant dataset).
     #[arg(long, requires = "policy", value_name = "DISTANCE")]
     oracle_subgoals: Option<f64>,
+    /// Inject a fault between the simulation and the controller, as KIND=LEVEL; repeat for
+    /// several: obs-noise=SIGMA, obs-delay=STEPS, action-delay=STEPS, drop=PROBABILITY (the
+    /// actuators hold the last applied action), nan=PROBABILITY (one sensor reads NaN or Inf;
+    /// a refused reading makes the controller hold its last command, counted in the report),
+    /// stuck=DIMENSIONS, saturation=LEVEL.
+    #[arg(long, value_name = "KIND=LEVEL")]
+    fault: Vec<sim_harness::faults::Fault>,
     /// Evaluate the scripted expert instead of a policy.
     #[arg(long)]
     expert: bool,
@@ -442,6 +449,7 @@ fn run_eval(a: EvalArgs) -> Result<()> {
         realtime_period: period,
         keep_paths: a.plot.is_some(),
         tasks: a.tasks.clone(),
+        faults: a.fault.clone(),
     };
     let n_tasks = if a.tasks.is_empty() { 5 } else { a.tasks.len() };
     let pb = bar((n_tasks * a.episodes) as u64, a.quiet, &spec.id());
@@ -542,6 +550,15 @@ fn print_report(r: &Report) {
             rt.period_s * 1e3,
             rt.deadline_misses,
             rt.steps
+        );
+    }
+    if let Some(f) = &r.faults {
+        println!(
+            "faults {}: {} dropped steps, {} non-finite observations, {} fallbacks (last command held)",
+            f.injected.join(" "),
+            f.dropped_steps,
+            f.nonfinite_observations,
+            f.fallbacks
         );
     }
     println!("wall time {:.1} s", r.wall_s);

@@ -366,3 +366,91 @@ fn paper_sized_blobs_drive_ant_and_humanoid() {
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(err.contains("refusing to run this policy"), "{err}");
 }
+
+fn shipped_pointmaze() -> std::path::PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("../models/pointmaze-medium.bin")
+}
+
+fn eval_json(dir: &Path, name: &str, faults: &[&str]) -> serde_json::Value {
+    let json = dir.join(name);
+    let mut cmd = bin();
+    cmd.arg("--policy")
+        .arg(shipped_pointmaze())
+        .args([
+            "--episodes",
+            "2",
+            "--tasks",
+            "1,5",
+            "--seed",
+            "3",
+            "--quiet",
+        ])
+        .arg("--json")
+        .arg(&json);
+    for f in faults {
+        cmd.args(["--fault", f]);
+    }
+    run_ok(&mut cmd);
+    serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap()
+}
+
+fn episodes(r: &serde_json::Value) -> Vec<(bool, u64, f64)> {
+    r["tasks"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .flat_map(|t| t["episodes"].as_array().unwrap().clone())
+        .map(|e| {
+            (
+                e["success"].as_bool().unwrap(),
+                e["length"].as_u64().unwrap(),
+                e["end"][0].as_f64().unwrap(),
+            )
+        })
+        .collect()
+}
+
+#[test]
+fn faults_at_level_zero_leave_the_episodes_unchanged() {
+    // The faults draw from their own RNG streams: at level 0 every episode must be the
+    // fault-free one, bit for bit (end positions included).
+    let dir = tempfile::tempdir().unwrap();
+    let clean = eval_json(dir.path(), "clean.json", &[]);
+    assert!(clean["faults"].is_null());
+    let zero = eval_json(
+        dir.path(),
+        "zero.json",
+        &[
+            "obs-noise=0",
+            "drop=0",
+            "nan=0",
+            "obs-delay=0",
+            "action-delay=0",
+        ],
+    );
+    assert_eq!(episodes(&clean), episodes(&zero));
+    assert_eq!(zero["faults"]["dropped_steps"], 0);
+    // A real fault changes them.
+    let noisy = eval_json(dir.path(), "noisy.json", &["obs-noise=0.5"]);
+    assert_ne!(episodes(&clean), episodes(&noisy));
+}
+
+#[test]
+fn a_refused_nan_reading_holds_the_last_command_and_is_counted() {
+    // nan=1: every sensed observation has a NaN, which the runtime refuses; the controller's
+    // fallback holds its last command (zero at the start), so the point never moves and every
+    // step is counted.
+    let dir = tempfile::tempdir().unwrap();
+    let r = eval_json(dir.path(), "nan.json", &["nan=1"]);
+    let steps: u64 = episodes(&r).iter().map(|e| e.1).sum();
+    assert_eq!(r["faults"]["fallbacks"].as_u64().unwrap(), steps);
+    assert_eq!(
+        r["faults"]["nonfinite_observations"].as_u64().unwrap(),
+        steps
+    );
+    for t in r["tasks"].as_array().unwrap() {
+        for e in t["episodes"].as_array().unwrap() {
+            assert_eq!(e["start"], e["end"], "the point held zero force: {e}");
+        }
+    }
+}

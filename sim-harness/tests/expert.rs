@@ -21,6 +21,7 @@ fn success_with(id: &str, gait: AntGait, episodes: usize, tasks: Vec<usize>) -> 
         realtime_period: None,
         keep_paths: false,
         tasks,
+        faults: vec![],
     };
     let r = evaluate(&mut env, &mut ex, "expert", &cfg, &mut |_, _| {}).unwrap();
     for t in &r.tasks {
@@ -202,6 +203,7 @@ fn short_cap_fails_ant_tasks() {
         realtime_period: None,
         keep_paths: false,
         tasks: vec![1],
+        faults: vec![],
     };
     let r = evaluate(&mut env, &mut ex, "expert", &cfg, &mut |_, _| {}).unwrap();
     assert_eq!(r.success_rate, 0.0);
