@@ -16,7 +16,8 @@ The JSON report has the fields and shapes of ``sim-harness --json`` (sim-harness
 
 - ``policy_step``: the time of ``Policy.step`` as Python calls it (the float64 observation's
   conversion and the call included); ``physics_step``: the time of ``env.step`` (OGBench's
-  MuJoCo step and gymnasium's wrappers); ``realtime`` is always null (no pacing here).
+  MuJoCo step and gymnasium's wrappers); ``realtime`` and ``faults`` are always null (no
+  pacing and no fault injection here: sim-harness's ``--realtime`` and ``--fault``).
 - Episode ``start`` / ``goal`` / ``end``: the agent's xy after reset, the (noisy) goal xy,
   the xy at the end; ``end_up_z``: the world z of the ant's or humanoid's torso up axis at the
   end (null for the point), as sim-harness computes it from the root quaternion.
@@ -194,6 +195,7 @@ def evaluate(
         "policy_step": latency(pol_lat),
         "physics_step": latency(phys_lat),
         "realtime": None,
+        "faults": None,
         "wall_s": time.perf_counter() - start_wall,
     }
 

@@ -48,7 +48,8 @@ def test_the_env_is_ogbenchs():
 def test_report_follows_the_protocol(report):
     assert report["env"] == "pointmaze-medium-navigate-v0"
     assert report["controller"].startswith(f"policy:{POINT} (")
-    assert (report["episodes_per_task"], report["seed"], report["max_steps"], report["realtime"]) == (2, 0, 1000, None)
+    assert (report["episodes_per_task"], report["seed"], report["max_steps"]) == (2, 0, 1000)
+    assert (report["realtime"], report["faults"]) == (None, None)
     assert [t["task_id"] for t in report["tasks"]] == [1, 2, 3, 4, 5]
     steps = 0
     for t in report["tasks"]:
