@@ -32,7 +32,7 @@ success() { # MODEL EPISODES [FAULT]
     echo "# Shipped policies under faults"
     echo
     echo "Written by \`scripts/fault-table.sh\` ($(date -u +%F), commit $(git rev-parse --short HEAD), on"
-    echo "the project VM named in the README). Each cell: \`sim-harness --policy MODEL --episodes N"
+    echo "$(nproc) vCPUs of an $(lscpu | sed -n 's/^Model name: *//p')). Each cell: \`sim-harness --policy MODEL --episodes N"
     echo "--seed 0 --fault KIND=LEVEL\`, the overall success over the five tasks, N = $EP_POINT episodes"
     echo "per task for pointmaze and $EP_ANT for antmaze. What each fault does: \`sim-harness --help\`"
     echo "and \`sim-harness/src/faults.rs\`; a NaN or an infinity in a sensed observation is refused by"
