@@ -290,6 +290,34 @@ where
     r.map_err(|(row, e)| step_error(py, e, Some(row)))
 }
 
+/// A batched call over two row-aligned 2-d inputs named `a.0` and `b.0`: the output holds
+/// `out_shape(rows)` and `f(policy, row of a, row of b, row of out)` runs for every row on one
+/// fresh policy of `model`, with the GIL released.
+fn pair_batch<'py, F>(
+    py: Python<'py>,
+    model: &Model<'_>,
+    a: (&str, &Bound<'py, PyAny>),
+    b: (&str, &Bound<'py, PyAny>),
+    out: Option<&Bound<'py, PyAny>>,
+    out_shape: &[usize],
+    mut f: F,
+) -> PyResult<Bound<'py, PyArrayDyn<f32>>>
+where
+    F: FnMut(&mut RtPolicy<'_, '_>, &[f32], &[f32], &mut [f32]) -> Result<(), RtStepError> + Send,
+{
+    let (x, y) = (In::new(a.0, a.1, 2)?, In::new(b.0, b.1, 2)?);
+    let rows = same_rows((a.0, &x), (b.0, &y))?;
+    let mut shape = vec![rows];
+    shape.extend_from_slice(out_shape);
+    let out = output(py, out, &shape)?;
+    let (xs, ys) = (x.slice(), y.slice());
+    write_into(&out, |dst| {
+        let mut p = RtPolicy::new(model);
+        batch(py, xs, ys, rows, dst, |u, v, d| f(&mut p, u, v, d))
+    })?;
+    Ok(out)
+}
+
 /// A LAVL policy blob, loaded and validated, ready to step (`lavl.Policy.load(path)`).
 #[pyclass(module = "lavl", name = "Policy")]
 struct Policy {
@@ -576,16 +604,16 @@ impl Policy {
         goals: &Bound<'py, PyAny>,
         out: Option<&Bound<'py, PyAny>>,
     ) -> PyResult<Bound<'py, PyArrayDyn<f32>>> {
-        let (o, g) = (In::new("obs", obs, 2)?, In::new("goals", goals, 2)?);
-        let rows = same_rows(("obs", &o), ("goals", &g))?;
         let model = self.inner.model();
-        let out = output(py, out, &[rows, model.header().action_dim as usize])?;
-        let (x, y) = (o.slice(), g.slice());
-        write_into(&out, |dst| {
-            let mut p = RtPolicy::new(model);
-            batch(py, x, y, rows, dst, |a, b, d| p.step(a, b, d))
-        })?;
-        Ok(out)
+        pair_batch(
+            py,
+            model,
+            ("obs", obs),
+            ("goals", goals),
+            out,
+            &[model.header().action_dim as usize],
+            |p, a, b, d| p.step(a, b, d),
+        )
     }
 
     /// `subgoal` for every row: N x subgoal_dim.
@@ -597,16 +625,16 @@ impl Policy {
         goals: &Bound<'py, PyAny>,
         out: Option<&Bound<'py, PyAny>>,
     ) -> PyResult<Bound<'py, PyArrayDyn<f32>>> {
-        let (o, g) = (In::new("obs", obs, 2)?, In::new("goals", goals, 2)?);
-        let rows = same_rows(("obs", &o), ("goals", &g))?;
         let model = self.inner.model();
-        let out = output(py, out, &[rows, model.header().subgoal_dim as usize])?;
-        let (x, y) = (o.slice(), g.slice());
-        write_into(&out, |dst| {
-            let mut p = RtPolicy::new(model);
-            batch(py, x, y, rows, dst, |a, b, d| p.subgoal(a, b, d))
-        })?;
-        Ok(out)
+        pair_batch(
+            py,
+            model,
+            ("obs", obs),
+            ("goals", goals),
+            out,
+            &[model.header().subgoal_dim as usize],
+            |p, a, b, d| p.subgoal(a, b, d),
+        )
     }
 
     /// `action` for every row of `obs` and `subgoals` (N x subgoal_dim): N x action_dim.
@@ -618,16 +646,16 @@ impl Policy {
         subgoals: &Bound<'py, PyAny>,
         out: Option<&Bound<'py, PyAny>>,
     ) -> PyResult<Bound<'py, PyArrayDyn<f32>>> {
-        let (o, s) = (In::new("obs", obs, 2)?, In::new("subgoals", subgoals, 2)?);
-        let rows = same_rows(("obs", &o), ("subgoals", &s))?;
         let model = self.inner.model();
-        let out = output(py, out, &[rows, model.header().action_dim as usize])?;
-        let (x, y) = (o.slice(), s.slice());
-        write_into(&out, |dst| {
-            let mut p = RtPolicy::new(model);
-            batch(py, x, y, rows, dst, |a, b, d| p.action(a, b, d))
-        })?;
-        Ok(out)
+        pair_batch(
+            py,
+            model,
+            ("obs", obs),
+            ("subgoals", subgoals),
+            out,
+            &[model.header().action_dim as usize],
+            |p, a, b, d| p.action(a, b, d),
+        )
     }
 
     /// `value` for every row: N values.
@@ -639,19 +667,19 @@ impl Policy {
         goals: &Bound<'py, PyAny>,
         out: Option<&Bound<'py, PyAny>>,
     ) -> PyResult<Bound<'py, PyArrayDyn<f32>>> {
-        let (o, g) = (In::new("obs", obs, 2)?, In::new("goals", goals, 2)?);
-        let rows = same_rows(("obs", &o), ("goals", &g))?;
         let model = self.inner.model();
-        let out = output(py, out, &[rows])?;
-        let (x, y) = (o.slice(), g.slice());
-        write_into(&out, |dst| {
-            let mut p = RtPolicy::new(model);
-            batch(py, x, y, rows, dst, |a, b, d| {
+        pair_batch(
+            py,
+            model,
+            ("obs", obs),
+            ("goals", goals),
+            out,
+            &[],
+            |p, a, b, d| {
                 d[0] = p.value(a, b)?;
                 Ok(())
-            })
-        })?;
-        Ok(out)
+            },
+        )
     }
 
     /// `encode_goal` for every row of `goals`: N x subgoal_dim.
