@@ -2,7 +2,8 @@
 # Runs every row of the latency table in benches/README.md and runtime/README.md and prints
 # it as markdown: `benches/latency-table.sh [STEPS] [EVICT_STEPS]` (defaults 1,000,000 hot and
 # 100,000 with 16 MiB evicted between steps). Rows name their kernel set (`--kernels`; the
-# avx512 rows need an AVX-512 CPU, the avxvnni row an AVX-VNNI one). One row at a time; run it
+# avx512 rows need an AVX-512 CPU, the avxvnni row an AVX-VNNI one, the avx2 rows AVX2, FMA and
+# F16C). One row at a time; run it
 # on an otherwise idle machine (single-core rows pin to CPU 1, two-core rows to CPUs 1 and 0).
 # ROWS_MATCHING=REGEX runs only the rows whose "policy dtype kernels threads" matches it, e.g.
 # ROWS_MATCHING='antmaze i8 .* 1$' benches/latency-table.sh.
@@ -24,6 +25,10 @@ ROWS=(
     "antmaze i8 generic 1 0 $STEPS"
     "antmaze i8 avx512 1 0 $STEPS"
     "antmaze i8 avxvnni 1 0 $STEPS"
+    "antmaze f32 avx2 1 0 $STEPS"
+    "antmaze f16 avx2 1 0 $STEPS"
+    "antmaze bf16 avx2 1 0 $STEPS"
+    "antmaze i8 avx2 1 0 $STEPS"
     "humanoid f32 avx512 1 0 $STEPS"
     "antmaze f32 avx512 2 0 $STEPS"
     "antmaze f16 avx512 2 0 $STEPS"

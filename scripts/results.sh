@@ -54,6 +54,10 @@
 #                        docs/ant-expert.md): data/DS-G-v0.npz, runs/DS-G/..., results named
 #                        DS-G--AGENT--seedS, the table row "DS (G expert)"; default: none, the
 #                        generator's default gait and the names without a gait
+#   --dart S             with --gait: the antmaze data collected with action noise S while
+#                        `actions` records the expert's noise-free action (sim-harness generate
+#                        --sigma S --action-label expert; docs/ant-expert.md, "Action labels"):
+#                        names carry G-dartS, e.g. data/DS-reflex-dart0.8-v0.npz
 #   --quick              smoke run: 20-episode datasets, 300 steps, batch 64, 2 x 64 nets,
 #                        2 evaluation episodes per task; everything under runs/quick/ (data,
 #                        runs, results, results.md), nothing under docs/
@@ -82,6 +86,7 @@ ORACLE_SUBGOALS=
 CONFIG=
 KEEP=
 GAIT=
+DART=
 QUICK=0
 TRAIN=1
 TABLE_ONLY=0
@@ -97,6 +102,7 @@ while [[ $# -gt 0 ]]; do
         --oracle-subgoals) ORACLE_SUBGOALS=$2; shift 2 ;;
         --config) CONFIG=$(realpath "$2"); shift 2 ;;
         --gait) GAIT=$2; shift 2 ;;
+        --dart) DART=$2; shift 2 ;;
         --keep) KEEP=$2; shift 2 ;;
         --quick) QUICK=1; shift ;;
         --no-train) TRAIN=0; shift ;;
@@ -206,11 +212,17 @@ for ds in "${DS_LIST[@]}"; do
     # With --gait, an antmaze dataset's files and names carry the gait that made it.
     tag=$ds
     gen_gait=()
+    gen_dart=()
     record_gait=()
     if [[ -n $GAIT && $ds == antmaze-* ]]; then
         tag=$ds-$GAIT
         gen_gait=(--gait "$GAIT")
         record_gait=(--expert "$GAIT")
+        if [[ -n $DART ]]; then
+            tag=$tag-dart$DART
+            gen_dart=(--sigma "$DART" --action-label expert)
+            record_gait=(--expert "$GAIT, DART $DART")
+        fi
     fi
     data=$DATA/$tag-v0.npz
     states=$RUNS/$tag/states.npz
@@ -222,7 +234,7 @@ for ds in "${DS_LIST[@]}"; do
     flock 9
     if [[ ! -e $data ]]; then
         log "dataset $tag"
-        run "$SIM_HARNESS" generate --env "$ds" --seed 0 "${gen_gait[@]}" "${GEN_ARGS[@]}" --quiet --out "$data"
+        run "$SIM_HARNESS" generate --env "$ds" --seed 0 "${gen_gait[@]}" "${gen_dart[@]}" "${GEN_ARGS[@]}" --quiet --out "$data"
     fi
     [[ -e $states ]] || run "$SIM_HARNESS" value-states --env "$ds" --task 1 --out "$states"
     [[ -e $traj ]] || run "$SIM_HARNESS" trajectories --env "$ds" "${gen_gait[@]}" --episodes "$TRAJ_EPISODES" --seed 0 --quiet --out "$traj"
@@ -309,7 +321,7 @@ for ds in "${DS_LIST[@]}"; do
             record=(python3 scripts/results_table.py record --run "$dir" --eval "$eval_json"
                     --dataset "$ds" "${record_gait[@]}" --dataset-file "$data" --agent "$agent" --seed "$seed"
                     --out "$RESULTS/$name.record.json"
-                    --command "$(show "$SIM_HARNESS" generate --env "$ds" --seed 0 "${gen_gait[@]}" "${GEN_ARGS[@]}" --out "$data")"
+                    --command "$(show "$SIM_HARNESS" generate --env "$ds" --seed 0 "${gen_gait[@]}" "${gen_dart[@]}" "${GEN_ARGS[@]}" --out "$data")"
                     --command "$train_shown" --command "$(show "${export_cmd[@]}")"
                     --command "$(show "${eval_cmd[@]}")")
             [[ -e $kendall ]] && record+=(--kendall "$kendall")

@@ -6,6 +6,8 @@
 use crate::blob::MAX_WIDTH;
 
 #[cfg(target_arch = "x86_64")]
+mod avx2;
+#[cfg(target_arch = "x86_64")]
 mod avx512;
 #[cfg(target_arch = "x86_64")]
 mod avx_vnni;
@@ -16,6 +18,8 @@ mod cpu;
 #[cfg(target_arch = "x86_64")]
 pub(crate) use avx_vnni::AvxVnni;
 #[cfg(target_arch = "x86_64")]
+pub(crate) use avx2::Avx2;
+#[cfg(target_arch = "x86_64")]
 pub(crate) use avx512::Avx512;
 
 /// A kernel set chosen at run time, holding the token that proves this CPU runs it.
@@ -23,8 +27,34 @@ pub(crate) use avx512::Avx512;
 pub(crate) enum Simd {
     /// Every dtype on AVX-512.
     Avx512(Avx512),
-    /// int8 on AVX-VNNI; the other dtypes on the generic kernels.
+    /// int8 on AVX-VNNI; the other dtypes on the AVX2 kernels.
     AvxVnni(AvxVnni),
+    /// Every dtype on AVX2 + FMA + F16C.
+    Avx2(Avx2),
+}
+
+/// No AVX2 off x86_64: the token cannot be made.
+#[cfg(not(target_arch = "x86_64"))]
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub(crate) enum Avx2 {}
+
+#[cfg(not(target_arch = "x86_64"))]
+impl Avx2 {
+    pub(crate) fn detect() -> Option<Avx2> {
+        None
+    }
+    pub(crate) fn dense(self, _: &[f32], _: &[f32], _: &[f32], _: &mut [f32]) {
+        match self {}
+    }
+    pub(crate) fn dense_f16(self, _: &[u16], _: &[f32], _: &[f32], _: &mut [f32]) {
+        match self {}
+    }
+    pub(crate) fn dense_bf16(self, _: &[u16], _: &[f32], _: &[f32], _: &mut [f32]) {
+        match self {}
+    }
+    pub(crate) fn dense_i8(self, _: &[i8], _: &[f32], _: &[f32], _: &[f32], _: &mut [f32]) {
+        match self {}
+    }
 }
 
 /// No AVX-VNNI off x86_64: the token cannot be made.
@@ -36,6 +66,9 @@ pub(crate) enum AvxVnni {}
 impl AvxVnni {
     pub(crate) fn detect() -> Option<AvxVnni> {
         None
+    }
+    pub(crate) fn avx2(self) -> Avx2 {
+        match self {}
     }
     pub(crate) fn dense_i8(self, _: &[i8], _: &[f32], _: &[f32], _: &[f32], _: &mut [f32]) {
         match self {}
@@ -514,6 +547,13 @@ impl ActivationsI16 {
         &self.codes[..self.len]
     }
 
+    /// All `MAX_WIDTH` codes: the `len` of the input, then zeros.
+    #[cfg(target_arch = "x86_64")]
+    #[inline(always)]
+    pub(crate) fn padded_codes(&self) -> &[i16] {
+        &self.codes
+    }
+
     /// One output of [`int8_output`].
     #[inline(always)]
     pub(crate) fn finish(&self, sum: i32, row_scale: f32, bias: f32) -> f32 {
@@ -740,6 +780,10 @@ mod tests {
         match AvxVnni::detect() {
             Some(k) => sets.push(Some(Simd::AvxVnni(k))),
             None => std::eprintln!("no AVX-VNNI on this CPU: its kernel is not tested"),
+        }
+        match Avx2::detect() {
+            Some(k) => sets.push(Some(Simd::Avx2(k))),
+            None => std::eprintln!("no AVX2 on this CPU: its kernels are not tested"),
         }
         sets
     }

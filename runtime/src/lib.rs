@@ -2,9 +2,10 @@
 #![doc = include_str!("../README.md")]
 // `unsafe` lives only in `kernels`, each use with a SAFETY note: the F16C conversion and the FMA
 // multiply-add (compiled only for builds that target them); the XGETBV read of run-time
-// detection (`kernels/cpu.rs`); and in `kernels/avx512.rs` and `kernels/avx_vnni.rs` the calls
-// into `#[target_feature]` kernels behind the tokens that detection hands out, and one
-// `vpdpbusd` each in `asm!`.
+// detection (`kernels/cpu.rs`); in `kernels/avx512.rs`, `kernels/avx_vnni.rs` and
+// `kernels/avx2.rs` the calls into `#[target_feature]` kernels behind the tokens that detection
+// hands out; one `vpdpbusd` each in `asm!` (AVX-512, AVX-VNNI); and the masked load of a row's
+// last partial block in `kernels/avx512.rs`.
 #![deny(unsafe_code)]
 #![warn(missing_docs)]
 

@@ -4,7 +4,7 @@ use heapless::Vec;
 
 use crate::blob::{self, DType, Header, LayerSpec, MAX_DIM, MAX_LAYERS, MAX_WIDTH, TensorRef};
 use crate::error::LoadError;
-use crate::kernels::{self, Avx512, AvxVnni, Simd};
+use crate::kernels::{self, Avx2, Avx512, AvxVnni, Simd};
 use crate::names::{Net, Param};
 
 /// A weight matrix `[out][in]` in its stored dtype: row-major, except `Bf16Grouped`.
@@ -92,6 +92,12 @@ impl Weights<'_> {
             (Some(Simd::Avx512(k)), Weights::Bf16Grouped(w)) => k.dense_bf16_grouped(w, b, x, y),
             (Some(Simd::Avx512(k)), Weights::I8 { q, scale }) => k.dense_i8(q, scale, b, x, y),
             (Some(Simd::AvxVnni(k)), Weights::I8 { q, scale }) => k.dense_i8(q, scale, b, x, y),
+            (Some(Simd::AvxVnni(k)), w) => w.dense(Some(Simd::Avx2(k.avx2())), b, x, y),
+            (Some(Simd::Avx2(k)), Weights::F32(w)) => k.dense(w, b, x, y),
+            (Some(Simd::Avx2(k)), Weights::F16(w)) => k.dense_f16(w, b, x, y),
+            (Some(Simd::Avx2(k)), Weights::Bf16(w)) => k.dense_bf16(w, b, x, y),
+            (Some(Simd::Avx2(k)), Weights::Bf16Grouped(w)) => k.dense_bf16_grouped(w, b, x, y),
+            (Some(Simd::Avx2(k)), Weights::I8 { q, scale }) => k.dense_i8(q, scale, b, x, y),
             (_, Weights::F32(w)) => kernels::dense(w, b, x, y),
             (_, Weights::F16(w)) => kernels::dense_f16(w, b, x, y),
             (_, Weights::Bf16(w)) => kernels::dense_bf16(w, b, x, y),
@@ -139,7 +145,7 @@ pub(crate) struct Network<'a> {
     pub(crate) input_dim: usize,
     pub(crate) layers: Vec<Layer<'a>, MAX_LAYERS>,
     /// The run-time kernel set when the model uses one ([`Kernels::Avx512`],
-    /// [`Kernels::AvxVnni`]).
+    /// [`Kernels::AvxVnni`], [`Kernels::Avx2`]).
     pub(crate) simd: Option<Simd>,
 }
 
@@ -159,9 +165,12 @@ pub enum Kernels {
     /// AVX-512 F + BW (and VNNI for int8 when present), chosen at run time: what
     /// [`Model::from_bytes`] picks on x86_64 CPUs that have it, whatever the build targets.
     Avx512,
-    /// AVX-VNNI (with AVX2 and FMA) for int8 layers, the generic kernels for the other
-    /// dtypes: what [`Model::from_bytes`] picks on x86_64 CPUs that have it but not AVX-512.
+    /// AVX-VNNI for int8 layers, the AVX2 kernels for the other dtypes: what
+    /// [`Model::from_bytes`] picks on x86_64 CPUs that have it but not AVX-512.
     AvxVnni,
+    /// AVX2 + FMA + F16C for every dtype, chosen at run time: what [`Model::from_bytes`] picks
+    /// on x86_64 CPUs with neither AVX-512 nor AVX-VNNI (AMD Zen 1 to 4, older Intel cores).
+    Avx2,
 }
 
 impl Kernels {
@@ -171,22 +180,43 @@ impl Kernels {
             Kernels::Avx512
         } else if AvxVnni::detect().is_some() {
             Kernels::AvxVnni
+        } else if Avx2::detect().is_some() {
+            Kernels::Avx2
         } else {
             Kernels::Generic
         }
     }
 
-    /// Lower-case name for logs and benches: `generic`, `avx512`, `avxvnni`.
+    /// Every kernel set, whether or not this CPU runs it.
+    pub const ALL: [Kernels; 4] = [
+        Kernels::Generic,
+        Kernels::Avx512,
+        Kernels::AvxVnni,
+        Kernels::Avx2,
+    ];
+
+    /// Lower-case name for logs and benches: `generic`, `avx512`, `avxvnni`, `avx2`.
     pub fn name(self) -> &'static str {
         match self {
             Kernels::Generic => "generic",
             Kernels::Avx512 => "avx512",
             Kernels::AvxVnni => "avxvnni",
+            Kernels::Avx2 => "avx2",
+        }
+    }
+
+    /// Whether this CPU runs the set (cpuid; the generic set runs everywhere).
+    pub fn available(self) -> bool {
+        match self {
+            Kernels::Generic => true,
+            Kernels::Avx512 => Avx512::detect().is_some(),
+            Kernels::AvxVnni => AvxVnni::detect().is_some(),
+            Kernels::Avx2 => Avx2::detect().is_some(),
         }
     }
 }
 
-/// `generic`, `avx512`, `avxvnni`, or `best` for [`Kernels::best`] (what command-line flags
+/// `generic`, `avx512`, `avxvnni`, `avx2`, or `best` for [`Kernels::best`] (what command-line flags
 /// take).
 impl core::str::FromStr for Kernels {
     type Err = &'static str;
@@ -197,7 +227,8 @@ impl core::str::FromStr for Kernels {
             "generic" => Ok(Kernels::Generic),
             "avx512" => Ok(Kernels::Avx512),
             "avxvnni" => Ok(Kernels::AvxVnni),
-            _ => Err("expected one of best, generic, avx512, avxvnni"),
+            "avx2" => Ok(Kernels::Avx2),
+            _ => Err("expected one of best, generic, avx512, avxvnni, avx2"),
         }
     }
 }
@@ -524,6 +555,7 @@ impl<'a> Model<'a> {
         match self.nets.iter().flatten().next().and_then(|n| n.simd) {
             Some(Simd::Avx512(_)) => Kernels::Avx512,
             Some(Simd::AvxVnni(_)) => Kernels::AvxVnni,
+            Some(Simd::Avx2(_)) => Kernels::Avx2,
             None => Kernels::Generic,
         }
     }
@@ -540,6 +572,10 @@ impl<'a> Model<'a> {
             },
             Kernels::AvxVnni => match AvxVnni::detect() {
                 Some(t) => Some(Simd::AvxVnni(t)),
+                None => return false,
+            },
+            Kernels::Avx2 => match Avx2::detect() {
+                Some(t) => Some(Simd::Avx2(t)),
                 None => return false,
             },
         };

@@ -38,7 +38,7 @@ fn hierarchical_step_matches_reference() {
         Kernels::best(),
         "a model starts on the best kernels"
     );
-    for kernels in [Kernels::Generic, Kernels::Avx512, Kernels::AvxVnni] {
+    for kernels in Kernels::ALL {
         let before = model.kernels();
         if model.use_kernels(kernels) {
             assert_eq!(model.kernels(), kernels);
@@ -347,7 +347,7 @@ fn grouped_bf16_storage_acts_like_the_blob_read_in_place() {
     let mut copied = Model::load_into_grouping(&blob, &mut storage, true).unwrap();
     assert_eq!(copied.grouped_matrices(), all);
     let mut rng = SplitMix64(9);
-    for kernels in [Kernels::Generic, Kernels::Avx512, Kernels::AvxVnni] {
+    for kernels in Kernels::ALL {
         if !in_place.use_kernels(kernels) || !copied.use_kernels(kernels) {
             continue;
         }
@@ -403,7 +403,7 @@ fn a_matrix_sharing_bytes_with_another_tensor_stays_row_major() {
     // 12 matrices group in this architecture (see the test above); the shared one does not.
     assert_eq!(copied.grouped_matrices(), 11);
     let mut rng = SplitMix64(4);
-    for kernels in [Kernels::Generic, Kernels::Avx512] {
+    for kernels in Kernels::ALL {
         if !in_place.use_kernels(kernels) || !copied.use_kernels(kernels) {
             continue;
         }

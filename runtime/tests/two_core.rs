@@ -25,7 +25,7 @@ fn same_as_single_core(arch: &RandomArch, replan_every: u32) {
     let blob = arch.blob(11).unwrap();
     let words = common::aligned(&blob);
     let mut model = Model::from_bytes(common::as_bytes(&words, blob.len())).unwrap();
-    for kernels in [Kernels::Generic, Kernels::Avx512, Kernels::AvxVnni] {
+    for kernels in Kernels::ALL {
         if model.use_kernels(kernels) {
             same_on(&model, arch, replan_every);
         }
@@ -49,7 +49,7 @@ fn grouped_bf16_storage_gives_the_single_core_bits() {
     assert!(model.grouped_matrices() > 0);
     let words = common::aligned(&blob);
     let mut row_major = Model::from_bytes(common::as_bytes(&words, blob.len())).unwrap();
-    for kernels in [Kernels::Generic, Kernels::Avx512, Kernels::AvxVnni] {
+    for kernels in Kernels::ALL {
         if !(model.use_kernels(kernels) && row_major.use_kernels(kernels)) {
             continue;
         }

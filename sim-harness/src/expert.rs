@@ -169,37 +169,35 @@ impl Expert {
     }
 
     /// Computes the (noisy, clipped) action for the env's current state and goal, writing it in
-    /// actuator order into `out`, and advances the trot's clock.
+    /// actuator order into `out`, and advances the trot's clock: [`Expert::clean_act`], then
+    /// [`Expert::add_noise`].
     pub fn act<R: Rng>(&mut self, env: &Env, rng: &mut R, out: &mut [f64]) {
+        self.clean_act(env, out);
+        self.add_noise(out, rng);
+    }
+
+    /// The noise-free action (in [-1, 1]) for the env's current state and goal, in actuator
+    /// order, and advances the trot's clock. Draws nothing from any RNG.
+    pub fn clean_act(&mut self, env: &Env, out: &mut [f64]) {
         let xy = env.xy();
         let goal = env.goal_xy();
         match self {
-            Expert::Point { sigma } => {
+            Expert::Point { .. } => {
                 let d = oracle_direction(env.maze(), xy, goal);
                 out[..2].copy_from_slice(&d);
-                add_noise_clip(out, *sigma, rng);
             }
             Expert::Ant {
                 params,
                 gait,
-                sigma,
                 phase,
                 clock,
+                ..
             } => {
-                // Inside the goal cell aim at the goal point itself, not the cell centre
-                // (docs/ant-expert.md, control law step 1).
-                let in_goal_cell = Maze::xy_to_ij(xy) == Maze::xy_to_ij(goal);
-                let target = if in_goal_cell {
-                    goal
-                } else {
-                    env.maze().oracle_subgoal(xy, goal)
-                };
-                let d = unit([target[0] - xy[0], target[1] - xy[1]]);
+                let (d, in_goal_cell, dist) = ant_target(env);
                 let (qpos, qvel) = (env.qpos(), env.qvel());
                 let mut gains = leg_gains(params, qpos, qvel, d);
                 *phase = match gait {
                     AntGait::Reflex => {
-                        let dist = (target[0] - xy[0]).hypot(target[1] - xy[1]);
                         let approach = if in_goal_cell {
                             (dist / 1.5).clamp(0.4, 1.0)
                         } else {
@@ -216,10 +214,46 @@ impl Expert {
                     }
                 };
                 gait_torques(params, *phase, qpos, qvel, &gains, out);
-                add_noise_clip(out, *sigma, rng);
             }
         }
     }
+
+    /// The unit world direction the expert steers along in the env's current state: the
+    /// oracle direction for the point, towards the oracle subgoal (or, inside the goal cell,
+    /// the goal itself) for the ant.
+    pub fn direction(&self, env: &Env) -> [f64; 2] {
+        match self {
+            Expert::Point { .. } => oracle_direction(env.maze(), env.xy(), env.goal_xy()),
+            Expert::Ant { .. } => ant_target(env).0,
+        }
+    }
+
+    /// Adds the expert's Gaussian action noise and clips to [-1, 1] (OGBench's collection noise).
+    pub fn add_noise<R: Rng>(&self, out: &mut [f64], rng: &mut R) {
+        let sigma = match self {
+            Expert::Point { sigma } | Expert::Ant { sigma, .. } => *sigma,
+        };
+        add_noise_clip(out, sigma, rng);
+    }
+}
+
+/// The ant's steering target (docs/ant-expert.md, control law step 1): the unit direction to the
+/// oracle subgoal, or inside the goal cell to the goal point itself, whether it is in the goal
+/// cell, and the distance to the target.
+fn ant_target(env: &Env) -> ([f64; 2], bool, f64) {
+    let (xy, goal) = (env.xy(), env.goal_xy());
+    let in_goal_cell = Maze::xy_to_ij(xy) == Maze::xy_to_ij(goal);
+    let target = if in_goal_cell {
+        goal
+    } else {
+        env.maze().oracle_subgoal(xy, goal)
+    };
+    let dist = (target[0] - xy[0]).hypot(target[1] - xy[1]);
+    (
+        unit([target[0] - xy[0], target[1] - xy[1]]),
+        in_goal_cell,
+        dist,
+    )
 }
 
 fn add_noise_clip<R: Rng>(out: &mut [f64], sigma: f64, rng: &mut R) {

@@ -32,6 +32,21 @@ pub struct GenConfig {
     pub sigma: Option<f64>,
     /// The ant expert's gait (ignored for the point expert).
     pub gait: AntGait,
+    /// Which action the `actions` array records.
+    pub label: ActionLabel,
+}
+
+/// Which action a dataset's `actions` array records (docs/ant-expert.md, "Action labels").
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default, clap::ValueEnum, serde::Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum ActionLabel {
+    /// The action applied, the expert's plus noise, clipped: OGBench's datasets.
+    #[default]
+    Executed,
+    /// The expert's noise-free action at each state, while the noisy one is applied (DART:
+    /// the noise widens the states the data covers, the labels stay the expert's); the applied
+    /// actions go to `executed_actions`.
+    Expert,
 }
 
 /// Errors of generation.
@@ -58,8 +73,12 @@ pub enum GenError {
 pub struct Episode {
     /// Observations, row-major (steps x obs_dim).
     pub observations: Vec<f32>,
-    /// Actions (steps x act_dim).
+    /// Actions applied (steps x act_dim).
     pub actions: Vec<f32>,
+    /// The expert's noise-free actions (steps x act_dim).
+    pub expert_actions: Vec<f32>,
+    /// The unit world direction the expert steered along (steps x 2).
+    pub expert_directions: Vec<f32>,
     /// qpos before each action.
     pub qpos: Vec<f32>,
     /// qvel before each action.
@@ -130,6 +149,8 @@ pub fn run_episode(
     let mut ep = Episode {
         observations: Vec::with_capacity(steps * od),
         actions: Vec::with_capacity(steps * ad),
+        expert_actions: Vec::with_capacity(steps * ad),
+        expert_directions: Vec::with_capacity(steps * 2),
         qpos: Vec::with_capacity(steps * nq),
         qvel: Vec::with_capacity(steps * nv),
         steps,
@@ -140,7 +161,12 @@ pub fn run_episode(
         ep.observations.extend(ob.iter().map(|&x| x as f32));
         ep.qpos.extend(env.qpos().iter().map(|&x| x as f32));
         ep.qvel.extend(env.qvel().iter().map(|&x| x as f32));
-        expert.act(env, rng, &mut action);
+        ep.expert_directions
+            .extend(expert.direction(env).iter().map(|&x| x as f32));
+        // The same draws as `Expert::act`: the noise after the noise-free action.
+        expert.clean_act(env, &mut action);
+        ep.expert_actions.extend(action.iter().map(|&x| x as f32));
+        expert.add_noise(&mut action, rng);
         if matches!(expert, Expert::Ant { .. }) {
             ep.gait_phase.push(expert.phase() as f32);
         }
@@ -212,12 +238,14 @@ pub fn generate_episodes(
     Ok(all.into_iter().map(|(_, e)| e).collect())
 }
 
-/// Assembles episodes into OGBench's arrays.
+/// Assembles episodes into OGBench's arrays, `actions` holding `label`'s actions; plus
+/// `expert_directions`, `gait_phase` (ant) and, for [`ActionLabel::Expert`], `executed_actions`.
 pub fn to_arrays(
     agent: Agent,
     eps: &[Episode],
     nq: usize,
     nv: usize,
+    label: ActionLabel,
 ) -> Vec<(&'static str, Array)> {
     let rows: usize = eps.iter().map(|e| e.steps).sum();
     let cat = |f: &dyn Fn(&Episode) -> &Vec<f32>| -> Vec<f32> {
@@ -238,7 +266,14 @@ pub fn to_arrays(
         ),
         (
             "actions",
-            Array::f32_2d(rows, agent.action_dim(), cat(&|e| &e.actions)),
+            Array::f32_2d(
+                rows,
+                agent.action_dim(),
+                match label {
+                    ActionLabel::Executed => cat(&|e| &e.actions),
+                    ActionLabel::Expert => cat(&|e| &e.expert_actions),
+                },
+            ),
         ),
         (
             "terminals",
@@ -249,7 +284,17 @@ pub fn to_arrays(
         ),
         ("qpos", Array::f32_2d(rows, nq, cat(&|e| &e.qpos))),
         ("qvel", Array::f32_2d(rows, nv, cat(&|e| &e.qvel))),
+        (
+            "expert_directions",
+            Array::f32_2d(rows, 2, cat(&|e| &e.expert_directions)),
+        ),
     ];
+    if label == ActionLabel::Expert {
+        out.push((
+            "executed_actions",
+            Array::f32_2d(rows, agent.action_dim(), cat(&|e| &e.actions)),
+        ));
+    }
     if agent == Agent::Ant {
         out.push((
             "gait_phase",
@@ -293,12 +338,12 @@ pub fn generate(
     let train = generate_episodes(cfg, 0, cfg.episodes, progress)?;
     let mean_goals = train.iter().map(|e| e.goals_reached as f64).sum::<f64>() / train.len() as f64;
     let mut flipped = train.iter().filter(|e| e.flipped).count();
-    write(out, &to_arrays(cfg.spec.agent, &train, nq, nv))?;
+    write(out, &to_arrays(cfg.spec.agent, &train, nq, nv, cfg.label))?;
     drop(train);
     let vp = if n_val > 0 {
         let val = generate_episodes(cfg, cfg.episodes, n_val, progress)?;
         let vp = val_path(out);
-        write(&vp, &to_arrays(cfg.spec.agent, &val, nq, nv))?;
+        write(&vp, &to_arrays(cfg.spec.agent, &val, nq, nv, cfg.label))?;
         flipped += val.iter().filter(|e| e.flipped).count();
         Some(vp)
     } else {

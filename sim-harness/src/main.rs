@@ -12,7 +12,7 @@ use indicatif::{ProgressBar, ProgressStyle};
 use sim_harness::env::{DatasetKind, Env, EnvSpec, default_assets_dir};
 use sim_harness::eval::{self, Controller, EvalConfig, Report};
 use sim_harness::expert::{AntGait, Expert};
-use sim_harness::generate::{self, GenConfig};
+use sim_harness::generate::{self, ActionLabel, GenConfig};
 use sim_harness::maze::Maze;
 use sim_harness::policy::{RuntimeController, Subgoals, check_model};
 use sim_harness::{curves, npy, plot, replay, valueplot, values};
@@ -177,6 +177,11 @@ struct GenArgs {
     /// (phase from a hidden clock).
     #[arg(long, value_enum, default_value_t = AntGait::Reflex)]
     gait: AntGait,
+    /// What `actions` records: `executed` (the noisy action applied, OGBench's datasets) or
+    /// `expert` (the expert's noise-free action while the noisy one is applied, DART; the
+    /// applied ones go to `executed_actions`).
+    #[arg(long, value_enum, default_value_t = ActionLabel::Executed)]
+    action_label: ActionLabel,
     /// Directory with the OGBench agent XMLs.
     #[arg(long)]
     assets: Option<PathBuf>,
@@ -591,6 +596,7 @@ fn run_generate(a: GenArgs) -> Result<()> {
         assets: a.assets.unwrap_or_else(default_assets_dir),
         sigma: a.sigma,
         gait: a.gait,
+        label: a.action_label,
     };
     let total = cfg.episodes + cfg.episodes / 10;
     let pb = bar(total as u64, a.quiet, &spec.id());

@@ -454,3 +454,66 @@ fn a_refused_nan_reading_holds_the_last_command_and_is_counted() {
         }
     }
 }
+
+#[test]
+fn expert_action_labels_record_the_noise_free_action_of_the_same_episodes() {
+    // `--action-label expert` (DART) applies the same noisy actions as the default: the same
+    // states and, in `executed_actions`, the default file's `actions`; its `actions` are the
+    // expert's noise-free ones, which differ from those by the noise.
+    let dir = tempfile::tempdir().unwrap();
+    let gen_file = |label: &str| {
+        let data = dir.path().join(format!("{label}.npz"));
+        run_ok(
+            bin()
+                .args([
+                    "generate",
+                    "--env",
+                    "antmaze-medium-navigate",
+                    "--episodes",
+                    "2",
+                ])
+                .args([
+                    "--max-steps",
+                    "40",
+                    "--seed",
+                    "3",
+                    "--sigma",
+                    "0.8",
+                    "--quiet",
+                ])
+                .args(["--action-label", label, "--out"])
+                .arg(&data),
+        );
+        data
+    };
+    let (exec, dart) = (gen_file("executed"), gen_file("expert"));
+    let (ea, da) = (arrays(&exec), arrays(&dart));
+    let get =
+        |p: &Path, a: &[(String, npy::Array)], name: &str| npy::get(p, a, name).unwrap().to_f64();
+    assert_eq!(
+        get(&exec, &ea, "observations"),
+        get(&dart, &da, "observations")
+    );
+    assert_eq!(
+        get(&exec, &ea, "actions"),
+        get(&dart, &da, "executed_actions")
+    );
+    assert!(npy::get(&exec, &ea, "executed_actions").is_err());
+    let (applied, clean) = (get(&exec, &ea, "actions"), get(&dart, &da, "actions"));
+    assert!(clean.iter().all(|v| (-1.0..=1.0).contains(v)));
+    let mean_abs_noise = applied
+        .iter()
+        .zip(&clean)
+        .map(|(a, c)| (a - c).abs())
+        .sum::<f64>()
+        / clean.len() as f64;
+    // Noise of std 0.8, clipped to [-1, 1]: far from zero, below the unclipped 0.64.
+    assert!((0.2..0.64).contains(&mean_abs_noise), "{mean_abs_noise}");
+    // The steering directions are unit vectors, the same in both files.
+    let dirs = get(&dart, &da, "expert_directions");
+    assert_eq!(dirs, get(&exec, &ea, "expert_directions"));
+    assert_eq!(dirs.len(), 80 * 2);
+    for d in dirs.chunks(2) {
+        assert!((d[0].hypot(d[1]) - 1.0).abs() < 1e-3, "{d:?}");
+    }
+}

@@ -4,7 +4,7 @@
 //! `--evict-bytes N` streams N bytes of unrelated data (read and written) between steps, as a
 //! controller doing other work would, so that the weights are no longer in L1/L2.
 //! `--threads 2 --pin 0,1` times the two-core step (`lavl_runtime::two_core`): the caller on the
-//! first CPU, the helper on the second.
+//! first CPU, the helper on the second. `--kernels all` times every kernel set this CPU runs.
 
 use std::hint::black_box;
 use std::path::PathBuf;
@@ -49,12 +49,30 @@ struct Args {
     /// Bytes of unrelated data streamed between steps (0 = hot cache).
     #[arg(long, default_value_t = 0)]
     evict_bytes: usize,
-    /// Dense kernels: best (what the model picks on this CPU), generic, avx512 or avxvnni.
-    #[arg(long, default_value = "best")]
-    kernels: Kernels,
+    /// Dense kernels: best (what the model picks on this CPU), generic, avx512, avxvnni, avx2,
+    /// or all: every set this CPU runs, one after the other (the sets it cannot run are listed).
+    #[arg(long, default_value = "best", value_parser = parse_kernels)]
+    kernels: KernelChoice,
     /// Print one JSON object instead of text.
     #[arg(long)]
     json: bool,
+}
+
+/// `--kernels`: one set, or every set this CPU runs.
+#[derive(Clone, Copy, Debug)]
+enum KernelChoice {
+    One(Kernels),
+    All,
+}
+
+fn parse_kernels(s: &str) -> Result<KernelChoice, String> {
+    match s {
+        "all" => Ok(KernelChoice::All),
+        _ => s
+            .parse()
+            .map(KernelChoice::One)
+            .map_err(|e: &str| format!("{e}, or all")),
+    }
 }
 
 fn main() -> Result<()> {
@@ -86,22 +104,51 @@ fn main() -> Result<()> {
     };
     let (obs_dim, action_dim) = (subject.obs_dim, subject.action_dim);
     let mut model = subject.model()?;
-    let kernels = args.kernels;
-    if !model.use_kernels(kernels) {
-        bail!("--kernels: this CPU cannot run {}", kernels.name());
+    let sets: Vec<Kernels> = match args.kernels {
+        KernelChoice::One(k) => {
+            if !k.available() {
+                bail!("--kernels: this CPU cannot run {}", k.name());
+            }
+            vec![k]
+        }
+        KernelChoice::All => {
+            let (run, skip): (Vec<Kernels>, Vec<Kernels>) =
+                Kernels::ALL.into_iter().partition(|k| k.available());
+            if !skip.is_empty() && !args.json {
+                let names: Vec<&str> = skip.iter().map(|k| k.name()).collect();
+                println!("this CPU cannot run: {}", names.join(", "));
+            }
+            run
+        }
+    };
+    for kernels in sets {
+        if !model.use_kernels(kernels) {
+            bail!("--kernels: this CPU cannot run {}", kernels.name());
+        }
+        time_kernels(&args, &model, obs_dim, action_dim, pins)?;
     }
+    Ok(())
+}
+
+/// Times `args.steps` steps of `model` on its current kernels and prints the summary.
+fn time_kernels(
+    args: &Args,
+    model: &lavl_runtime::Model<'_>,
+    obs_dim: usize,
+    action_dim: usize,
+    pins: Option<[usize; 2]>,
+) -> Result<()> {
+    let kernels = model.kernels();
     let pairs = inputs(obs_dim, 64);
     let mut ns = vec![0u64; args.steps];
     if args.threads == 1 {
-        let mut policy = Box::new(Policy::new(&model));
-        time_steps(&args, &pairs, action_dim, &mut ns, |o, g, a| {
+        let mut policy = Box::new(Policy::new(model));
+        time_steps(args, &pairs, action_dim, &mut ns, |o, g, a| {
             policy.step(o, g, a)
         })?;
     } else {
-        with_two_cores(&model, pins, |p| {
-            time_steps(&args, &pairs, action_dim, &mut ns, |o, g, a| {
-                p.step(o, g, a)
-            })
+        with_two_cores(model, pins, |p| {
+            time_steps(args, &pairs, action_dim, &mut ns, |o, g, a| p.step(o, g, a))
         })??;
     }
     let s = Summary::of(&mut ns);

@@ -1,7 +1,7 @@
 //! The int8 kernel on AVX-VNNI (`vpdpbusd` on 256-bit registers, VEX-encoded), chosen at run
 //! time on x86_64 CPUs that have it but not AVX-512 (Intel's client cores since Alder Lake,
-//! its E-core Xeons). The other dtypes keep the generic kernels, which the workspace build
-//! already compiles for AVX2 + FMA + F16C.
+//! its E-core Xeons). The other dtypes run on the AVX2 kernels (`super::avx2`), which every
+//! AVX-VNNI CPU has.
 //!
 //! The same arithmetic as the AVX-512 VNNI kernel (see `int_sums` there): activation codes split
 //! into bytes (`super::bytes`), exact wrapping i32 sums, and the portable kernel's
@@ -13,14 +13,14 @@ use core::arch::x86_64::{
     _mm256_slli_epi32, _mm256_xor_si256,
 };
 
+use super::Avx2;
 use super::bytes::ActivationBytes;
-use super::cpu::os_saves;
 use super::int8_output;
 
-/// Proof that this CPU runs AVX2, FMA and AVX-VNNI code and the OS saves `ymm` registers; only
-/// [`AvxVnni::detect`] makes one.
+/// Proof that this CPU runs AVX2, FMA, F16C and AVX-VNNI code and the OS saves `ymm` registers;
+/// only [`AvxVnni::detect`] makes one.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub(crate) struct AvxVnni(());
+pub(crate) struct AvxVnni(Avx2);
 
 /// Bytes per block: 32 weights fill one 256-bit register.
 const YMM_BYTES: usize = 32;
@@ -29,15 +29,16 @@ const YMM_BYTES: usize = 32;
 const ROWS: usize = 4;
 
 impl AvxVnni {
-    /// The token when the CPU has AVX2, FMA and AVX-VNNI and the OS saves their registers.
+    /// The token when the CPU has the AVX2 kernels' features ([`Avx2::detect`]) and AVX-VNNI.
     pub(crate) fn detect() -> Option<AvxVnni> {
-        // SSE and AVX (ymm upper halves) state saved by the OS; FMA is cpuid 1, ecx bit 12.
-        if !os_saves(0b110, 1 << 12) {
-            return None;
-        }
-        let avx2 = __cpuid_count(7, 0).ebx & (1 << 5) != 0;
+        let avx2 = Avx2::detect()?;
         let avx_vnni = __cpuid_count(7, 1).eax & (1 << 4) != 0;
-        (avx2 && avx_vnni).then_some(AvxVnni(()))
+        avx_vnni.then_some(AvxVnni(avx2))
+    }
+
+    /// The AVX2 kernels, for the dtypes other than int8.
+    pub(crate) fn avx2(self) -> Avx2 {
+        self.0
     }
 
     /// [`super::dense_i8`] on AVX-VNNI.

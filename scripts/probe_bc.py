@@ -1,0 +1,148 @@
+"""The direction-conditioned behaviour-cloning probe: can the ant's gait be cloned from a dataset?
+
+    .venv/bin/python scripts/probe_bc.py --data data/antmaze-medium-navigate-reflex-v0.npz \\
+        --steps 20000 --episodes 10 --json probe.json
+
+Trains a 2 x 256 ReLU MLP by mean-squared error to map (observation, expert direction) to the
+dataset's action, where the direction is the unit world vector the expert steered along at that
+row (the dataset's ``expert_directions``, written by ``sim-harness generate``). It then drives
+OGBench's own antmaze environment (``ogbench==1.2.2``) in closed loop, the MLP's input direction
+pointing at the BFS oracle's subgoal (OGBench's ``get_oracle_subgoal``: the next cell centre on
+the shortest path, or the goal itself inside the goal cell, as the harness's expert steers).
+The success it reaches says whether the dataset teaches a low-level policy to follow subgoals
+when the subgoal is perfect and given in the expert's own terms: an upper bound for what a
+hierarchical agent's low level can learn from the same data.
+
+numpy only (Adam, batch 256, learning rate 3e-4, observations standardised by the dataset's
+mean and std); one thread is enough. The report: the per-task and overall success after every
+``--eval-every`` training steps, and the training MSE on 8192 held rows.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+
+import numpy as np
+
+
+class Mlp:
+    """ReLU MLP trained by Adam on the mean-squared error."""
+
+    def __init__(self, sizes: list[int], rng: np.random.Generator):
+        self.w = [rng.normal(0, np.sqrt(2 / i), (i, o)).astype(np.float32) for i, o in zip(sizes[:-1], sizes[1:])]
+        self.b = [np.zeros(o, np.float32) for o in sizes[1:]]
+        self.m = [np.zeros_like(p) for p in self.w + self.b]
+        self.v = [np.zeros_like(p) for p in self.w + self.b]
+        self.t = 0
+
+    def forward(self, x: np.ndarray) -> tuple[np.ndarray, list[np.ndarray]]:
+        hs = [x]
+        for i, (w, b) in enumerate(zip(self.w, self.b)):
+            x = x @ w + b
+            if i < len(self.w) - 1:
+                x = np.maximum(x, 0)
+            hs.append(x)
+        return x, hs
+
+    def step(self, x: np.ndarray, y: np.ndarray, lr: float) -> float:
+        out, hs = self.forward(x)
+        g = 2 * (out - y) / len(x)
+        gw, gb = [], []
+        for i in reversed(range(len(self.w))):
+            gw.append(hs[i].T @ g)
+            gb.append(g.sum(0))
+            if i > 0:
+                g = (g @ self.w[i].T) * (hs[i] > 0)
+        grads = gw[::-1] + gb[::-1]
+        self.t += 1
+        for p, gr, m, v in zip(self.w + self.b, grads, self.m, self.v):
+            m *= 0.9
+            m += 0.1 * gr
+            v *= 0.999
+            v += 0.001 * gr * gr
+            p -= lr * (m / (1 - 0.9**self.t)) / (np.sqrt(v / (1 - 0.999**self.t)) + 1e-8)
+        return float(((out - y) ** 2).sum(1).mean())
+
+
+def oracle_direction(u, xy: np.ndarray, goal: np.ndarray) -> np.ndarray:
+    """Unit direction to the oracle subgoal, or to the goal inside the goal cell."""
+    if u.xy_to_ij(xy) == u.xy_to_ij(goal):
+        target = goal
+    else:
+        target, _ = u.get_oracle_subgoal(xy, goal)
+    d = np.asarray(target) - xy
+    return d / (np.linalg.norm(d) + 1e-6)
+
+
+def evaluate(env, act, episodes: int, seed: int) -> list[float]:
+    """Per-task success over OGBench's five tasks (numpy's global seed per episode, as
+    OGBench draws its start and goal noise from it)."""
+    u = env.unwrapped
+    rates = []
+    for task in range(1, 6):
+        wins = 0.0
+        for e in range(episodes):
+            np.random.seed(seed * 100_000 + 1000 * task + e)
+            ob, _ = env.reset(options=dict(task_id=task, render_goal=False))
+            goal = np.asarray(u.cur_goal_xy)
+            done = False
+            while not done:
+                d = oracle_direction(u, np.asarray(u.data.qpos[:2]), goal)
+                ob, _, term, trunc, info = env.step(np.clip(act(ob, d), -1, 1))
+                done = term or trunc
+            wins += info["success"]
+        rates.append(wins / episodes)
+    return rates
+
+
+def main() -> int:
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("--data", required=True, help="a sim-harness antmaze dataset (.npz)")
+    p.add_argument("--env", default="antmaze-medium-navigate-v0", help="OGBench dataset-style id")
+    p.add_argument("--steps", type=int, default=20000, help="training steps")
+    p.add_argument("--eval-every", type=int, default=5000)
+    p.add_argument("--episodes", type=int, default=10, help="evaluation episodes per task")
+    p.add_argument("--hidden", type=int, default=256)
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--json", help="write the report here")
+    a = p.parse_args()
+
+    d = np.load(a.data)
+    if "expert_directions" not in d.files:
+        print(f"{a.data}: expected an array 'expert_directions' (sim-harness generate writes it), found {d.files}", file=sys.stderr)
+        return 2
+    obs = d["observations"].astype(np.float32)
+    act = d["actions"].astype(np.float32)
+    dirs = d["expert_directions"].astype(np.float32)
+    mu, sd = obs.mean(0), obs.std(0) + 1e-3
+    x = np.concatenate([(obs - mu) / sd, dirs], 1)
+    rng = np.random.default_rng(a.seed)
+    held = rng.integers(0, len(x), 8192)
+    net = Mlp([x.shape[1], a.hidden, a.hidden, act.shape[1]], rng)
+
+    from ogbench.utils import make_env_and_datasets
+
+    env = make_env_and_datasets(a.env, env_only=True)
+    policy = lambda ob, dv: net.forward(np.concatenate([(ob - mu) / sd, dv]).astype(np.float32)[None])[0][0]  # noqa: E731
+    report = {"data": a.data, "env": a.env, "hidden": [a.hidden, a.hidden], "batch": 256, "points": []}
+    t0 = time.time()
+    for step in range(1, a.steps + 1):
+        bi = rng.integers(0, len(x), 256)
+        net.step(x[bi], act[bi], 3e-4)
+        if step % a.eval_every == 0 or step == a.steps:
+            mse = float(((net.forward(x[held])[0] - act[held]) ** 2).sum(1).mean())
+            rates = evaluate(env, policy, a.episodes, a.seed)
+            point = {"step": step, "mse": mse, "tasks": rates, "success": float(np.mean(rates)), "wall_s": time.time() - t0}
+            report["points"].append(point)
+            print(f"step {step}: mse {mse:.3f}, success {point['success']:.3f} (tasks {rates})", flush=True)
+    if a.json:
+        with open(a.json, "w") as f:
+            json.dump(report, f, indent=1)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
