@@ -2,12 +2,31 @@
 # Everything CI checks, from a fresh clone: set-up, format, lints, docs, tests (release profile,
 # so burn is built once), the Python package (its wheel, installed into .venv, and pytest), the
 # no_std build for Cortex-M and a run of the runtime on an emulated Cortex-M4F (QEMU, installed
-# with apt when missing and the script runs as root), and a short fuzz run when nightly exists.
+# with apt when missing and the script runs as root), the runtime's tests for aarch64 Linux
+# under qemu-aarch64 (likewise), and a short fuzz run when nightly exists.
 # Usage: scripts/test.sh            (README's test command; .ci/run calls it)
 #        LAVL_FUZZ_SECONDS=0 scripts/test.sh   to skip the fuzz smoke run
 set -euo pipefail
 cd "$(dirname "${BASH_SOURCE[0]}")/.."
 step() { printf '\n==> %s  (%s)\n' "$*" "$(date +%T)"; }
+# apt_for CMD PKG...: installs Debian's PKGs when CMD is missing and the script runs as root
+# (the package lists may need a refresh on a fresh machine); true when CMD exists afterwards.
+apt_for() {
+    local cmd=$1
+    shift
+    if ! command -v "$cmd" >/dev/null 2>&1; then
+        if [ "$(id -u)" = 0 ]; then
+            export DEBIAN_FRONTEND=noninteractive
+            apt-get install -y -q --no-install-recommends "$@" >/dev/null \
+                || { apt-get update -q >/dev/null \
+                    && apt-get install -y -q --no-install-recommends "$@" >/dev/null; } \
+                || echo "apt could not install $*"
+        else
+            echo "$cmd is missing and this script is not root, so it cannot install $*"
+        fi
+    fi
+    command -v "$cmd" >/dev/null 2>&1
+}
 
 step "set-up: MuJoCo library and OGBench agent models (PyPI wheels)"
 scripts/setup-mujoco.sh
@@ -52,19 +71,7 @@ step "Cortex-M4F: lavl-runtime under QEMU, the host's bits (runtime/cortex-m)"
 if [ "$thumb" = no ]; then
     echo "SKIPPED: no thumbv7em-none-eabihf standard library (see the no_std build above)"
 else
-    if ! command -v qemu-system-arm >/dev/null 2>&1; then
-        if [ "$(id -u)" = 0 ]; then
-            # Debian's package; the package lists may need a refresh on a fresh machine.
-            export DEBIAN_FRONTEND=noninteractive
-            apt-get install -y -q --no-install-recommends qemu-system-arm >/dev/null \
-                || { apt-get update -q >/dev/null \
-                    && apt-get install -y -q --no-install-recommends qemu-system-arm >/dev/null; } \
-                || echo "apt could not install qemu-system-arm"
-        else
-            echo "qemu-system-arm is missing and this script is not root, so it cannot install it"
-        fi
-    fi
-    if command -v qemu-system-arm >/dev/null 2>&1; then
+    if apt_for qemu-system-arm qemu-system-arm; then
         (
             cd runtime/cortex-m
             cargo fmt -- --check
@@ -75,6 +82,18 @@ else
     else
         echo "SKIPPED: no qemu-system-arm (Debian: apt-get install qemu-system-arm)"
     fi
+fi
+
+step "aarch64 Linux: lavl-runtime's tests under qemu-aarch64 (NEON kernels against the portable bits)"
+if ! { rustup target list --installed 2>/dev/null | grep -qx aarch64-unknown-linux-gnu \
+    || rustup target add aarch64-unknown-linux-gnu; }; then
+    echo "SKIPPED: the aarch64-unknown-linux-gnu standard library is not installed and rustup could not fetch it"
+elif apt_for aarch64-linux-gnu-gcc gcc-aarch64-linux-gnu libc6-dev-arm64-cross \
+    && apt_for qemu-aarch64 qemu-user; then
+    # Linker and runner: .cargo/config.toml.
+    cargo test --release --locked -p lavl-runtime --target aarch64-unknown-linux-gnu
+else
+    echo "SKIPPED: no aarch64 cross toolchain or qemu-aarch64 (Debian: apt-get install gcc-aarch64-linux-gnu libc6-dev-arm64-cross qemu-user)"
 fi
 
 step "fuzz smoke run of the blob loader"

@@ -12,7 +12,7 @@ FORMAT_VERSION: int
 
 _F32 = npt.NDArray[np.float32]
 _ArrayLike = npt.ArrayLike
-_Kernels = Literal["best", "generic", "avx512", "avxvnni", "avx2"]
+_Kernels = Literal["best", "generic", "avx512", "avxvnni", "avx2", "neon"]
 
 class LoadError(ValueError):
     """A blob the runtime's loader refused: the message is the runtime's."""

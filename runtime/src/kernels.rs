@@ -15,12 +15,16 @@ mod avx_vnni;
 mod bytes;
 #[cfg(target_arch = "x86_64")]
 mod cpu;
+#[cfg(target_arch = "aarch64")]
+mod neon;
 #[cfg(target_arch = "x86_64")]
 pub(crate) use avx_vnni::AvxVnni;
 #[cfg(target_arch = "x86_64")]
 pub(crate) use avx2::Avx2;
 #[cfg(target_arch = "x86_64")]
 pub(crate) use avx512::Avx512;
+#[cfg(target_arch = "aarch64")]
+pub(crate) use neon::Neon;
 
 /// A kernel set chosen at run time, holding the token that proves this CPU runs it.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -31,6 +35,32 @@ pub(crate) enum Simd {
     AvxVnni(AvxVnni),
     /// Every dtype on AVX2 + FMA + F16C.
     Avx2(Avx2),
+    /// Every dtype on aarch64's NEON, the portable kernels' bits.
+    Neon(Neon),
+}
+
+/// No NEON off aarch64: the token cannot be made.
+#[cfg(not(target_arch = "aarch64"))]
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub(crate) enum Neon {}
+
+#[cfg(not(target_arch = "aarch64"))]
+impl Neon {
+    pub(crate) fn detect() -> Option<Neon> {
+        None
+    }
+    pub(crate) fn dense(self, _: &[f32], _: &[f32], _: &[f32], _: &mut [f32]) {
+        match self {}
+    }
+    pub(crate) fn dense_f16(self, _: &[u16], _: &[f32], _: &[f32], _: &mut [f32]) {
+        match self {}
+    }
+    pub(crate) fn dense_bf16(self, _: &[u16], _: &[f32], _: &[f32], _: &mut [f32]) {
+        match self {}
+    }
+    pub(crate) fn dense_i8(self, _: &[i8], _: &[f32], _: &[f32], _: &[f32], _: &mut [f32]) {
+        match self {}
+    }
 }
 
 /// No AVX2 off x86_64: the token cannot be made.
@@ -50,6 +80,9 @@ impl Avx2 {
         match self {}
     }
     pub(crate) fn dense_bf16(self, _: &[u16], _: &[f32], _: &[f32], _: &mut [f32]) {
+        match self {}
+    }
+    pub(crate) fn dense_bf16_grouped(self, _: &[u16], _: &[f32], _: &[f32], _: &mut [f32]) {
         match self {}
     }
     pub(crate) fn dense_i8(self, _: &[i8], _: &[f32], _: &[f32], _: &[f32], _: &mut [f32]) {
@@ -785,6 +818,10 @@ mod tests {
             Some(k) => sets.push(Some(Simd::Avx2(k))),
             None => std::eprintln!("no AVX2 on this CPU: its kernels are not tested"),
         }
+        match Neon::detect() {
+            Some(k) => sets.push(Some(Simd::Neon(k))),
+            None => std::eprintln!("no NEON on this CPU: its kernels are not tested"),
+        }
         sets
     }
 
@@ -890,6 +927,30 @@ mod tests {
                 Weights::Bf16Grouped(&grouped).dense(k, &b, &x, &mut got[..out]);
                 for o in 0..out {
                     prop_assert_eq!(got[o].to_bits(), want[o].to_bits(), "{:?} row {}", k, o);
+                }
+            }
+        }
+
+        #[test]
+        #[cfg(target_arch = "aarch64")]
+        fn neon_kernels_give_the_portable_bits((n, m, w, b, x) in dense_case()) {
+            // Bit for bit, every dtype: the NEON kernels do the portable arithmetic per row.
+            let neon = Some(Simd::Neon(Neon::detect().expect("aarch64 Linux builds target NEON")));
+            let f16: std::vec::Vec<u16> = w.iter().map(|&v| half::f16::from_f32(v).to_bits()).collect();
+            let bf16: std::vec::Vec<u16> = w.iter().map(|&v| half::bf16::from_f32(v).to_bits()).collect();
+            let (q, scale) = int8_rows(&w, m);
+            let _ = n;
+            for weights in [
+                Weights::F32(&w),
+                Weights::F16(&f16),
+                Weights::Bf16(&bf16),
+                Weights::I8 { q: &q, scale: &scale },
+            ] {
+                let (mut want, mut got) = ([0.0f32; 20], [0.0f32; 20]);
+                weights.dense(None, &b, &x, &mut want[..m]);
+                weights.dense(neon, &b, &x, &mut got[..m]);
+                for o in 0..m {
+                    prop_assert_eq!(got[o].to_bits(), want[o].to_bits(), "{:?} row {}", weights, o);
                 }
             }
         }

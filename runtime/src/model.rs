@@ -4,7 +4,7 @@ use heapless::Vec;
 
 use crate::blob::{self, DType, Header, LayerSpec, MAX_DIM, MAX_LAYERS, MAX_WIDTH, TensorRef};
 use crate::error::LoadError;
-use crate::kernels::{self, Avx2, Avx512, AvxVnni, Simd};
+use crate::kernels::{self, Avx2, Avx512, AvxVnni, Neon, Simd};
 use crate::names::{Net, Param};
 
 /// A weight matrix `[out][in]` in its stored dtype: row-major, except `Bf16Grouped`.
@@ -84,6 +84,8 @@ impl Weights<'_> {
     /// `y = W x + b` in this dtype's kernel, on the run-time kernel set `simd` where it has one
     /// for the dtype, else the generic one.
     #[inline]
+    // A token of another architecture is uninhabited, so its arms cannot run.
+    #[allow(unreachable_code)]
     pub(crate) fn dense(&self, simd: Option<Simd>, b: &[f32], x: &[f32], y: &mut [f32]) {
         match (simd, *self) {
             (Some(Simd::Avx512(k)), Weights::F32(w)) => k.dense(w, b, x, y),
@@ -98,6 +100,10 @@ impl Weights<'_> {
             (Some(Simd::Avx2(k)), Weights::Bf16(w)) => k.dense_bf16(w, b, x, y),
             (Some(Simd::Avx2(k)), Weights::Bf16Grouped(w)) => k.dense_bf16_grouped(w, b, x, y),
             (Some(Simd::Avx2(k)), Weights::I8 { q, scale }) => k.dense_i8(q, scale, b, x, y),
+            (Some(Simd::Neon(k)), Weights::F32(w)) => k.dense(w, b, x, y),
+            (Some(Simd::Neon(k)), Weights::F16(w)) => k.dense_f16(w, b, x, y),
+            (Some(Simd::Neon(k)), Weights::Bf16(w)) => k.dense_bf16(w, b, x, y),
+            (Some(Simd::Neon(k)), Weights::I8 { q, scale }) => k.dense_i8(q, scale, b, x, y),
             (_, Weights::F32(w)) => kernels::dense(w, b, x, y),
             (_, Weights::F16(w)) => kernels::dense_f16(w, b, x, y),
             (_, Weights::Bf16(w)) => kernels::dense_bf16(w, b, x, y),
@@ -171,6 +177,9 @@ pub enum Kernels {
     /// AVX2 + FMA + F16C for every dtype, chosen at run time: what [`Model::from_bytes`] picks
     /// on x86_64 CPUs with neither AVX-512 nor AVX-VNNI (AMD Zen 1 to 4, older Intel cores).
     Avx2,
+    /// NEON for every dtype on aarch64, the same bits as [`Kernels::Generic`]: what
+    /// [`Model::from_bytes`] picks on aarch64 builds that target NEON (all Linux ones).
+    Neon,
 }
 
 impl Kernels {
@@ -182,26 +191,30 @@ impl Kernels {
             Kernels::AvxVnni
         } else if Avx2::detect().is_some() {
             Kernels::Avx2
+        } else if Neon::detect().is_some() {
+            Kernels::Neon
         } else {
             Kernels::Generic
         }
     }
 
     /// Every kernel set, whether or not this CPU runs it.
-    pub const ALL: [Kernels; 4] = [
+    pub const ALL: [Kernels; 5] = [
         Kernels::Generic,
         Kernels::Avx512,
         Kernels::AvxVnni,
         Kernels::Avx2,
+        Kernels::Neon,
     ];
 
-    /// Lower-case name for logs and benches: `generic`, `avx512`, `avxvnni`, `avx2`.
+    /// Lower-case name for logs and benches: `generic`, `avx512`, `avxvnni`, `avx2`, `neon`.
     pub fn name(self) -> &'static str {
         match self {
             Kernels::Generic => "generic",
             Kernels::Avx512 => "avx512",
             Kernels::AvxVnni => "avxvnni",
             Kernels::Avx2 => "avx2",
+            Kernels::Neon => "neon",
         }
     }
 
@@ -212,11 +225,12 @@ impl Kernels {
             Kernels::Avx512 => Avx512::detect().is_some(),
             Kernels::AvxVnni => AvxVnni::detect().is_some(),
             Kernels::Avx2 => Avx2::detect().is_some(),
+            Kernels::Neon => Neon::detect().is_some(),
         }
     }
 }
 
-/// `generic`, `avx512`, `avxvnni`, `avx2`, or `best` for [`Kernels::best`] (what command-line flags
+/// `generic`, `avx512`, `avxvnni`, `avx2`, `neon`, or `best` for [`Kernels::best`] (what command-line flags
 /// take).
 impl core::str::FromStr for Kernels {
     type Err = &'static str;
@@ -228,7 +242,8 @@ impl core::str::FromStr for Kernels {
             "avx512" => Ok(Kernels::Avx512),
             "avxvnni" => Ok(Kernels::AvxVnni),
             "avx2" => Ok(Kernels::Avx2),
-            _ => Err("expected one of best, generic, avx512, avxvnni, avx2"),
+            "neon" => Ok(Kernels::Neon),
+            _ => Err("expected one of best, generic, avx512, avxvnni, avx2, neon"),
         }
     }
 }
@@ -556,6 +571,7 @@ impl<'a> Model<'a> {
             Some(Simd::Avx512(_)) => Kernels::Avx512,
             Some(Simd::AvxVnni(_)) => Kernels::AvxVnni,
             Some(Simd::Avx2(_)) => Kernels::Avx2,
+            Some(Simd::Neon(_)) => Kernels::Neon,
             None => Kernels::Generic,
         }
     }
@@ -576,6 +592,10 @@ impl<'a> Model<'a> {
             },
             Kernels::Avx2 => match Avx2::detect() {
                 Some(t) => Some(Simd::Avx2(t)),
+                None => return false,
+            },
+            Kernels::Neon => match Neon::detect() {
+                Some(t) => Some(Simd::Neon(t)),
                 None => return false,
             },
         };
