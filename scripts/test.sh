@@ -96,7 +96,10 @@ else
     echo "SKIPPED: no aarch64 cross toolchain or qemu-aarch64 (Debian: apt-get install gcc-aarch64-linux-gnu libc6-dev-arm64-cross qemu-user)"
 fi
 
-step "fuzz smoke run of the blob loader"
+step "fuzz corpus replay (stable): every corpus file through both blob targets' checks"
+cargo test --release --locked --manifest-path fuzz/Cargo.toml
+
+step "fuzz smoke run of the blob loader, raw and with the CRC resealed"
 seconds="${LAVL_FUZZ_SECONDS:-30}"
 if [ "$seconds" = 0 ]; then
     echo "skipped: LAVL_FUZZ_SECONDS=0"
@@ -104,11 +107,14 @@ elif ! cargo +nightly --version >/dev/null 2>&1; then
     echo "skipped: no nightly toolchain (cargo fuzz needs one); run: cd fuzz && cargo +nightly fuzz run load"
 else
     if command -v cargo-fuzz >/dev/null 2>&1 || cargo install cargo-fuzz --locked --version 0.13.2; then
-        # A copy of the corpus: libFuzzer adds what it finds to the directory it is given.
-        work="$(mktemp -d)"
-        cp fuzz/corpus/load/* "$work/"
-        (cd fuzz && cargo +nightly fuzz run load "$work" -- -max_total_time="$seconds")
-        rm -rf "$work"
+        for target in load load_resealed; do
+            # A copy of the corpus: libFuzzer adds what it finds to the directory it is given.
+            work="$(mktemp -d)"
+            cp fuzz/corpus/load/* "$work/"
+            if [ -d "fuzz/corpus/$target" ]; then cp "fuzz/corpus/$target"/* "$work/" 2>/dev/null || true; fi
+            (cd fuzz && cargo +nightly fuzz run "$target" "$work" -- -max_total_time="$seconds")
+            rm -rf "$work"
+        done
     else
         echo "SKIPPED: cargo-fuzz is not installed and could not be installed"
     fi

@@ -1,0 +1,64 @@
+//! The checks the fuzz targets run on each input, shared with the stable corpus-replay test
+//! (`tests/replay.rs`) so that every corpus file is checked on every CI run, nightly or not.
+
+use lavl_runtime::{Model, Policy};
+
+/// Any bytes into the loader (both paths); whatever loads is stepped with inputs taken from the
+/// same bytes, so kernels and policy see fuzzed architectures too. Nothing may panic, both
+/// loaders agree, and every action a step returns is finite and within the blob's bounds.
+pub fn check_blob(data: &[u8]) {
+    // In place: the loader demands 4-byte alignment; copy into u32s to give it that.
+    let mut words = vec![0u32; data.len().div_ceil(4)];
+    for (i, b) in data.iter().enumerate() {
+        words[i / 4] |= u32::from(*b) << (8 * (i % 4));
+    }
+    let aligned: Vec<u8> = words.iter().flat_map(|w| w.to_le_bytes()).collect();
+    let in_place = Model::from_bytes(&aligned[..data.len()]);
+
+    let Ok(n) = Model::weights_len(data) else {
+        assert!(in_place.is_err());
+        return;
+    };
+    let mut storage = vec![0.0f32; n];
+    let copied = Model::load_into(data, &mut storage);
+    assert_eq!(copied.is_ok(), in_place.is_ok());
+    let Ok(model) = copied else { return };
+
+    let m = model.meta();
+    let take = |k: usize, salt: usize| -> Vec<f32> {
+        (0..k)
+            .map(|i| {
+                let b = data[(i * 7 + salt) % data.len()];
+                // Mostly ordinary values, sometimes NaN or huge.
+                match b {
+                    0xFF => f32::NAN,
+                    0xFE => 1e30,
+                    _ => (b as f32 - 128.0) / 16.0,
+                }
+            })
+            .collect()
+    };
+    let (obs, goal) = (take(m.obs_dim, 1), take(m.goal_dim, 3));
+    let mut action = vec![0.0f32; m.action_dim];
+    let mut policy = Policy::new(&model).with_replan_every(1 + data[0] as u32 % 4);
+    for _ in 0..3 {
+        if policy.step(&obs, &goal, &mut action).is_ok() {
+            let h = model.header();
+            for (a, (lo, hi)) in action.iter().zip(h.action_low.iter().zip(h.action_high.iter())) {
+                assert!(a.is_finite() && lo <= a && a <= hi);
+            }
+        }
+    }
+    let _ = policy.value(&obs, &goal);
+    let mut phi = vec![0.0f32; m.subgoal_dim];
+    let _ = policy.encode_goal(&goal, &mut phi);
+}
+
+/// [`check_blob`] on `data` with its CRC recomputed (`lavl_runtime::blob::write::reseal`), so
+/// that a mutation is judged by the header and tensor-table checks behind the checksum instead
+/// of stopping at it.
+pub fn check_resealed(data: &[u8]) {
+    let mut sealed = data.to_vec();
+    lavl_runtime::blob::write::reseal(&mut sealed);
+    check_blob(&sealed);
+}
