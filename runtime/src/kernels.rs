@@ -162,11 +162,9 @@ pub fn dense(w: &[f32], b: &[f32], x: &[f32], y: &mut [f32]) {
 
 /// Rows computed together by the dense kernels: each block of `x` is loaded once for all of
 /// them, and their `ROWS x BLOCK` partial sums are independent add chains. 4 x 16 lanes fill 8 of
-/// the 16 AVX2 registers; with the FMA multiply-add this took the antmaze step from 173 to 154 us
-/// (f32), 95 to 77 (f16), 104 to 82 (bf16) and 99 to 70 (i8) against one row of 32 lanes
-/// (`latency --random antmaze --dtype D --steps 60000 --pin 1`, project machine; 8 x 8 and
-/// 2 x 32 were within noise of 4 x 16). Without AVX2 (SSE, Cortex-M) one row at a time, since
-/// 64 partial sums would not fit in registers.
+/// the 16 AVX2 registers (faster than one row of 32 lanes, no slower than 8 x 8 or 2 x 32:
+/// benches/README.md, "Kernel design measurements"). Without AVX2 (SSE, Cortex-M) one row at a
+/// time, since 64 partial sums would not fit in registers.
 const ROWS: usize = if cfg!(target_feature = "avx2") { 4 } else { 1 };
 
 /// Lanes per partial-sum block in the dense kernels: 16 (two AVX2 or four SSE registers).

@@ -115,8 +115,8 @@ fn spin(spins: &mut u32) {
         *spins = 0;
         std::thread::yield_now();
     } else if *spins > 64 {
-        // Plain polling first: `pause` costs a good part of a barrier on this CPU (antmaze f16
-        // two-core step 27.2 -> 26.0 us without it for the first 64 polls).
+        // Plain polling first: `pause` costs a good part of a barrier (benches/README.md,
+        // "Kernel design measurements").
         core::hint::spin_loop();
     }
 }

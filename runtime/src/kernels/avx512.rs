@@ -11,7 +11,7 @@
 //! Weights (64-byte aligned in the blob, and by [`crate::Model::load_into`] in its storage) and
 //! activations (cache-line aligned buffers) are read in whole cache lines: a 64-byte load that
 //! straddles two lines costs two, and storage at `malloc`'s 16-byte alignment made every load
-//! of the antmaze step straddle (int8 step 31.8 -> 27, f16 62 -> 56 us once aligned).
+//! of the antmaze step straddle (benches/README.md, "Kernel design measurements").
 
 use core::arch::x86_64::{
     __cpuid_count, __m256i, __m512, __m512i, _mm_add_ps, _mm_cvtepi32_ps, _mm_mul_ps,
@@ -37,7 +37,7 @@ pub(crate) struct Avx512 {
 }
 
 /// Rows per group: each 16-lane block of `x` is loaded once for 8 rows (8 of the 32 `zmm`
-/// registers as sums). Against 4 rows: f16 63 -> 60 us, bf16 71 -> 68 on the antmaze step.
+/// registers as sums), faster than 4 rows for f16 and bf16.
 const ROWS: usize = 8;
 
 impl Avx512 {
@@ -335,15 +335,14 @@ impl EvenOdd {
 
 /// The sums of `R` bf16 rows of `xs.len` values, a 32-value block at a time
 /// ([`bf16_block_fma`]: a shift, an AND and two FMAs, where a widening move and a shift per 16
-/// values cost a third more: antmaze bf16 step 68 -> 62.5 us).
+/// values cost a third more instructions and measured slower).
 #[inline]
 #[target_feature(enable = "avx512f,avx512bw")]
 fn bf16_sums<const R: usize>(rows: [&[u16]; R], xs: &EvenOdd) -> [f32; R] {
     const PAIR: usize = 2 * BLOCK;
     let n_full = (xs.len / PAIR).min(xs.blocks.len());
     // Each row's whole blocks, exactly `n_full` of them (rows hold `xs.len` values), so the
-    // loop indexes them without a check or a fallback per block (i8 step 19.6 -> 18.9 us for
-    // the same change there).
+    // loop indexes them without a check or a fallback per block.
     let mut full: [&[[u16; PAIR]]; R] = [&[]; R];
     for r in 0..R {
         full[r] = &rows[r].as_chunks::<PAIR>().0[..n_full];
@@ -469,7 +468,7 @@ fn partial_block(bytes: &[i8]) -> __m512i {
 fn int_sums<const R: usize>(rows: [&[i8]; R], xb: &ActivationBytes) -> [__m512i; R] {
     let n_full = (xb.len / BYTE_BLOCK).min(xb.hi.len());
     // Exactly `n_full` whole blocks per row (rows hold `xb.len` weights): no check or zero
-    // fallback per block in the loop (antmaze step 19.6 -> 18.9 us).
+    // fallback per block in the loop.
     let mut full: [&[[i8; BYTE_BLOCK]]; R] = [&[]; R];
     for r in 0..R {
         full[r] = &rows[r].as_chunks::<BYTE_BLOCK>().0[..n_full];
@@ -544,8 +543,7 @@ fn finish4(
 
 /// `acc + sums of four u8 x i8 products` (`x` unsigned, `w` signed, into i32 lanes, wrapping)
 /// in one `vpdpbusd`. Written as `asm!` because LLVM, tuning for generic x86-64, splits VNNI
-/// intrinsics into two instructions (for `vpdpwssd` that cost 36.7 -> 29.0 us on the antmaze
-/// int8 step).
+/// intrinsics into two instructions.
 #[inline]
 #[target_feature(enable = "avx512f,avx512bw,avx512vnni")]
 fn dpbusd(acc: __m512i, x: __m512i, w: __m512i) -> __m512i {
@@ -566,8 +564,7 @@ fn dpbusd(acc: __m512i, x: __m512i, w: __m512i) -> __m512i {
 }
 
 /// Rows per group of the int8 kernel: 4 rows keep 8 independent `vpdpbusd` sums in flight
-/// (latency 5 cycles, two per cycle) between their XORs; 8 rows measured no faster (19.9
-/// against 19.7 us on the antmaze step).
+/// (latency 5 cycles, two per cycle) between their XORs; 8 rows measured no faster.
 const I8_ROWS: usize = 4;
 
 /// The int8 kernel, `I8_ROWS` rows at a time.
