@@ -5,26 +5,23 @@ use lavl_runtime::blob::write::{BlobWriter, LayerF32};
 use lavl_runtime::blob::{Activation, DType, Header, Provenance};
 use lavl_runtime::names::Net;
 use lavl_runtime::random::{RandomLayer, SplitMix64, random_mlp};
+use nalgebra::{DMatrix, DVector};
 
-/// Naive f64 MLP: Dense -> exact tanh-GELU -> LayerNorm(1e-6) on hidden layers, linear output.
+/// Naive f64 MLP in nalgebra (an implementation that shares nothing with the kernels): Dense ->
+/// exact tanh-GELU -> LayerNorm(1e-6) on hidden layers, linear output.
 pub fn mlp_f64(layers: &[RandomLayer], x: &[f64]) -> Vec<f64> {
-    let mut h: Vec<f64> = x.to_vec();
+    let mut h = DVector::from_column_slice(x);
     for (i, (w, b, ln)) in layers.iter().enumerate() {
-        let out = b.len();
-        let inp = h.len();
+        let (out, inp) = (b.len(), h.len());
         assert_eq!(w.len(), out * inp);
-        let mut y: Vec<f64> = (0..out)
-            .map(|o| b[o] as f64 + (0..inp).map(|j| w[o * inp + j] as f64 * h[j]).sum::<f64>())
-            .collect();
+        let w = DMatrix::from_row_iterator(out, inp, w.iter().map(|&v| v as f64));
+        let mut y = w * &h + DVector::from_iterator(out, b.iter().map(|&v| v as f64));
         if i + 1 < layers.len() {
-            for v in y.iter_mut() {
-                let c = (2.0 / std::f64::consts::PI).sqrt();
-                *v = 0.5 * *v * (1.0 + (c * (*v + 0.044715 * v.powi(3))).tanh());
-            }
+            let c = (2.0 / std::f64::consts::PI).sqrt();
+            y.apply(|v| *v = 0.5 * *v * (1.0 + (c * (*v + 0.044715 * v.powi(3))).tanh()));
             if let Some((g, beta)) = ln {
-                let n = y.len() as f64;
-                let mean = y.iter().sum::<f64>() / n;
-                let var = y.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / n;
+                let mean = y.mean();
+                let var = y.map(|v| (v - mean).powi(2)).mean();
                 for (k, v) in y.iter_mut().enumerate() {
                     *v = (*v - mean) / (var + 1e-6).sqrt() * g[k] as f64 + beta[k] as f64;
                 }
@@ -32,7 +29,7 @@ pub fn mlp_f64(layers: &[RandomLayer], x: &[f64]) -> Vec<f64> {
         }
         h = y;
     }
-    h
+    h.as_slice().to_vec()
 }
 
 pub fn normalise_f64(x: &mut [f64]) {
