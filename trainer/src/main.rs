@@ -193,17 +193,35 @@ fn resolve_config(args: &mut TrainArgs) -> anyhow::Result<Config> {
         serde_json::Value::Object(m) => m,
         _ => unreachable!("Config serialises to an object"),
     };
-    for (k, v) in file {
-        if !merged.contains_key(&k) {
+    let defaults = merged.clone();
+    for (k, v) in &file {
+        if !merged.contains_key(k) {
             bail!(
                 "config field `{k}`: unknown (expected one of {})",
                 merged.keys().cloned().collect::<Vec<_>>().join(", ")
             );
         }
-        merged.insert(k, v);
+        merged.insert(k.clone(), v.clone());
     }
-    let mut c: Config =
-        serde_json::from_value(serde_json::Value::Object(merged)).context("config")?;
+    let mut c: Config = match serde_json::from_value(serde_json::Value::Object(merged)) {
+        Ok(c) => c,
+        Err(e) => {
+            // Name the field: the first of the file's that the defaults refuse on its own.
+            for (k, v) in &file {
+                let mut one = defaults.clone();
+                one.insert(k.clone(), v.clone());
+                if let Err(field_err) =
+                    serde_json::from_value::<Config>(serde_json::Value::Object(one))
+                {
+                    bail!(
+                        "config field `{k}`: expected a value like {} (the default's), found {v} ({field_err})",
+                        defaults[k]
+                    );
+                }
+            }
+            return Err(e).context("config");
+        }
+    };
     c.agent = agent;
     if let Some(v) = args.steps {
         c.steps = v;

@@ -174,3 +174,48 @@ fn backends_this_build_lacks_are_refused_by_name() {
         );
     }
 }
+
+#[test]
+fn config_errors_name_the_field_what_was_expected_and_found() {
+    let root: PathBuf = std::env::temp_dir().join(format!("lavl-cfg-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&root);
+    std::fs::create_dir_all(&root).unwrap();
+    let data = root.join("d.npz");
+    write_dataset(&data, 4, 1);
+    let run = |config: &str, name: &str| {
+        let path = root.join(name);
+        std::fs::write(&path, config).unwrap();
+        let out = Command::new(env!("CARGO_BIN_EXE_lavl-train"))
+            .arg("--dataset")
+            .arg(&data)
+            .args([
+                "--agent",
+                "lavl",
+                "--steps",
+                "1",
+                "--no-progress",
+                "--config",
+            ])
+            .arg(&path)
+            .arg("--out")
+            .arg(root.join("run"))
+            .env("RUST_BACKTRACE", "0")
+            .output()
+            .unwrap();
+        assert!(!out.status.success());
+        String::from_utf8_lossy(&out.stderr).into_owned()
+    };
+    let err = run("batch_size = \"big\"\n", "wrong-type.toml");
+    assert!(
+        err.contains("config field `batch_size`") && err.contains("\"big\""),
+        "{err}"
+    );
+    let err = run("batch_sizee = 4\n", "unknown.toml");
+    assert!(
+        err.contains("config field `batch_sizee`: unknown") && err.contains("batch_size"),
+        "{err}"
+    );
+    let err = run("{\"lr\": [1]}", "wrong-type.json");
+    assert!(err.contains("config field `lr`"), "{err}");
+    let _ = std::fs::remove_dir_all(&root);
+}
