@@ -13,6 +13,10 @@ The success it reaches says whether the dataset teaches a low-level policy to fo
 when the subgoal is perfect and given in the expert's own terms: an upper bound for what a
 hierarchical agent's low level can learn from the same data.
 
+``--condition offset`` conditions on the xy displacement to the state ``--offset-steps`` (25)
+ahead in the same episode instead, what a hierarchical agent's subgoal carries, and is driven by
+the oracle direction scaled to the data's median displacement.
+
 numpy only (Adam, batch 256, learning rate 3e-4, observations standardised by the dataset's
 mean and std); one thread is enough. The report: the per-task and overall success after every
 ``--eval-every`` training steps, and the training MSE on 8192 held rows.
@@ -107,18 +111,39 @@ def main() -> int:
     p.add_argument("--episodes", type=int, default=10, help="evaluation episodes per task")
     p.add_argument("--hidden", type=int, default=256)
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument(
+        "--condition",
+        default="direction",
+        choices=["direction", "offset"],
+        help="direction: the expert's own steering direction (expert_directions); offset: the xy "
+        "displacement to the state --offset-steps ahead in the same episode (what a hierarchical "
+        "agent's subgoal says), driven at evaluation by the oracle direction times the data's "
+        "median displacement",
+    )
+    p.add_argument("--offset-steps", type=int, default=25)
     p.add_argument("--json", help="write the report here")
     a = p.parse_args()
 
     d = np.load(a.data)
-    if "expert_directions" not in d.files:
+    if a.condition == "direction" and "expert_directions" not in d.files:
         print(f"{a.data}: expected an array 'expert_directions' (sim-harness generate writes it), found {d.files}", file=sys.stderr)
         return 2
     obs = d["observations"].astype(np.float32)
     act = d["actions"].astype(np.float32)
-    dirs = d["expert_directions"].astype(np.float32)
     mu, sd = obs.mean(0), obs.std(0) + 1e-3
-    x = np.concatenate([(obs - mu) / sd, dirs], 1)
+    scale = 1.0
+    if a.condition == "direction":
+        cond = d["expert_directions"].astype(np.float32)
+    else:
+        # Rows whose episode lasts `offset_steps` more rows; the offset to that row's xy.
+        k = a.offset_steps
+        episode = np.concatenate([[0], np.cumsum(d["terminals"])[:-1]])
+        rows = np.arange(len(obs) - k)
+        rows = rows[episode[rows] == episode[rows + k]]
+        obs, act = obs[rows], act[rows]
+        cond = d["observations"][rows + k, :2] - obs[:, :2]
+        scale = float(np.median(np.linalg.norm(cond, axis=1)))
+    x = np.concatenate([(obs - mu) / sd, cond], 1).astype(np.float32)
     rng = np.random.default_rng(a.seed)
     held = rng.integers(0, len(x), 8192)
     net = Mlp([x.shape[1], a.hidden, a.hidden, act.shape[1]], rng)
@@ -126,8 +151,8 @@ def main() -> int:
     from ogbench.utils import make_env_and_datasets
 
     env = make_env_and_datasets(a.env, env_only=True)
-    policy = lambda ob, dv: net.forward(np.concatenate([(ob - mu) / sd, dv]).astype(np.float32)[None])[0][0]  # noqa: E731
-    report = {"data": a.data, "env": a.env, "hidden": [a.hidden, a.hidden], "batch": 256, "points": []}
+    policy = lambda ob, dv: net.forward(np.concatenate([(ob - mu) / sd, scale * dv]).astype(np.float32)[None])[0][0]  # noqa: E731
+    report = {"data": a.data, "env": a.env, "condition": a.condition, "offset_scale": scale, "hidden": [a.hidden, a.hidden], "batch": 256, "points": []}
     t0 = time.time()
     for step in range(1, a.steps + 1):
         bi = rng.integers(0, len(x), 256)
