@@ -114,11 +114,13 @@ def main() -> int:
     p.add_argument(
         "--condition",
         default="direction",
-        choices=["direction", "offset"],
+        choices=["direction", "offset", "state"],
         help="direction: the expert's own steering direction (expert_directions); offset: the xy "
         "displacement to the state --offset-steps ahead in the same episode (what a hierarchical "
         "agent's subgoal says), driven at evaluation by the oracle direction times the data's "
-        "median displacement",
+        "median displacement; state: the whole observation --offset-steps ahead (a "
+        "hierarchical agent's subgoal state), driven by the current observation with its xy "
+        "moved that far along the oracle direction, as sim-harness --oracle-subgoals builds it",
     )
     p.add_argument("--offset-steps", type=int, default=25)
     p.add_argument("--json", help="write the report here")
@@ -140,9 +142,12 @@ def main() -> int:
         episode = np.concatenate([[0], np.cumsum(d["terminals"])[:-1]])
         rows = np.arange(len(obs) - k)
         rows = rows[episode[rows] == episode[rows + k]]
+        ahead = obs[rows + k]
         obs, act = obs[rows], act[rows]
-        cond = d["observations"][rows + k, :2] - obs[:, :2]
+        cond = ahead[:, :2] - obs[:, :2]
         scale = float(np.median(np.linalg.norm(cond, axis=1)))
+        if a.condition == "state":
+            cond = (ahead - mu) / sd
     x = np.concatenate([(obs - mu) / sd, cond], 1).astype(np.float32)
     rng = np.random.default_rng(a.seed)
     held = rng.integers(0, len(x), 8192)
@@ -151,7 +156,15 @@ def main() -> int:
     from ogbench.utils import make_env_and_datasets
 
     env = make_env_and_datasets(a.env, env_only=True)
-    policy = lambda ob, dv: net.forward(np.concatenate([(ob - mu) / sd, scale * dv]).astype(np.float32)[None])[0][0]  # noqa: E731
+    def policy(ob: np.ndarray, dv: np.ndarray) -> np.ndarray:
+        if a.condition == "state":
+            goal = ob.copy()
+            goal[:2] += scale * dv
+            c = (goal - mu) / sd
+        else:
+            c = scale * dv
+        return net.forward(np.concatenate([(ob - mu) / sd, c]).astype(np.float32)[None])[0][0]
+
     report = {"data": a.data, "env": a.env, "condition": a.condition, "offset_scale": scale, "hidden": [a.hidden, a.hidden], "batch": 256, "points": []}
     t0 = time.time()
     for step in range(1, a.steps + 1):

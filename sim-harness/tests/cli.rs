@@ -48,7 +48,14 @@ fn generate_then_evaluate_random_policy() {
     let names: Vec<&str> = a.iter().map(|(n, _)| n.as_str()).collect();
     assert_eq!(
         names,
-        ["observations", "actions", "terminals", "qpos", "qvel"]
+        [
+            "observations",
+            "actions",
+            "terminals",
+            "qpos",
+            "qvel",
+            "expert_directions"
+        ]
     );
     let obs = npy::get(&data, &a, "observations").unwrap();
     assert_eq!(obs.shape, vec![400, 2]);
