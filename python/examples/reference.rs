@@ -119,12 +119,9 @@ fn per_row(
 
 fn run(dir: &Path) -> Result<(), Box<dyn std::error::Error>> {
     std::fs::create_dir_all(dir)?;
-    let kernel_sets: Vec<Kernels> = [Kernels::Generic, Kernels::Avx512, Kernels::AvxVnni]
+    let kernel_sets: Vec<Kernels> = Kernels::ALL
         .into_iter()
-        .filter(|&k| {
-            let b = RandomArch::pointmaze_small().blob(1).expect("blob");
-            with_model(&b, k, |_| ()).is_some()
-        })
+        .filter(|k| k.available())
         .collect();
     let mut cases = Vec::new();
     let mut seed = 100;
