@@ -119,10 +119,7 @@ fn per_row(
 
 fn run(dir: &Path) -> Result<(), Box<dyn std::error::Error>> {
     std::fs::create_dir_all(dir)?;
-    let kernel_sets: Vec<Kernels> = Kernels::ALL
-        .into_iter()
-        .filter(|k| k.available())
-        .collect();
+    let kernel_sets: Vec<Kernels> = Kernels::ALL.into_iter().filter(|k| k.available()).collect();
     let mut cases = Vec::new();
     let mut seed = 100;
     for dtype in DType::ALL {
