@@ -39,104 +39,58 @@ pub(crate) enum Simd {
     Neon(Neon),
 }
 
-/// No NEON off aarch64: the token cannot be made.
+/// The token type of a kernel set that this architecture cannot run: an uninhabited enum with
+/// the set's methods, so the dispatch in `crate::model` compiles everywhere and its arms for
+/// other architectures are unreachable.
+macro_rules! absent_kernels {
+    ($name:ident { $(fn $m:ident($($t:ty),*) $(-> $r:ty)?;)* }) => {
+        #[doc = concat!("No ", stringify!($name), " on this architecture: the token cannot be made.")]
+        #[derive(Clone, Copy, Debug, PartialEq, Eq)]
+        pub(crate) enum $name {}
+
+        impl $name {
+            pub(crate) fn detect() -> Option<$name> {
+                None
+            }
+            $(pub(crate) fn $m(self, $(_: $t),*) $(-> $r)? {
+                match self {}
+            })*
+        }
+    };
+}
+
 #[cfg(not(target_arch = "aarch64"))]
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub(crate) enum Neon {}
-
-#[cfg(not(target_arch = "aarch64"))]
-impl Neon {
-    pub(crate) fn detect() -> Option<Neon> {
-        None
-    }
-    pub(crate) fn dense(self, _: &[f32], _: &[f32], _: &[f32], _: &mut [f32]) {
-        match self {}
-    }
-    pub(crate) fn dense_f16(self, _: &[u16], _: &[f32], _: &[f32], _: &mut [f32]) {
-        match self {}
-    }
-    pub(crate) fn dense_bf16(self, _: &[u16], _: &[f32], _: &[f32], _: &mut [f32]) {
-        match self {}
-    }
-    pub(crate) fn dense_i8(self, _: &[i8], _: &[f32], _: &[f32], _: &[f32], _: &mut [f32]) {
-        match self {}
-    }
-}
-
-/// No AVX2 off x86_64: the token cannot be made.
-#[cfg(not(target_arch = "x86_64"))]
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub(crate) enum Avx2 {}
+absent_kernels!(Neon {
+    fn dense(&[f32], &[f32], &[f32], &mut [f32]);
+    fn dense_f16(&[u16], &[f32], &[f32], &mut [f32]);
+    fn dense_bf16(&[u16], &[f32], &[f32], &mut [f32]);
+    fn dense_i8(&[i8], &[f32], &[f32], &[f32], &mut [f32]);
+});
 
 #[cfg(not(target_arch = "x86_64"))]
-impl Avx2 {
-    pub(crate) fn detect() -> Option<Avx2> {
-        None
-    }
-    pub(crate) fn dense(self, _: &[f32], _: &[f32], _: &[f32], _: &mut [f32]) {
-        match self {}
-    }
-    pub(crate) fn dense_f16(self, _: &[u16], _: &[f32], _: &[f32], _: &mut [f32]) {
-        match self {}
-    }
-    pub(crate) fn dense_bf16(self, _: &[u16], _: &[f32], _: &[f32], _: &mut [f32]) {
-        match self {}
-    }
-    pub(crate) fn dense_bf16_grouped(self, _: &[u16], _: &[f32], _: &[f32], _: &mut [f32]) {
-        match self {}
-    }
-    pub(crate) fn dense_i8(self, _: &[i8], _: &[f32], _: &[f32], _: &[f32], _: &mut [f32]) {
-        match self {}
-    }
-}
-
-/// No AVX-VNNI off x86_64: the token cannot be made.
-#[cfg(not(target_arch = "x86_64"))]
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub(crate) enum AvxVnni {}
+absent_kernels!(Avx2 {
+    fn dense(&[f32], &[f32], &[f32], &mut [f32]);
+    fn dense_f16(&[u16], &[f32], &[f32], &mut [f32]);
+    fn dense_bf16(&[u16], &[f32], &[f32], &mut [f32]);
+    fn dense_bf16_grouped(&[u16], &[f32], &[f32], &mut [f32]);
+    fn dense_i8(&[i8], &[f32], &[f32], &[f32], &mut [f32]);
+});
 
 #[cfg(not(target_arch = "x86_64"))]
-impl AvxVnni {
-    pub(crate) fn detect() -> Option<AvxVnni> {
-        None
-    }
-    pub(crate) fn avx2(self) -> Avx2 {
-        match self {}
-    }
-    pub(crate) fn dense_i8(self, _: &[i8], _: &[f32], _: &[f32], _: &[f32], _: &mut [f32]) {
-        match self {}
-    }
-}
-
-/// No AVX-512 off x86_64: the token cannot be made.
-#[cfg(not(target_arch = "x86_64"))]
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub(crate) enum Avx512 {}
+absent_kernels!(AvxVnni {
+    fn avx2() -> Avx2;
+    fn dense_i8(&[i8], &[f32], &[f32], &[f32], &mut [f32]);
+});
 
 #[cfg(not(target_arch = "x86_64"))]
-impl Avx512 {
-    pub(crate) fn detect() -> Option<Avx512> {
-        None
-    }
-    pub(crate) fn dense(self, _: &[f32], _: &[f32], _: &[f32], _: &mut [f32]) {
-        match self {}
-    }
-    pub(crate) fn dense_f16(self, _: &[u16], _: &[f32], _: &[f32], _: &mut [f32]) {
-        match self {}
-    }
-    pub(crate) fn dense_bf16(self, _: &[u16], _: &[f32], _: &[f32], _: &mut [f32]) {
-        match self {}
-    }
-    pub(crate) fn dense_bf16_grouped(self, _: &[u16], _: &[f32], _: &[f32], _: &mut [f32]) {
-        match self {}
-    }
-    pub(crate) fn dense_i8(self, _: &[i8], _: &[f32], _: &[f32], _: &[f32], _: &mut [f32]) {
-        match self {}
-    }
-    pub(crate) fn gelu_in_place(self, _: &mut [f32]) {
-        match self {}
-    }
-}
+absent_kernels!(Avx512 {
+    fn dense(&[f32], &[f32], &[f32], &mut [f32]);
+    fn dense_f16(&[u16], &[f32], &[f32], &mut [f32]);
+    fn dense_bf16(&[u16], &[f32], &[f32], &mut [f32]);
+    fn dense_bf16_grouped(&[u16], &[f32], &[f32], &mut [f32]);
+    fn dense_i8(&[i8], &[f32], &[f32], &[f32], &mut [f32]);
+    fn gelu_in_place(&mut [f32]);
+});
 
 /// LayerNorm epsilon (flax default).
 pub const LN_EPS: f32 = 1e-6;
@@ -387,10 +341,12 @@ pub fn bf16_to_f32(h: u16) -> f32 {
 /// 15 to 127. Infinity and NaN are not handled: the loader rejects them.
 #[inline(always)]
 pub fn f16_to_f32(h: u16) -> f32 {
-    const REBIAS: f32 = f32::from_bits((112 + 127) << 23); // 2^112, exactly
     let h = h as u32;
-    f32::from_bits(((h & 0x8000) << 16) | ((h & 0x7fff) << 13)) * REBIAS
+    f32::from_bits(((h & 0x8000) << 16) | ((h & 0x7fff) << 13)) * F16_REBIAS
 }
+
+/// 2^112, exactly: rebiases a binary16 exponent moved into an f32 from 15 to 127.
+pub(crate) const F16_REBIAS: f32 = f32::from_bits((112 + 127) << 23);
 
 /// [`dense`] for binary16 weights.
 // Not inlined: inside the per-network loop LLVM vectorised the block loop only 2 wide.

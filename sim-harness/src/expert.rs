@@ -177,14 +177,15 @@ impl Expert {
     }
 
     /// The noise-free action (in [-1, 1]) for the env's current state and goal, in actuator
-    /// order, and advances the trot's clock. Draws nothing from any RNG.
-    pub fn clean_act(&mut self, env: &Env, out: &mut [f64]) {
-        let xy = env.xy();
-        let goal = env.goal_xy();
+    /// order, and advances the trot's clock; returns the unit world direction it steered along
+    /// (the oracle direction for the point; towards the oracle subgoal, or inside the goal cell
+    /// the goal itself, for the ant). Draws nothing from any RNG.
+    pub fn clean_act(&mut self, env: &Env, out: &mut [f64]) -> [f64; 2] {
         match self {
             Expert::Point { .. } => {
-                let d = oracle_direction(env.maze(), xy, goal);
+                let d = oracle_direction(env.maze(), env.xy(), env.goal_xy());
                 out[..2].copy_from_slice(&d);
+                d
             }
             Expert::Ant {
                 params,
@@ -214,17 +215,8 @@ impl Expert {
                     }
                 };
                 gait_torques(params, *phase, qpos, qvel, &gains, out);
+                d
             }
-        }
-    }
-
-    /// The unit world direction the expert steers along in the env's current state: the
-    /// oracle direction for the point, towards the oracle subgoal (or, inside the goal cell,
-    /// the goal itself) for the ant.
-    pub fn direction(&self, env: &Env) -> [f64; 2] {
-        match self {
-            Expert::Point { .. } => oracle_direction(env.maze(), env.xy(), env.goal_xy()),
-            Expert::Ant { .. } => ant_target(env).0,
         }
     }
 

@@ -161,10 +161,10 @@ pub fn run_episode(
         ep.observations.extend(ob.iter().map(|&x| x as f32));
         ep.qpos.extend(env.qpos().iter().map(|&x| x as f32));
         ep.qvel.extend(env.qvel().iter().map(|&x| x as f32));
-        ep.expert_directions
-            .extend(expert.direction(env).iter().map(|&x| x as f32));
         // The same draws as `Expert::act`: the noise after the noise-free action.
-        expert.clean_act(env, &mut action);
+        let direction = expert.clean_act(env, &mut action);
+        ep.expert_directions
+            .extend(direction.iter().map(|&x| x as f32));
         ep.expert_actions.extend(action.iter().map(|&x| x as f32));
         expert.add_noise(&mut action, rng);
         if matches!(expert, Expert::Ant { .. }) {

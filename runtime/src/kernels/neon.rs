@@ -16,7 +16,7 @@ use core::arch::aarch64::{
     vmovl_u16, vmulq_f32, vorrq_u32, vreinterpretq_f32_u32, vshll_n_u16, vshlq_n_u32,
 };
 
-use super::{ActivationsI16, BLOCK, f16_to_f32};
+use super::{ActivationsI16, BLOCK, F16_REBIAS, f16_to_f32};
 
 /// Proof that the build targets NEON; only [`Neon::detect`] makes one.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -121,7 +121,6 @@ type Block = [float32x4_t; LANES];
 #[inline]
 #[target_feature(enable = "neon")]
 fn widen_f16(blk: &[u16; BLOCK]) -> Block {
-    const REBIAS: f32 = f32::from_bits((112 + 127) << 23);
     let h: [uint16x4_t; LANES] = bytemuck::cast(*blk);
     let mut out = [vdupq_n_f32(0.0); LANES];
     for j in 0..LANES {
@@ -130,7 +129,7 @@ fn widen_f16(blk: &[u16; BLOCK]) -> Block {
         let rest = vshlq_n_u32::<13>(vandq_u32(v, vdupq_n_u32(0x7fff)));
         out[j] = vmulq_f32(
             vreinterpretq_f32_u32(vorrq_u32(sign, rest)),
-            vdupq_n_f32(REBIAS),
+            vdupq_n_f32(F16_REBIAS),
         );
     }
     out
