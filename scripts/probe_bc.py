@@ -17,6 +17,11 @@ hierarchical agent's low level can learn from the same data.
 ahead in the same episode instead, what a hierarchical agent's subgoal carries, and is driven by
 the oracle direction scaled to the data's median displacement.
 
+``--blob B`` trains nothing: it drives the low-level actor of a ``lavl-export`` blob whose
+subgoals are xy directions (``lavl-train`` ``subgoals = "xy_direction"``) with the oracle
+direction, scaled to length sqrt(2) as the blob's subgoals are, through the ``lavl`` Python
+package: the same evaluation, for a trained agent's low level.
+
 numpy only (Adam, batch 256, learning rate 3e-4, observations standardised by the dataset's
 mean and std); one thread is enough. The report: the per-task and overall success after every
 ``--eval-every`` training steps, and the training MSE on 8192 held rows.
@@ -102,9 +107,34 @@ def evaluate(env, act, episodes: int, seed: int) -> list[float]:
     return rates
 
 
+def evaluate_blob(a: argparse.Namespace) -> int:
+    """The oracle-direction evaluation of a blob's low-level actor (``--blob``)."""
+    import lavl
+    from ogbench.utils import make_env_and_datasets
+
+    policy = lavl.Policy.load(a.blob)
+    dims = policy.dims
+    if dims["subgoal_dim"] != 2:
+        print(f"{a.blob}: subgoal_dim: expected 2 (xy-direction subgoals), found {dims['subgoal_dim']}", file=sys.stderr)
+        return 2
+    env = make_env_and_datasets(a.env, env_only=True)
+
+    def act(ob: np.ndarray, d: np.ndarray) -> np.ndarray:
+        sub = (np.sqrt(2.0) * d).astype(np.float32)
+        return np.asarray(policy.action(ob.astype(np.float32), sub), dtype=np.float64)
+
+    rates = evaluate(env, act, a.episodes, a.seed)
+    report = {"blob": a.blob, "env": a.env, "tasks": rates, "success": float(np.mean(rates))}
+    print(f"{a.blob}: success {report['success']:.3f} (tasks {rates})", flush=True)
+    if a.json:
+        with open(a.json, "w") as f:
+            json.dump(report, f, indent=1)
+    return 0
+
+
 def main() -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    p.add_argument("--data", required=True, help="a sim-harness antmaze dataset (.npz)")
+    p.add_argument("--data", help="a sim-harness antmaze dataset (.npz); required unless --blob")
     p.add_argument("--env", default="antmaze-medium-navigate-v0", help="OGBench dataset-style id")
     p.add_argument("--steps", type=int, default=20000, help="training steps")
     p.add_argument("--eval-every", type=int, default=5000)
@@ -114,18 +144,27 @@ def main() -> int:
     p.add_argument(
         "--condition",
         default="direction",
-        choices=["direction", "offset", "state"],
+        choices=["direction", "offset", "state", "subgoal-xy"],
         help="direction: the expert's own steering direction (expert_directions); offset: the xy "
         "displacement to the state --offset-steps ahead in the same episode (what a hierarchical "
         "agent's subgoal says), driven at evaluation by the oracle direction times the data's "
         "median displacement; state: the whole observation --offset-steps ahead (a "
         "hierarchical agent's subgoal state), driven by the current observation with its xy "
-        "moved that far along the oracle direction, as sim-harness --oracle-subgoals builds it",
+        "moved that far along the oracle direction, as sim-harness --oracle-subgoals builds it; subgoal-xy: only the xy of that state "
+        "(normalised as the observation's xy is), what an agent trained with goals of the first "
+        "two coordinates (lavl-train goal_dims = 2) gives its low-level actor, driven by the current "
+        "xy moved along the oracle direction",
     )
     p.add_argument("--offset-steps", type=int, default=25)
     p.add_argument("--json", help="write the report here")
+    p.add_argument("--raw-obs", action="store_true", help="do not standardise the observations (as the trainer's networks, and OGBench's, read them)")
+    p.add_argument("--blob", help="evaluate this blob's low-level actor instead of training a clone")
     a = p.parse_args()
+    if a.blob:
+        return evaluate_blob(a)
 
+    if not a.data:
+        p.error("--data is required (unless --blob)")
     d = np.load(a.data)
     if a.condition == "direction" and "expert_directions" not in d.files:
         print(f"{a.data}: expected an array 'expert_directions' (sim-harness generate writes it), found {d.files}", file=sys.stderr)
@@ -133,6 +172,9 @@ def main() -> int:
     obs = d["observations"].astype(np.float32)
     act = d["actions"].astype(np.float32)
     mu, sd = obs.mean(0), obs.std(0) + 1e-3
+    if a.raw_obs:
+        # The trainer's networks read observations as they are (OGBench's agents do).
+        mu, sd = np.zeros_like(mu), np.ones_like(sd)
     scale = 1.0
     if a.condition == "direction":
         cond = d["expert_directions"].astype(np.float32)
@@ -148,6 +190,8 @@ def main() -> int:
         scale = float(np.median(np.linalg.norm(cond, axis=1)))
         if a.condition == "state":
             cond = (ahead - mu) / sd
+        if a.condition == "subgoal-xy":
+            cond = (ahead[:, :2] - mu[:2]) / sd[:2]
     x = np.concatenate([(obs - mu) / sd, cond], 1).astype(np.float32)
     rng = np.random.default_rng(a.seed)
     held = rng.integers(0, len(x), 8192)
@@ -161,6 +205,8 @@ def main() -> int:
             goal = ob.copy()
             goal[:2] += scale * dv
             c = (goal - mu) / sd
+        elif a.condition == "subgoal-xy":
+            c = (ob[:2] + scale * dv - mu[:2]) / sd[:2]
         else:
             c = scale * dv
         return net.forward(np.concatenate([(ob - mu) / sd, c]).astype(np.float32)[None])[0][0]

@@ -197,6 +197,11 @@ build_if_missing() { # VAR package binary
 }
 build_if_missing SIM_HARNESS sim-harness sim-harness
 build_if_missing LAVL_EXPORT lavl-exporter lavl-export
+# A LAVL config of xy-direction subgoals (lavl-train `subgoals = "xy_direction"`): its blob holds
+# the policy only (the runtime's `rep` would have to output the subgoal's width), so its values
+# come from the checkpoint and it has no oracle-subgoal curve.
+XY_SUBGOALS=0
+if [[ -n $CONFIG ]] && grep -Eq 'subgoals"? *[=:] *"xy_direction"' "$CONFIG"; then XY_SUBGOALS=1; fi
 [[ $TRAIN == 1 ]] && build_if_missing LAVL_TRAIN lavl-trainer lavl-train
 LAVL_TRAIN=${LAVL_TRAIN:-$BIN/lavl-train}
 # `lavl-train value` (V of a checkpoint on a states file) is the trainer's side of the contract
@@ -272,7 +277,7 @@ for ds in "${DS_LIST[@]}"; do
                         fi
                         mkdir -p "$dir/curve"
                         curve_export=("$LAVL_EXPORT" "$ck" --out "$dir/curve/policy.bin")
-                        oracle=$([[ -n $ORACLE_SUBGOALS && $agent == lavl ]] && echo yes || true)
+                        oracle=$([[ -n $ORACLE_SUBGOALS && $agent == lavl && $XY_SUBGOALS == 0 ]] && echo yes || true)
                         # The oracle's subgoals go through `rep`, which --with-value exports.
                         [[ -n $oracle ]] && curve_export+=(--with-value)
                         run "${curve_export[@]}"
@@ -296,7 +301,7 @@ for ds in "${DS_LIST[@]}"; do
             fi
             blob=$dir/policy.bin
             export_cmd=("$LAVL_EXPORT" "$ck" --out "$blob")
-            [[ $agent == lavl ]] && export_cmd+=(--with-value)
+            [[ $agent == lavl && $XY_SUBGOALS == 0 ]] && export_cmd+=(--with-value)
             if stale "$blob" "$ck"; then run "${export_cmd[@]}"; fi
             eval_json=$RESULTS/$name.eval.json
             eval_cmd=("$SIM_HARNESS" --policy "$blob" --episodes "$EPISODES" --seed 0 --quiet --json "$eval_json")
@@ -304,7 +309,7 @@ for ds in "${DS_LIST[@]}"; do
             # Values on the landscape grid and on the expert trajectories.
             vgrid=$dir/values-grid.npy
             vtraj=$dir/values-traj.npy
-            if [[ $agent == lavl ]]; then
+            if [[ $agent == lavl && $XY_SUBGOALS == 0 ]]; then
                 value_cmd() { run "$SIM_HARNESS" value --policy "$blob" --states "$1" --out "$2"; }
             elif [[ $HAVE_TRAIN_VALUE == 1 ]]; then
                 value_cmd() { run "$LAVL_TRAIN" value --checkpoint "$ck" --states "$1" --out "$2"; }

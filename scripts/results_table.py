@@ -11,6 +11,10 @@
       `sim-harness trajectories` file; mean, std, min, max, episode count.
   results_table.py ckpt-step CHECKPOINT
       Prints the step a lavl-train checkpoint was written at (its train_steps metadata).
+  results_table.py curves --column LABEL=CURVE_DIR [--column ...] --out RESULTS.md --marker NAME
+      Rewrites the table between `<!-- NAME -->` and `<!-- /NAME -->` in RESULTS.md: one row per
+      training step that any CURVE_DIR has a `stepK.eval.json` for (scripts/results.sh
+      --eval-every writes them), one column of success per LABEL.
   results_table.py selftest
       Checks kendall() on hand-computed cases and the table on two synthetic records.
   results_table.py table --results DIR --out RESULTS.md
@@ -277,6 +281,54 @@ def cmd_table(a):
     print(f"{a.out}: {len(groups)} rows from {len(recs)} records")
 
 
+def curve_points(directory):
+    """{step: success rate} of every stepK.eval.json in a curve folder."""
+    points = {}
+    for path in glob.glob(os.path.join(directory, "step*.eval.json")):
+        name = os.path.basename(path)
+        step = name[len("step"):-len(".eval.json")]
+        if step.isdigit():
+            with open(path) as f:
+                points[int(step)] = json.load(f)["success_rate"]
+    return points
+
+
+def curves_table(columns):
+    """Markdown table: steps down, one success column per (label, {step: rate})."""
+    steps = sorted({s for _, pts in columns for s in pts})
+    lines = ["| steps | " + " | ".join(label for label, _ in columns) + " |",
+             "| --- |" + " --- |" * len(columns)]
+    for s in steps:
+        cells = [f"{100 * pts[s]:.0f}%" if s in pts else "" for _, pts in columns]
+        lines.append(f"| {s:,} | " + " | ".join(cells) + " |")
+    return "\n".join(lines) + "\n"
+
+
+def replace_between(text, marker, body):
+    """`text` with the part between `<!-- marker -->` and `<!-- /marker -->` replaced."""
+    start, end = f"<!-- {marker} -->", f"<!-- /{marker} -->"
+    i, j = text.find(start), text.find(end)
+    if i < 0 or j < i:
+        fail(f"markers {start} ... {end}: expected both, in that order, in the file")
+    return text[: i + len(start)] + "\n" + body + text[j:]
+
+
+def cmd_curves(a):
+    columns = []
+    for c in a.column:
+        label, sep, directory = c.partition("=")
+        if not sep:
+            fail(f"--column {c!r}: expected LABEL=CURVE_DIR")
+        pts = curve_points(directory)
+        if not pts:
+            fail(f"--column {label}: no stepK.eval.json in {directory}")
+        columns.append((label, pts))
+    with open(a.out) as f:
+        text = f.read()
+    with open(a.out, "w") as f:
+        f.write(replace_between(text, a.marker, curves_table(columns)))
+
+
 def cmd_selftest(_a):
     import tempfile
     assert kendall([0, 1, 2, 3]) == 1.0
@@ -299,6 +351,11 @@ def cmd_selftest(_a):
         row = "| antmaze-medium-navigate | LAVL | 80.0 +- 14.1 | 2 | 90, 70 | 1,000 x 256, 512x512x512 (below paper) | 5 x 50 | - | 97 +- 1 |"
         assert row in text, text
         assert "prose kept" in text and "more prose" in text and "old" not in text, text
+    table = curves_table([("A", {10000: 0.18, 20000: 0.5}), ("B", {20000: 1.0})])
+    assert table.splitlines()[2] == "| 10,000 | 18% |  |", table
+    assert table.splitlines()[3] == "| 20,000 | 50% | 100% |", table
+    doc = replace_between("a\n<!-- m -->\nold\n<!-- /m -->\nb", "m", "new\n")
+    assert doc == "a\n<!-- m -->\nnew\n<!-- /m -->\nb", doc
     print("results_table.py selftest: ok")
 
 
@@ -323,11 +380,15 @@ def main():
     sub.add_parser("selftest")
     c = sub.add_parser("ckpt-step")
     c.add_argument("checkpoint")
+    cv = sub.add_parser("curves")
+    cv.add_argument("--column", action="append", required=True)
+    cv.add_argument("--out", required=True)
+    cv.add_argument("--marker", required=True)
     t = sub.add_parser("table")
     t.add_argument("--results", required=True)
     t.add_argument("--out", required=True)
     a = p.parse_args()
-    {"record": cmd_record, "kendall": cmd_kendall, "table": cmd_table,
+    {"record": cmd_record, "kendall": cmd_kendall, "table": cmd_table, "curves": cmd_curves,
      "selftest": cmd_selftest, "ckpt-step": cmd_ckpt_step}[a.cmd](a)
 
 

@@ -20,7 +20,7 @@ use std::path::Path;
 use lavl_runtime::blob::write::{BlobWriter, LayerF32, WriteError};
 use lavl_runtime::blob::{self, Activation, DType, Header, Provenance};
 use lavl_runtime::names::{
-    CHECKPOINT_VERSION, Net, Param, TARGET_PREFIX, TRAIN_PREFIX, TensorName, meta,
+    CHECKPOINT_VERSION, Net, Param, TARGET_PREFIX, TRAIN_PREFIX, TensorName, meta, obs_norm,
 };
 use lavl_runtime::{LoadError, Model, PolicyKind};
 use safetensors::{Dtype, SafeTensors};
@@ -72,8 +72,8 @@ pub enum ExportError {
     /// A tensor name outside the naming convention (and not under `target.` / `train.`).
     #[error(
         "tensor `{name}`: not a lavl checkpoint name; expected `{{net}}.layers.{{i}}.{{weight|bias|ln.gamma|ln.beta}}` \
-         with net one of high_actor, low_actor, actor, rep, value_state, value_goal, or a `target.`/`train.` prefix \
-         (runtime/FORMAT.md)"
+         with net one of high_actor, low_actor, actor, rep, value_state, value_goal, `obs_norm.mean`/`obs_norm.std`, \
+         or a `target.`/`train.` prefix (runtime/FORMAT.md)"
     )]
     UnknownTensor {
         /// The name.
@@ -120,6 +120,14 @@ pub enum ExportError {
     Network {
         /// The network.
         net: Net,
+        /// What is wrong.
+        why: String,
+    },
+    /// The observation standardisation is incomplete or out of range.
+    #[error("tensor `{name}`: {why}")]
+    ObsNorm {
+        /// The tensor.
+        name: &'static str,
         /// What is wrong.
         why: String,
     },
@@ -201,14 +209,23 @@ pub fn export(checkpoint: &[u8], opts: &ExportOptions) -> Result<Export, ExportE
     }
 
     let mut layers: BTreeMap<Net, BTreeMap<usize, LayerTensors>> = BTreeMap::new();
+    let mut norm: [Option<Tensor>; 2] = [None, None];
     let mut training_only = 0;
     for (name, view) in st.tensors() {
         if name.starts_with(TARGET_PREFIX) || name.starts_with(TRAIN_PREFIX) {
             training_only += 1;
             continue;
         }
-        let parsed = TensorName::parse(&name)
-            .ok_or_else(|| ExportError::UnknownTensor { name: name.clone() })?;
+        let norm_slot = [obs_norm::MEAN, obs_norm::STD]
+            .iter()
+            .position(|n| *n == name);
+        let parsed = match norm_slot {
+            Some(_) => None,
+            None => Some(
+                TensorName::parse(&name)
+                    .ok_or_else(|| ExportError::UnknownTensor { name: name.clone() })?,
+            ),
+        };
         if view.dtype() != Dtype::F32 {
             return Err(ExportError::Dtype {
                 name,
@@ -223,6 +240,14 @@ pub fn export(checkpoint: &[u8], opts: &ExportOptions) -> Result<Export, ExportE
         if let Some((index, &value)) = values.iter().enumerate().find(|(_, v)| !v.is_finite()) {
             return Err(ExportError::NonFinite { name, index, value });
         }
+        let Some(parsed) = parsed else {
+            norm[norm_slot.expect("a norm tensor")] = Some(Tensor {
+                name,
+                shape: view.shape().to_vec(),
+                values,
+            });
+            continue;
+        };
         // Param::ALL is what checkpoints may hold, in the order of `LayerTensors::params`.
         let Some(slot) = Param::ALL.iter().position(|&p| p == parsed.param) else {
             return Err(ExportError::UnknownTensor { name });
@@ -264,10 +289,25 @@ pub fn export(checkpoint: &[u8], opts: &ExportOptions) -> Result<Export, ExportE
     }
 
     let header = header_from_metadata(&md, opts.with_value)?;
+    let norm = obs_norm_of(norm, header.obs_dim as usize)?;
     let mut writer = BlobWriter::new(header.clone()).with_dtype(opts.dtype);
     for &net in &selected {
         let (input_dim, output_dim) = header.net_io(net);
-        let owned = net_layers(net, &layers[&net], input_dim, output_dim)?;
+        let mut owned = net_layers(net, &layers[&net], input_dim, output_dim)?;
+        if let Some((mean, std)) = &norm {
+            let (obs, goal) = (header.obs_dim as usize, header.goal_dim as usize);
+            // Which input columns are observation or goal coordinates (and of which index).
+            let columns: Vec<(usize, usize)> = match net {
+                Net::HighActor | Net::Actor => (0..obs)
+                    .map(|j| (j, j))
+                    .chain((0..goal).map(|j| (obs + j, j)))
+                    .collect(),
+                Net::LowActor | Net::ValueState => (0..obs).map(|j| (j, j)).collect(),
+                Net::Rep => (0..goal).map(|j| (j, j)).collect(),
+                Net::ValueGoal => Vec::new(),
+            };
+            fold_standardisation(&mut owned[0], input_dim, &columns, mean, std);
+        }
         let refs: Vec<LayerF32<'_>> = owned
             .iter()
             .map(|l| LayerF32 {
@@ -336,6 +376,70 @@ pub fn convert(source: &[u8], dtype: DType) -> Result<Vec<u8>, ExportError> {
     let blob = writer.finish()?;
     validate(&blob).map_err(ExportError::Rejected)?;
     Ok(blob)
+}
+
+/// Means and scales of the observation standardisation, `obs_dim` each.
+type Standardisation = (Vec<f32>, Vec<f32>);
+
+/// The checkpoint's observation standardisation: both tensors `[obs_dim]`, scales positive, or
+/// neither.
+fn obs_norm_of(
+    norm: [Option<Tensor>; 2],
+    obs_dim: usize,
+) -> Result<Option<Standardisation>, ExportError> {
+    let [mean, std] = norm;
+    let (mean, std) = match (mean, std) {
+        (None, None) => return Ok(None),
+        (Some(m), Some(s)) => (m, s),
+        (m, _) => {
+            let (name, other) = if m.is_some() {
+                (obs_norm::STD, obs_norm::MEAN)
+            } else {
+                (obs_norm::MEAN, obs_norm::STD)
+            };
+            return Err(ExportError::ObsNorm {
+                name,
+                why: format!("missing, expected beside `{other}` (they come in pairs)"),
+            });
+        }
+    };
+    for t in [&mean, &std] {
+        if t.shape != [obs_dim] {
+            return Err(ExportError::Shape {
+                name: t.name.clone(),
+                expected: format!("[{obs_dim}] (obs_dim)"),
+                found: t.shape.clone(),
+            });
+        }
+    }
+    if let Some((i, v)) = std.values.iter().enumerate().find(|(_, v)| **v <= 0.0) {
+        return Err(ExportError::ObsNorm {
+            name: obs_norm::STD,
+            why: format!("element {i} is {v}, expected a positive scale"),
+        });
+    }
+    Ok(Some((mean.values, std.values)))
+}
+
+/// Folds `x' = (x - mean) / std` of the input columns `columns` (column, coordinate) into a first
+/// layer (weight row-major `[out][in]`): `W'[o][c] = W[o][c] / std`, `b'[o] = b[o] - sum_c
+/// W[o][c] mean / std`, in f64.
+fn fold_standardisation(
+    layer: &mut OwnedLayer,
+    in_dim: usize,
+    columns: &[(usize, usize)],
+    mean: &[f32],
+    std: &[f32],
+) {
+    for (row, b) in layer.weight.chunks_exact_mut(in_dim).zip(&mut layer.bias) {
+        let mut shift = 0.0f64;
+        for &(c, j) in columns {
+            let w = row[c] as f64 / std[j] as f64;
+            shift += w * mean[j] as f64;
+            row[c] = w as f32;
+        }
+        *b = (*b as f64 - shift) as f32;
+    }
 }
 
 /// Loads a blob the way a controller would (into owned, aligned storage).

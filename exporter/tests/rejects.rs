@@ -301,3 +301,66 @@ fn rejects_checkpoint_without_a_policy() {
     assert!(matches!(e, ExportError::Rejected(_)), "{msg}");
     assert!(msg.contains("actor"), "{msg}");
 }
+
+fn with_obs_norm(mean: &[f32], std: &[f32]) -> Ckpt {
+    use lavl_runtime::names::obs_norm;
+    let mut c = ckpt();
+    c.tensors
+        .insert(obs_norm::MEAN.into(), T::f32(vec![mean.len()], mean));
+    c.tensors
+        .insert(obs_norm::STD.into(), T::f32(vec![std.len()], std));
+    c
+}
+
+#[test]
+fn accepts_a_checkpoint_with_observation_standardisation() {
+    let c = with_obs_norm(&[0.5; 29], &[2.0; 29]);
+    export(&c.bytes(), &ExportOptions::default()).unwrap();
+}
+
+#[test]
+fn rejects_obs_norm_mean_without_std() {
+    let mut c = with_obs_norm(&[0.5; 29], &[2.0; 29]);
+    c.tensors.remove("obs_norm.std");
+    let (e, msg) = err(&c, false);
+    assert!(matches!(e, ExportError::ObsNorm { .. }), "{msg}");
+    assert!(
+        msg.contains("obs_norm.std") && msg.contains("missing") && msg.contains("obs_norm.mean"),
+        "{msg}"
+    );
+}
+
+#[test]
+fn rejects_obs_norm_of_another_width_than_the_observation() {
+    let c = with_obs_norm(&[0.5; 28], &[2.0; 28]);
+    let (e, msg) = err(&c, false);
+    assert!(matches!(e, ExportError::Shape { .. }), "{msg}");
+    assert!(
+        msg.contains("obs_norm.mean") && msg.contains("[29]") && msg.contains("[28]"),
+        "{msg}"
+    );
+}
+
+#[test]
+fn rejects_a_non_positive_obs_norm_scale() {
+    let mut std = [2.0f32; 29];
+    std[4] = 0.0;
+    let (e, msg) = err(&with_obs_norm(&[0.5; 29], &std), false);
+    assert!(matches!(e, ExportError::ObsNorm { .. }), "{msg}");
+    assert!(
+        msg.contains("obs_norm.std") && msg.contains("element 4") && msg.contains("positive"),
+        "{msg}"
+    );
+}
+
+#[test]
+fn rejects_a_non_finite_obs_norm_mean() {
+    let mut mean = [0.5f32; 29];
+    mean[2] = f32::NAN;
+    let (e, msg) = err(&with_obs_norm(&mean, &[2.0; 29]), false);
+    assert!(matches!(e, ExportError::NonFinite { .. }), "{msg}");
+    assert!(
+        msg.contains("obs_norm.mean") && msg.contains("element 2"),
+        "{msg}"
+    );
+}

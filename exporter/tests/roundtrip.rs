@@ -324,3 +324,77 @@ fn converting_rejects_reduced_precision_and_broken_sources() {
     let err = convert(&i8_blob[..i8_blob.len() - 3], DType::F16).unwrap_err();
     assert!(matches!(err, ExportError::Source(_)), "{err}");
 }
+
+/// `obs_norm.mean` / `obs_norm.std` of `dim` coordinates away from the identity.
+fn obs_norm(rng: &mut SplitMix64, dim: usize) -> (Vec<f32>, Vec<f32>) {
+    let mean = (0..dim).map(|_| rng.uniform(-2.0, 2.0)).collect();
+    let std = (0..dim).map(|_| rng.uniform(0.5, 2.0)).collect();
+    (mean, std)
+}
+
+fn standardised(x: &[f32], mean: &[f32], std: &[f32]) -> Vec<f64> {
+    x.iter()
+        .zip(mean)
+        .zip(std)
+        .map(|((&x, &m), &s)| (x as f64 - m as f64) / s as f64)
+        .collect()
+}
+
+#[test]
+fn observation_standardisation_is_folded_into_the_first_layers() {
+    use common::T;
+    use lavl_runtime::names::obs_norm as names;
+    // Goals of xy only (goal_dims = 2): goal coordinates take the observation's first scales.
+    for flat in [false, true] {
+        let arch = Arch {
+            goal: 2,
+            flat,
+            ..Arch::antmaze_like()
+        };
+        let mut ckpt = Ckpt::random(&arch, 8);
+        let mut rng = SplitMix64(81);
+        let (mean, std) = obs_norm(&mut rng, arch.obs);
+        ckpt.tensors
+            .insert(names::MEAN.into(), T::f32(vec![arch.obs], &mean));
+        ckpt.tensors
+            .insert(names::STD.into(), T::f32(vec![arch.obs], &std));
+        let blob = export(
+            &ckpt.bytes(),
+            &ExportOptions {
+                with_value: true,
+                ..Default::default()
+            },
+        )
+        .unwrap()
+        .blob;
+        let mut storage = vec![0.0f32; Model::weights_len(&blob).unwrap()];
+        let model = Model::load_into(&blob, &mut storage).unwrap();
+        let mut policy = Policy::new(&model);
+        let mut worst = 0.0f64;
+        for _ in 0..100 {
+            let obs = inputs(&mut rng, arch.obs);
+            let goal = inputs(&mut rng, arch.goal);
+            // The reference reads the checkpoint's layers on standardised inputs.
+            let o = standardised(&obs, &mean, &std);
+            let g = standardised(&goal, &mean, &std);
+            let mut action = vec![0.0f32; arch.action];
+            if flat {
+                policy.step(&obs, &goal, &mut action).unwrap();
+                worst = worst.max(max_err(&action, &ckpt.action(&o, &g)));
+            } else {
+                let mut sub = vec![0.0f32; arch.subgoal];
+                policy.subgoal(&obs, &goal, &mut sub).unwrap();
+                worst = worst.max(max_err(&sub, &ckpt.subgoal(&o, &g)));
+                // The subgoal is the network's own output: not standardised.
+                policy.action(&obs, &sub, &mut action).unwrap();
+                worst = worst.max(max_err(&action, &ckpt.action(&o, &f64s(&sub))));
+            }
+            let mut phi = vec![0.0f32; arch.subgoal];
+            policy.encode_goal(&goal, &mut phi).unwrap();
+            worst = worst.max(max_err(&phi, &ckpt.encode_goal(&g)));
+            let v = policy.value(&obs, &goal).unwrap();
+            worst = worst.max((v as f64 - ckpt.value(&o, &g)).abs());
+        }
+        assert!(worst <= TOLERANCE, "flat {flat}: max abs error {worst:e}");
+    }
+}

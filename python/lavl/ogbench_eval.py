@@ -78,6 +78,11 @@ def latency(samples: list[float]) -> dict[str, float]:
     return {"median_us": q(0.5), "p99_us": q(0.99), "max_us": s[-1] * 1e6, "count": len(s)}
 
 
+#: The goal width of a model whose goals are xy positions (the first two coordinates of a maze
+#: observation), as sim-harness accepts it.
+XY_GOAL_DIM = 2
+
+
 def check_policy(policy: lavl.Policy, env, dataset_id: str, any_maze: bool) -> Optional[str]:
     """Why the blob cannot drive this env, or None: it must be for this env (same agent and
     maze; with ``any_maze`` the same agent) and have its observation, goal and action sizes."""
@@ -89,7 +94,10 @@ def check_policy(policy: lavl.Policy, env, dataset_id: str, any_maze: bool) -> O
     dims = policy.dims
     obs = env.observation_space.shape[0]
     act = env.action_space.shape[0]
-    have = (("obs_dim", dims["obs_dim"], obs), ("goal_dim", dims["goal_dim"], obs), ("action_dim", dims["action_dim"], act))
+    # A goal is the goal observation, or its xy alone (a model trained with goal_dims = 2:
+    # OGBench's oracle goal representation for the mazes).
+    goal = XY_GOAL_DIM if dims["goal_dim"] == XY_GOAL_DIM else obs
+    have = (("obs_dim", dims["obs_dim"], obs), ("goal_dim", dims["goal_dim"], goal), ("action_dim", dims["action_dim"], act))
     for field, found, need in have:
         if found != need:
             return f"model {field} is {found}, but {dataset_id} needs {need}"
@@ -141,7 +149,7 @@ def evaluate(
         for e in range(episodes):
             seed_episode(env, seed, tid, e)
             ob, info = env.reset(options=dict(task_id=tid, render_goal=False))
-            goal = info["goal"]
+            goal = info["goal"][: policy.dims["goal_dim"]]
             policy.reset()
             start = [float(v) for v in u.get_xy()]
             success, length, done = False, 0, False

@@ -146,6 +146,18 @@ impl fmt::Display for TensorName {
     }
 }
 
+/// The optional observation standardisation of a checkpoint (FORMAT.md section 1): its networks
+/// read each observation coordinate `j` as `(x[j] - mean[j]) / std[j]`, and each goal
+/// coordinate `j` the same way (goals are an observation's first `goal_dim` coordinates). The
+/// exporter folds both into the first layer of every network that reads observations or goals,
+/// so a blob never holds them.
+pub mod obs_norm {
+    /// `[obs_dim]` F32 means.
+    pub const MEAN: &str = "obs_norm.mean";
+    /// `[obs_dim]` F32 scales, finite and positive.
+    pub const STD: &str = "obs_norm.std";
+}
+
 /// Checkpoint metadata keys (safetensors `__metadata__`).
 pub mod meta {
     /// Naming convention version ([`super::CHECKPOINT_VERSION`]).

@@ -763,7 +763,8 @@ fn run_value_map(a: ValueMapArgs) -> Result<()> {
     let mut env = Env::new(spec, &a.assets.clone().unwrap_or_else(default_assets_dir))?;
     let vs = values::value_states(&mut env, a.task, a.resolution, a.seed)?;
     let mut policy = lavl_runtime::Policy::new(&model);
-    let goal: Vec<f32> = vs.goal.iter().map(|&x| x as f32).collect();
+    // A model of xy goals reads the goal observation's first coordinates.
+    let goal: Vec<f32> = vs.goal[..meta.goal_dim].iter().map(|&x| x as f32).collect();
     let mut obs = vec![0.0f32; vs.obs_dim];
     let mut v = Vec::with_capacity(vs.len());
     for row in vs.observations.chunks_exact(vs.obs_dim) {
@@ -852,12 +853,13 @@ fn run_value(a: ValueArgs) -> Result<()> {
             a.policy.display()
         );
     }
-    let rows = values::RowsWithGoals::read(&a.states, meta.obs_dim, meta.goal_dim)?;
+    // The files hold goal observations; a model of xy goals reads their first coordinates.
+    let rows = values::RowsWithGoals::read(&a.states, meta.obs_dim, meta.obs_dim)?;
     let mut policy = lavl_runtime::Policy::new(&model);
     let mut v = Vec::with_capacity(rows.len());
     for k in 0..rows.len() {
         let x = policy
-            .value(rows.observation(k), rows.goal(k))
+            .value(rows.observation(k), &rows.goal(k)[..meta.goal_dim])
             .map_err(|e| anyhow::anyhow!("V at row {k}: {e}"))?;
         v.push(x);
     }

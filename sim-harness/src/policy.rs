@@ -38,8 +38,13 @@ pub enum MismatchError {
     },
 }
 
+/// The goal dimension of a model whose goals are xy positions (the first two coordinates of a maze
+/// observation).
+pub const XY_GOAL_DIM: usize = 2;
+
 /// Checks that a model with `meta` can drive `env`: same agent and maze (and dataset kind when
-/// both name one), and obs/goal/action dimensions equal to the env's. With `any_maze`, only the
+/// both name one), and obs/action dimensions equal to the env's, goal dimension the observation's
+/// or [`XY_GOAL_DIM`]. With `any_maze`, only the
 /// agent and the dimensions have to match (a policy evaluated on a maze it was not trained on).
 pub fn check_model(
     env_id: &str,
@@ -62,9 +67,16 @@ pub fn check_model(
             env: env.id(),
         });
     }
+    // A goal is a goal observation, or its xy alone (OGBench's oracle goal representation:
+    // `lavl-train` with `goal_dims = 2`); the maze observations start with xy.
+    let goal_expected = if goal_dim == XY_GOAL_DIM {
+        XY_GOAL_DIM
+    } else {
+        env.agent.obs_dim()
+    };
     for (field, expected, found) in [
         ("obs_dim", env.agent.obs_dim(), obs_dim),
-        ("goal_dim", env.agent.obs_dim(), goal_dim),
+        ("goal_dim", goal_expected, goal_dim),
         ("action_dim", env.agent.action_dim(), action_dim),
     ] {
         if expected != found {
@@ -159,6 +171,7 @@ impl Controller for RuntimeController<'_, '_> {
         for (d, s) in self.obs.iter_mut().zip(obs) {
             *d = *s as f32;
         }
+        // A model of xy goals reads the goal observation's first coordinates.
         for (d, s) in self.goal.iter_mut().zip(goal) {
             *d = *s as f32;
         }
@@ -168,7 +181,8 @@ impl Controller for RuntimeController<'_, '_> {
                 let p = env
                     .maze()
                     .oracle_path_point(env.xy(), env.goal_xy(), distance);
-                self.goal.copy_from_slice(&self.obs);
+                let gd = self.goal.len();
+                self.goal.copy_from_slice(&self.obs[..gd]);
                 self.goal[0] = p[0] as f32;
                 self.goal[1] = p[1] as f32;
                 if self.policy.model().kind() == lavl_runtime::PolicyKind::Flat {
@@ -213,8 +227,13 @@ mod tests {
             e.to_string(),
             "model action_dim is 21, but antmaze-large-navigate-v0 needs 8"
         );
-        let e = check_model("antmaze-large-navigate-v0", 29, 2, 8, &env, false, false).unwrap_err();
-        assert!(e.to_string().contains("goal_dim"), "{e}");
+        // Goals of xy alone are accepted; any other goal width is not.
+        assert!(check_model("antmaze-large-navigate-v0", 29, 2, 8, &env, false, false).is_ok());
+        let e = check_model("antmaze-large-navigate-v0", 29, 3, 8, &env, false, false).unwrap_err();
+        assert_eq!(
+            e.to_string(),
+            "model goal_dim is 3, but antmaze-large-navigate-v0 needs 29"
+        );
         assert!(check_model("cube-single-play-v0", 28, 28, 5, &env, false, false).is_err());
         // --any-maze: another maze of the same agent is accepted, another agent still is not.
         assert!(check_model("antmaze-medium-stitch-v0", 29, 29, 8, &nav, true, true).is_ok());

@@ -10,8 +10,8 @@ use lavl_exporter::{ExportOptions, export};
 use lavl_runtime::random::SplitMix64;
 use lavl_runtime::{Model, Policy};
 use lavl_trainer::ForwardModel;
-use lavl_trainer::checkpoint::write_random_checkpoint;
-use lavl_trainer::config::AgentKind;
+use lavl_trainer::checkpoint::write_random_checkpoint_with_config;
+use lavl_trainer::config::{AgentKind, Config, SubgoalSpace};
 use safetensors::SafeTensors;
 use safetensors::tensor::TensorView;
 
@@ -52,13 +52,31 @@ fn max_err(a: &[f32], b: &[f32]) -> f32 {
 }
 
 fn check(agent: AgentKind, obs_dim: usize, action_dim: usize, seed: u64) {
+    check_config(agent, obs_dim, action_dim, seed, |_| {});
+}
+
+/// [`check`] with the agent's default config changed by `tweak`.
+fn check_config(
+    agent: AgentKind,
+    obs_dim: usize,
+    action_dim: usize,
+    seed: u64,
+    tweak: fn(&mut Config),
+) {
     let dir = tempfile::tempdir().unwrap();
     let ck = dir.path().join("checkpoint.safetensors");
-    write_random_checkpoint(&ck, agent, obs_dim, action_dim, &[64, 48], seed).unwrap();
+    let mut config = Config::defaults(agent);
+    config.value_hidden = vec![64, 48];
+    config.actor_hidden = vec![64, 48];
+    config.seed = seed;
+    tweak(&mut config);
+    write_random_checkpoint_with_config(&ck, &config, obs_dim, action_dim).unwrap();
     perturb(&ck, seed + 1);
 
     let trainer = ForwardModel::load(&ck).unwrap();
-    let with_value = agent == AgentKind::Lavl;
+    let goal_dim = trainer.goal_dim();
+    // A blob's `rep` outputs the policy's subgoal width, which xy-direction subgoals are not.
+    let with_value = agent == AgentKind::Lavl && config.subgoals == SubgoalSpace::Representation;
     let opts = ExportOptions {
         with_value,
         ..Default::default()
@@ -67,7 +85,10 @@ fn check(agent: AgentKind, obs_dim: usize, action_dim: usize, seed: u64) {
     let mut storage = vec![0.0f32; Model::weights_len(&blob).unwrap()];
     let model = Model::load_into(&blob, &mut storage).unwrap();
     let meta = model.meta();
-    assert_eq!((meta.obs_dim, meta.action_dim), (obs_dim, action_dim));
+    assert_eq!(
+        (meta.obs_dim, meta.goal_dim, meta.action_dim),
+        (obs_dim, goal_dim, action_dim)
+    );
     let mut policy = Policy::new(&model);
 
     let mut rng = SplitMix64(seed + 2);
@@ -75,7 +96,7 @@ fn check(agent: AgentKind, obs_dim: usize, action_dim: usize, seed: u64) {
     let mut moved = 0.0f32;
     for _ in 0..50 {
         let obs: Vec<f32> = (0..obs_dim).map(|_| rng.uniform(-3.0, 3.0)).collect();
-        let goal: Vec<f32> = (0..obs_dim).map(|_| rng.uniform(-3.0, 3.0)).collect();
+        let goal: Vec<f32> = (0..goal_dim).map(|_| rng.uniform(-3.0, 3.0)).collect();
         let want = trainer.forward(&obs, &goal).unwrap();
         let mut action = vec![0.0f32; action_dim];
         policy.step(&obs, &goal, &mut action).unwrap();
@@ -86,7 +107,8 @@ fn check(agent: AgentKind, obs_dim: usize, action_dim: usize, seed: u64) {
             policy.subgoal(&obs, &goal, &mut sub).unwrap();
             worst = worst.max(max_err(&sub, &want.subgoal));
         }
-        match want.value {
+        // A blob exported without the value networks has no value, whatever the checkpoint has.
+        match want.value.filter(|_| with_value) {
             Some(v) => worst = worst.max((policy.value(&obs, &goal).unwrap() - v).abs()),
             None => assert!(policy.value(&obs, &goal).is_err()),
         }
@@ -111,4 +133,35 @@ fn hiql_checkpoint_matches_runtime() {
 #[test]
 fn gcivl_checkpoint_matches_runtime() {
     check(AgentKind::Gcivl, 2, 2, 3);
+}
+
+/// Goals of xy only, subgoals of xy direction, standardised observations (`goal_dims = 2`,
+/// `subgoals = "xy_direction"`, `normalize_obs = true`).
+fn xy(c: &mut Config) {
+    c.goal_dims = 2;
+    c.subgoals = SubgoalSpace::XyDirection;
+    c.normalize_obs = true;
+}
+
+#[test]
+fn lavl_checkpoint_with_standardised_observations_matches_runtime() {
+    check_config(AgentKind::Lavl, 29, 8, 7, |c| c.normalize_obs = true);
+}
+
+#[test]
+fn lavl_checkpoint_of_xy_goals_and_subgoals_matches_runtime() {
+    check_config(AgentKind::Lavl, 29, 8, 4, xy);
+}
+
+#[test]
+fn hiql_checkpoint_of_xy_goals_and_subgoals_matches_runtime() {
+    check_config(AgentKind::Hiql, 29, 8, 5, xy);
+}
+
+#[test]
+fn gcivl_checkpoint_of_xy_goals_matches_runtime() {
+    check_config(AgentKind::Gcivl, 29, 8, 6, |c| {
+        c.goal_dims = 2;
+        c.normalize_obs = true;
+    });
 }

@@ -8,8 +8,8 @@ use burn::tensor::Tensor;
 use burn::tensor::activation::{relu, softplus};
 use lavl_runtime::names::Net;
 
-use crate::config::{AgentKind, Config, Continuity, ValueArch};
-use crate::data::Dataset;
+use crate::config::{AgentKind, Config, Continuity, SubgoalSpace, ValueArch, XY};
+use crate::data::{Dataset, ObsNorm};
 use crate::nn::{
     Layout, MatrixInit, NetId, NetLayout, length_normalize, tensor2, unit_gaussian_log_prob,
 };
@@ -44,33 +44,46 @@ pub struct DeviceBatch {
     pub low_goals: Option<Tensor<2>>,
     /// High-actor goals.
     pub high_goals: Option<Tensor<2>>,
-    /// High-actor targets.
+    /// High-actor targets, whole observations (agents read their first `goal_dim` coordinates
+    /// where a target is a goal).
     pub high_targets: Option<Tensor<2>>,
     /// Continuity goals (LAVL).
     pub random_goals: Option<Tensor<2>>,
 }
 
 impl DeviceBatch {
-    /// Gathers the rows of `idx` and uploads them.
-    pub fn upload(data: &Dataset, idx: &BatchIndices, device: &Device) -> DeviceBatch {
+    /// Gathers the rows of `idx` and uploads them, goals as their first `goal_dim` coordinates
+    /// ([`Agent::goal_dim`]), all standardised by `norm` when given.
+    pub fn upload(
+        data: &Dataset,
+        idx: &BatchIndices,
+        goal_dim: usize,
+        norm: Option<&ObsNorm>,
+        device: &Device,
+    ) -> DeviceBatch {
         let b = idx.obs.len();
-        let od = data.obs_dim;
         let mut buf = Vec::new();
-        let mut rows = |r: &[usize]| -> Option<Tensor<2>> {
+        // Observations whole, goals as their first `goal_dim` coordinates.
+        let mut rows = |r: &[usize], dim: usize| -> Option<Tensor<2>> {
             if r.is_empty() {
                 return None;
             }
-            gather_obs(data, r, &mut buf);
-            Some(tensor2(std::mem::take(&mut buf), [r.len(), od], device))
+            gather_obs(data, r, dim, &mut buf);
+            if let Some(n) = norm {
+                n.apply(&mut buf, dim);
+            }
+            Some(tensor2(std::mem::take(&mut buf), [r.len(), dim], device))
         };
-        let obs = rows(&idx.obs).expect("non-empty batch");
-        let next_obs = rows(&idx.next_obs).expect("non-empty batch");
-        let value_goals = rows(&idx.value_goals).expect("non-empty batch");
-        let actor_goals = rows(&idx.actor_goals);
-        let low_goals = rows(&idx.low_goals);
-        let high_goals = rows(&idx.high_goals);
-        let high_targets = rows(&idx.high_targets);
-        let random_goals = rows(&idx.random_goals);
+        let (od, gd) = (data.obs_dim, goal_dim);
+        let obs = rows(&idx.obs, od).expect("non-empty batch");
+        let next_obs = rows(&idx.next_obs, od).expect("non-empty batch");
+        let value_goals = rows(&idx.value_goals, gd).expect("non-empty batch");
+        let actor_goals = rows(&idx.actor_goals, gd);
+        let low_goals = rows(&idx.low_goals, gd);
+        let high_goals = rows(&idx.high_goals, gd);
+        // High targets are states (the value's phi_S / HIQL's goal_rep state) and goals.
+        let high_targets = rows(&idx.high_targets, od);
+        let random_goals = rows(&idx.random_goals, gd);
         let mut abuf = Vec::new();
         gather_actions(data, &idx.obs, &mut abuf);
         DeviceBatch {
@@ -124,8 +137,11 @@ struct Nets {
 pub struct Agent {
     /// Effective config.
     pub config: Config,
-    /// Observation (and goal) dimension.
+    /// Observation dimension.
     pub obs_dim: usize,
+    /// Goal dimension: `obs_dim`, or the config's `goal_dims` (goals are that prefix of a goal
+    /// observation).
+    pub goal_dim: usize,
     /// Action dimension.
     pub action_dim: usize,
     /// Online parameters.
@@ -203,15 +219,34 @@ fn cat1(a: Tensor<2>, b: Tensor<2>) -> Tensor<2> {
     Tensor::cat(vec![a, b], 1)
 }
 
+/// The direction from each observation's xy to its goal's xy (both start with xy), length
+/// `sqrt(2)` as [`length_normalize`] gives; the epsilon keeps a zero offset finite.
+fn xy_direction(goals: &Tensor<2>, obs: &Tensor<2>) -> Tensor<2> {
+    let d = goals.clone().narrow(1, 0, XY) - obs.clone().narrow(1, 0, XY);
+    let norm = d.clone().square().sum_dim(1).add_scalar(1e-12).sqrt();
+    d / norm * (XY as f64).sqrt()
+}
+
 fn req(t: &Option<Tensor<2>>, what: &str) -> Tensor<2> {
     t.clone()
         .unwrap_or_else(|| panic!("batch lacks {what} (sampled for another agent)"))
 }
 
 impl Agent {
+    /// The first `goal_dim` coordinates of observation rows: the goal they stand for.
+    fn as_goal(&self, states: &Tensor<2>) -> Tensor<2> {
+        states.clone().narrow(1, 0, self.goal_dim)
+    }
+
     /// Builds the layouts for a config and dataset dimensions.
+    ///
+    /// # Panics
+    /// If the config's `goal_dims` exceeds `obs_dim` (callers check with [`Config::goal_dim`]).
     pub fn new(config: Config, obs_dim: usize, action_dim: usize) -> Agent {
         let c = &config;
+        let goal_dim = c
+            .goal_dim(obs_dim)
+            .expect("goal_dims checked against the observation by the caller");
         let mut layout = Layout::default();
         let mut nets = Nets::default();
         let head = 0.01;
@@ -221,13 +256,17 @@ impl Agent {
         if c.agent != AgentKind::Gcivl {
             nets.high_actor = layout.add(
                 NetId::Runtime(Net::HighActor),
-                dims(2 * obs_dim, &c.actor_hidden, c.subgoal_dim),
+                dims(obs_dim + goal_dim, &c.actor_hidden, c.policy_subgoal_dim()),
                 false,
                 head,
             );
             nets.low_actor = layout.add(
                 NetId::Runtime(Net::LowActor),
-                dims(obs_dim + c.subgoal_dim, &c.actor_hidden, action_dim),
+                dims(
+                    obs_dim + c.policy_subgoal_dim(),
+                    &c.actor_hidden,
+                    action_dim,
+                ),
                 false,
                 head,
             );
@@ -236,7 +275,7 @@ impl Agent {
             AgentKind::Lavl => {
                 nets.rep = layout.add(
                     NetId::Runtime(Net::Rep),
-                    dims(obs_dim, &c.value_hidden, c.subgoal_dim),
+                    dims(goal_dim, &c.value_hidden, c.subgoal_dim),
                     c.layer_norm,
                     1.0,
                 );
@@ -300,7 +339,7 @@ impl Agent {
             AgentKind::Hiql => {
                 nets.goal_rep = layout.add(
                     NetId::TrainOnly("goal_rep"),
-                    dims(2 * obs_dim, &c.value_hidden, c.subgoal_dim),
+                    dims(obs_dim + goal_dim, &c.value_hidden, c.subgoal_dim),
                     c.layer_norm,
                     1.0,
                 );
@@ -317,14 +356,14 @@ impl Agent {
             AgentKind::Gcivl => {
                 nets.actor = layout.add(
                     NetId::Runtime(Net::Actor),
-                    dims(2 * obs_dim, &c.actor_hidden, action_dim),
+                    dims(obs_dim + goal_dim, &c.actor_hidden, action_dim),
                     false,
                     head,
                 );
                 for (h, name) in ["value.0", "value.1"].into_iter().enumerate() {
                     nets.value[h] = layout.add(
                         NetId::TrainOnly(name),
-                        dims(2 * obs_dim, &c.value_hidden, 1),
+                        dims(obs_dim + goal_dim, &c.value_hidden, 1),
                         c.layer_norm,
                         1.0,
                     );
@@ -340,6 +379,7 @@ impl Agent {
         Agent {
             config,
             obs_dim,
+            goal_dim,
             action_dim,
             layout,
             target_layout,
@@ -513,17 +553,26 @@ impl Agent {
         let s_both = cat0(vec![batch.obs.clone(), batch.next_obs.clone()]);
         let phi_s = self.enc_state(on, online, s_both.clone());
         let [phi_s_s, phi_s_n]: [Tensor<2>; 2] = split0(phi_s.clone(), b, 2).try_into().expect("2");
+        // With xy-direction subgoals no actor reads phi, so it gets no actor gradient.
+        let xy_dir = (c.subgoals == SubgoalSpace::XyDirection).then(|| {
+            [
+                xy_direction(&high_targets, &batch.obs),
+                xy_direction(&low_goals, &batch.obs),
+            ]
+        });
+        let low_rep_grad = c.low_actor_rep_grad && xy_dir.is_none();
+        let high_rep_grad = c.high_actor_rep_grad && xy_dir.is_none();
         let mut rep_in = vec![batch.value_goals.clone(), random_goals];
-        if c.low_actor_rep_grad {
+        if low_rep_grad {
             rep_in.push(low_goals.clone());
         }
-        if c.high_actor_rep_grad {
-            rep_in.push(high_targets.clone());
+        if high_rep_grad {
+            rep_in.push(self.as_goal(&high_targets));
         }
         let k = rep_in.len();
         let reps = split0(length_normalize(rep.forward(online, cat0(rep_in))), b, k);
-        let rep_low_grad = c.low_actor_rep_grad.then(|| reps[2].clone());
-        let rep_tgt_grad = c.high_actor_rep_grad.then(|| reps[k - 1].clone());
+        let rep_low_grad = low_rep_grad.then(|| reps[2].clone());
+        let rep_tgt_grad = high_rep_grad.then(|| reps[k - 1].clone());
         let phi_g = self.enc_goal(on, online, cat0(vec![reps[0].clone(), reps[1].clone()]));
         let [phi_g_v, phi_g_r]: [Tensor<2>; 2] = split0(phi_g, b, 2).try_into().expect("2");
         let v = self.combine(on, online, phi_s_s.clone(), phi_g_v);
@@ -570,11 +619,11 @@ impl Agent {
         let [ps_s, ps_n]: [Tensor<2>; 2] = split0(phi_s_plain, b, 2).try_into().expect("2");
         let ps_tgt = self.enc_state(on, plain, high_targets.clone());
         let mut rep_plain_in = vec![high_goals.clone()];
-        if !c.low_actor_rep_grad {
+        if !low_rep_grad {
             rep_plain_in.push(low_goals.clone());
         }
-        if !c.high_actor_rep_grad {
-            rep_plain_in.push(high_targets);
+        if !high_rep_grad {
+            rep_plain_in.push(self.as_goal(&high_targets));
         }
         let kp = rep_plain_in.len();
         let reps_plain = split0(
@@ -596,11 +645,16 @@ impl Agent {
         let adv_high = vp(ps_tgt, pg_h.clone()) - vp(ps_s.clone(), pg_h);
         let adv_low = vp(ps_n, pg_l.clone()) - vp(ps_s, pg_l);
 
-        let tgt_rep = rep_tgt_grad.unwrap_or_else(|| reps_plain[kp - 1].clone());
+        let (tgt_rep, w_rep) = match xy_dir {
+            Some([high_dir, low_dir]) => (high_dir, low_dir),
+            None => (
+                rep_tgt_grad.unwrap_or_else(|| reps_plain[kp - 1].clone()),
+                rep_low_grad.unwrap_or(rep_low_plain),
+            ),
+        };
         let mean_h = high.forward(online, cat1(batch.obs.clone(), high_goals));
         let e_h = awr_weight(adv_high.clone(), c.high_alpha, c.normalize_adv);
         let high_loss = (e_h * unit_gaussian_log_prob(mean_h, tgt_rep)).mean().neg();
-        let w_rep = rep_low_grad.unwrap_or(rep_low_plain);
         let mean_l = low.forward(online, cat1(batch.obs.clone(), w_rep));
         let e_l = awr_weight(adv_low.clone(), c.low_alpha, c.normalize_adv);
         let low_loss = (e_l * unit_gaussian_log_prob(mean_l, batch.actions.clone()))
@@ -719,8 +773,9 @@ impl Agent {
             low_goals.clone(),
             high_goals.clone(),
             high_goals.clone(),
-            high_targets,
+            self.as_goal(&high_targets),
         ]);
+        let high_targets_xy = high_targets;
         let reps = phi(plain, states.clone(), goals);
         let inputs = cat1(states, reps.clone());
         let target_in = inputs.clone().narrow(0, 0, 2 * b);
@@ -736,17 +791,26 @@ impl Agent {
         let adv_low = va[0].clone() - va[1].clone();
         let adv_high = va[2].clone() - va[3].clone();
 
-        let low_rep = if c.low_actor_rep_grad {
-            phi(online, s.clone(), low_goals)
-        } else {
-            reps.clone().narrow(0, 3 * b, b)
+        let xy_dir = (c.subgoals == SubgoalSpace::XyDirection).then(|| {
+            [
+                xy_direction(&high_targets_xy, &s),
+                xy_direction(&low_goals, &s),
+            ]
+        });
+        let low_rep = match &xy_dir {
+            Some([_, low_dir]) => low_dir.clone(),
+            None if c.low_actor_rep_grad => phi(online, s.clone(), low_goals),
+            None => reps.clone().narrow(0, 3 * b, b),
         };
         let mean_l = low.forward(online, cat1(s.clone(), low_rep));
         let e_l = awr_weight(adv_low.clone(), c.low_alpha, false);
         let low_loss = (e_l * unit_gaussian_log_prob(mean_l, batch.actions.clone()))
             .mean()
             .neg();
-        let tgt_rep = reps.narrow(0, 6 * b, b);
+        let tgt_rep = match xy_dir {
+            Some([high_dir, _]) => high_dir,
+            None => reps.narrow(0, 6 * b, b),
+        };
         let mean_h = high.forward(online, cat1(s, high_goals));
         let e_h = awr_weight(adv_high.clone(), c.high_alpha, false);
         let high_loss = (e_h * unit_gaussian_log_prob(mean_h, tgt_rep)).mean().neg();

@@ -10,12 +10,13 @@ use std::io::Write;
 use std::path::Path;
 
 use burn::tensor::{Device, Tensor};
-use lavl_runtime::names::{CHECKPOINT_VERSION, TRAIN_PREFIX, meta};
+use lavl_runtime::names::{CHECKPOINT_VERSION, TRAIN_PREFIX, meta, obs_norm};
 use safetensors::tensor::TensorView;
 use safetensors::{Dtype, SafeTensors};
 
 use crate::agent::Agent;
 use crate::config::{AgentKind, Config};
+use crate::data::ObsNorm;
 use crate::error::{Result, TrainerError};
 use crate::nn::{Adam, tensor2, to_vec};
 use crate::rng::Rng;
@@ -42,6 +43,8 @@ pub struct TrainState {
     pub rng: Rng,
     /// Gradient steps done.
     pub step: u64,
+    /// Observation standardisation (`normalize_obs`), fixed at the start of training.
+    pub obs_norm: Option<ObsNorm>,
 }
 
 impl TrainState {
@@ -59,6 +62,7 @@ impl TrainState {
             ema_v,
             rng,
             step: 0,
+            obs_norm: None,
         }
     }
 }
@@ -102,10 +106,10 @@ pub fn metadata(
     m.insert(meta::AGENT.into(), c.agent.as_str().into());
     m.insert(meta::ENV_ID.into(), c.env_id.clone());
     m.insert(meta::OBS_DIM.into(), agent.obs_dim.to_string());
-    m.insert(meta::GOAL_DIM.into(), agent.obs_dim.to_string());
+    m.insert(meta::GOAL_DIM.into(), agent.goal_dim.to_string());
     m.insert(meta::ACTION_DIM.into(), agent.action_dim.to_string());
     if c.agent != AgentKind::Gcivl {
-        m.insert(meta::SUBGOAL_DIM.into(), c.subgoal_dim.to_string());
+        m.insert(meta::SUBGOAL_DIM.into(), c.policy_subgoal_dim().to_string());
     }
     if c.agent == AgentKind::Lavl {
         m.insert(meta::LATENT_DIM.into(), c.latent_dim.to_string());
@@ -190,6 +194,11 @@ pub fn to_bytes(
             f32_bytes(&to_vec(state.target[i].clone())),
         ));
     }
+    if let Some(n) = &state.obs_norm {
+        for (name, v) in [(obs_norm::MEAN, &n.mean), (obs_norm::STD, &n.std)] {
+            entries.push((name.into(), Dtype::F32, vec![v.len()], f32_bytes(v)));
+        }
+    }
     entries.push((
         EMA_V.into(),
         Dtype::F32,
@@ -260,6 +269,7 @@ pub fn write_random_checkpoint_with_config(
             format!("{obs_dim}/{action_dim}"),
         ));
     }
+    config.goal_dim(obs_dim)?;
     let device = crate::train::default_device();
     let agent = Agent::new(config.clone(), obs_dim, action_dim);
     let mut state = TrainState::new(&agent, &device);
@@ -267,6 +277,14 @@ pub fn write_random_checkpoint_with_config(
         .layout
         .init_random(&mut Rng::new(config.seed ^ 0x7A4D_0111), &device);
     state.target = agent.initial_targets(&state.params);
+    if config.normalize_obs {
+        // Scales and shifts away from the identity, so that a parity test sees the fold.
+        let mut rng = Rng::new(config.seed ^ 0x0B5_4012);
+        state.obs_norm = Some(ObsNorm {
+            mean: (0..obs_dim).map(|_| rng.symmetric(2.0)).collect(),
+            std: (0..obs_dim).map(|_| 1.25 + rng.symmetric(0.75)).collect(),
+        });
+    }
     save(path, &agent, &state, "random-init", &trainer_revision())
 }
 
@@ -406,6 +424,51 @@ impl Checkpoint {
             .collect()
     }
 
+    /// The observation standardisation, present exactly when the config asks for it.
+    pub fn obs_norm(&self, path: &Path, agent: &Agent) -> Result<Option<ObsNorm>> {
+        let err = |message: String| TrainerError::Checkpoint {
+            path: path.to_path_buf(),
+            message,
+        };
+        let d = agent.obs_dim;
+        let read = |name: &str| -> Result<Option<Vec<f32>>> {
+            match self.f32s.get(name) {
+                None => Ok(None),
+                Some((s, v)) if *s == [d] => Ok(Some(v.clone())),
+                Some((s, _)) => Err(err(format!(
+                    "tensor `{name}`: expected shape [{d}], found {s:?}"
+                ))),
+            }
+        };
+        let (mean, std) = (read(obs_norm::MEAN)?, read(obs_norm::STD)?);
+        match (agent.config.normalize_obs, mean, std) {
+            (true, Some(mean), Some(std)) => {
+                if let Some(i) = std.iter().position(|s| !(s.is_finite() && *s > 0.0)) {
+                    return Err(err(format!(
+                        "tensor `{}`: expected positive finite scales, found {} at {i}",
+                        obs_norm::STD,
+                        std[i]
+                    )));
+                }
+                Ok(Some(ObsNorm { mean, std }))
+            }
+            (false, None, None) => Ok(None),
+            (want, mean, std) => Err(err(format!(
+                "config normalize_obs = {want}, but the checkpoint has {} and {}",
+                if mean.is_some() {
+                    "obs_norm.mean"
+                } else {
+                    "no obs_norm.mean"
+                },
+                if std.is_some() {
+                    "obs_norm.std"
+                } else {
+                    "no obs_norm.std"
+                },
+            ))),
+        }
+    }
+
     /// The full training state.
     pub fn train_state(&self, path: &Path, agent: &Agent, device: &Device) -> Result<TrainState> {
         let names = agent.layout.names();
@@ -450,6 +513,7 @@ impl Checkpoint {
             ema_v: Tensor::from_floats([ema.1[0]], device),
             rng: Rng::from_state([rng[0], rng[1], rng[2], rng[3]]),
             step,
+            obs_norm: self.obs_norm(path, agent)?,
         })
     }
 }

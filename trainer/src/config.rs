@@ -38,6 +38,20 @@ pub enum Continuity {
     Paper,
 }
 
+/// What a hierarchical agent's subgoal is: what the high actor predicts and the low actor follows.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
+#[serde(rename_all = "snake_case")]
+pub enum SubgoalSpace {
+    /// The agent's learned goal representation of the state `subgoal_steps` ahead (LAVL's
+    /// `phi`, HIQL's state-dependent `goal_rep`), `subgoal_dim` wide: the papers' design.
+    #[default]
+    Representation,
+    /// The direction from the current xy to that state's xy, length-normalised (2 wide): an
+    /// oracle subgoal representation for the mazes, whose observations and goals start with xy
+    /// (docs/ant-expert.md, "Subgoals of xy direction"). The value and its `phi` are unchanged.
+    XyDirection,
+}
+
 /// Value architecture inside LAVL (the paper's ablations; formulas in [`crate::value_arch`]).
 ///
 /// `phi` is LAVL's goal-only representation (length-normalised), `phi_S`/`phi_G` separate
@@ -148,7 +162,23 @@ pub struct Config {
     pub checkpoint_interval: u64,
     /// Rows of the validation batch (0 disables validation).
     pub val_batch_size: usize,
+    /// Goals are the first `goal_dims` coordinates of a goal observation (0: the whole
+    /// observation). 2 on the mazes is OGBench's oracle goal representation (`oraclerep`
+    /// datasets: the goal is the agent's xy), see docs/ant-expert.md, "Goals of xy only".
+    #[serde(default)]
+    pub goal_dims: usize,
+    /// What the hierarchical agents' subgoals are (`high_actor_rep_grad` and
+    /// `low_actor_rep_grad` have no effect with `xy_direction`: no actor reads a representation).
+    #[serde(default)]
+    pub subgoals: SubgoalSpace,
+    /// Standardise every observation and goal coordinate by the training set's mean and standard
+    /// deviation ([`crate::data::ObsNorm`]); OGBench's agents do not.
+    #[serde(default)]
+    pub normalize_obs: bool,
 }
+
+/// Coordinates of a maze position: observations and goals start with xy.
+pub const XY: usize = 2;
 
 /// The 22 datasets of the LAVL paper (without the `-v0` suffix).
 pub const DATASETS: [&str; 22] = [
@@ -220,6 +250,9 @@ impl Config {
             log_interval: 1000,
             checkpoint_interval: 50_000,
             val_batch_size: 1024,
+            goal_dims: 0,
+            subgoals: SubgoalSpace::Representation,
+            normalize_obs: false,
         };
         match agent {
             AgentKind::Lavl => Config {
@@ -332,6 +365,40 @@ impl Config {
             }
         }
         Ok(c)
+    }
+
+    /// The goal dimension for observations of `obs_dim` (see [`Config::goal_dims`]); errors when
+    /// the config does not fit observations of that width.
+    pub fn goal_dim(&self, obs_dim: usize) -> Result<usize> {
+        let d = match self.goal_dims {
+            0 => obs_dim,
+            d if d <= obs_dim => d,
+            d => {
+                return Err(TrainerError::config(
+                    "goal_dims",
+                    format!(
+                        "0 (whole observations) or at most the observation's {obs_dim} coordinates"
+                    ),
+                    d,
+                ));
+            }
+        };
+        if self.subgoals == SubgoalSpace::XyDirection && d < XY {
+            return Err(TrainerError::config(
+                "subgoals",
+                format!("goals of at least {XY} coordinates (xy first) for xy_direction"),
+                format!("goals of {d}"),
+            ));
+        }
+        Ok(d)
+    }
+
+    /// Width of the subgoal the high actor predicts and the low actor reads.
+    pub fn policy_subgoal_dim(&self) -> usize {
+        match self.subgoals {
+            SubgoalSpace::Representation => self.subgoal_dim,
+            SubgoalSpace::XyDirection => XY,
+        }
     }
 
     /// Checks ranges; errors name the field.

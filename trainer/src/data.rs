@@ -312,3 +312,73 @@ fn read_bool(
         .map_err(|e| dataset_err(path, field, "readable bool data", e))?;
     Ok((data, shape))
 }
+
+/// Per-coordinate observation standardisation (`normalize_obs`): networks read
+/// `(x[j] - mean[j]) / std[j]`, goals (an observation's first coordinates) likewise. Stored in
+/// checkpoints as `lavl_runtime::names::obs_norm` and folded into the first layers by the
+/// exporter (runtime/FORMAT.md section 1).
+#[derive(Clone, Debug, PartialEq)]
+pub struct ObsNorm {
+    /// `[obs_dim]` means.
+    pub mean: Vec<f32>,
+    /// `[obs_dim]` scales, positive.
+    pub std: Vec<f32>,
+}
+
+impl ObsNorm {
+    /// The smallest scale: a coordinate that hardly varies in the data is not blown up.
+    pub const MIN_STD: f64 = 1e-3;
+
+    /// Mean and standard deviation (population, in f64) of every coordinate over all rows.
+    /// With `shared_xy` the first two coordinates get one scale, the root of their mean
+    /// variance, so that a direction or distance in standardised xy is the world's up to one
+    /// factor (what `subgoals = "xy_direction"` needs).
+    pub fn of(data: &Dataset, shared_xy: bool) -> ObsNorm {
+        let d = data.obs_dim;
+        let n = data.rows().max(1) as f64;
+        let mut sum = vec![0.0f64; d];
+        for row in data.observations.chunks_exact(d) {
+            for (s, &x) in sum.iter_mut().zip(row) {
+                *s += x as f64;
+            }
+        }
+        let mean: Vec<f64> = sum.iter().map(|s| s / n).collect();
+        let mut var = vec![0.0f64; d];
+        for row in data.observations.chunks_exact(d) {
+            for ((v, &x), m) in var.iter_mut().zip(row).zip(&mean) {
+                *v += (x as f64 - m).powi(2);
+            }
+        }
+        let mut var: Vec<f64> = var.iter().map(|v| v / n).collect();
+        if shared_xy && d >= 2 {
+            let shared = (var[0] + var[1]) / 2.0;
+            var[0] = shared;
+            var[1] = shared;
+        }
+        ObsNorm {
+            mean: mean.iter().map(|&m| m as f32).collect(),
+            std: var
+                .iter()
+                .map(|v| v.sqrt().max(Self::MIN_STD) as f32)
+                .collect(),
+        }
+    }
+
+    /// The identity for `dim` coordinates.
+    pub fn identity(dim: usize) -> ObsNorm {
+        ObsNorm {
+            mean: vec![0.0; dim],
+            std: vec![1.0; dim],
+        }
+    }
+
+    /// Standardises row-major rows of `width <= obs_dim` coordinates (observations, or goals:
+    /// an observation's prefix) in place.
+    pub fn apply(&self, rows: &mut [f32], width: usize) {
+        for row in rows.chunks_exact_mut(width) {
+            for ((x, m), s) in row.iter_mut().zip(&self.mean).zip(&self.std) {
+                *x = (*x - m) / s;
+            }
+        }
+    }
+}

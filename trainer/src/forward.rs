@@ -8,6 +8,7 @@ use lavl_runtime::names::{Net, meta};
 use crate::agent::Agent;
 use crate::checkpoint::Checkpoint;
 use crate::config::AgentKind;
+use crate::data::ObsNorm;
 use crate::error::{Result, TrainerError};
 use crate::nn::{Tensor2Ext, length_normalize, tensor2, to_vec};
 
@@ -31,6 +32,7 @@ pub struct ForwardModel {
     device: Device,
     action_low: Vec<f32>,
     action_high: Vec<f32>,
+    obs_norm: Option<ObsNorm>,
 }
 
 fn bounds(ck: &Checkpoint, path: &Path, key: &str, dim: usize) -> Result<Vec<f32>> {
@@ -65,9 +67,12 @@ impl ForwardModel {
         let config = ck.config(path)?;
         let obs_dim = ck.meta_usize(path, meta::OBS_DIM)?;
         let action_dim = ck.meta_usize(path, meta::ACTION_DIM)?;
+        config.goal_dim(obs_dim)?;
         let agent = Agent::new(config, obs_dim, action_dim);
         let params = ck.params(path, &agent, &device)?;
+        let obs_norm = ck.obs_norm(path, &agent)?;
         Ok(ForwardModel {
+            obs_norm,
             action_low: bounds(&ck, path, meta::ACTION_LOW, action_dim)?,
             action_high: bounds(&ck, path, meta::ACTION_HIGH, action_dim)?,
             agent,
@@ -76,25 +81,30 @@ impl ForwardModel {
         })
     }
 
-    /// Observation (= goal) dimension.
+    /// Observation dimension.
     pub fn obs_dim(&self) -> usize {
         self.agent.obs_dim
     }
 
+    /// Goal dimension (the observation's, or its first `goal_dims` coordinates).
+    pub fn goal_dim(&self) -> usize {
+        self.agent.goal_dim
+    }
+
     /// Policy outputs for one observation and goal.
     pub fn forward(&self, obs: &[f32], goal: &[f32]) -> Result<ForwardOut> {
-        let d = self.agent.obs_dim;
-        for (what, v) in [("obs", obs), ("goal", goal)] {
-            if v.len() != d {
+        let (d, gd) = (self.agent.obs_dim, self.agent.goal_dim);
+        for (what, v, want) in [("obs", obs, d), ("goal", goal, gd)] {
+            if v.len() != want {
                 return Err(TrainerError::Shape {
                     what: what.into(),
-                    expected: d,
+                    expected: want,
                     found: v.len(),
                 });
             }
         }
-        let s = tensor2(obs.to_vec(), [1, d], &self.device);
-        let g = tensor2(goal.to_vec(), [1, d], &self.device);
+        let s = tensor2(self.standardised(obs, d), [1, d], &self.device);
+        let g = tensor2(self.standardised(goal, gd), [1, gd], &self.device);
         let p = &self.params;
         let net = |n: Net| &self.agent.layout.nets[self.agent.net_index(n).expect("net present")];
         let clip = |a: Vec<f32>| -> Vec<f32> {
@@ -131,16 +141,26 @@ impl ForwardModel {
 }
 
 impl ForwardModel {
+    /// Rows of `width` coordinates as the networks read them (standardised when the checkpoint
+    /// has `obs_norm`).
+    fn standardised(&self, rows: &[f32], width: usize) -> Vec<f32> {
+        let mut v = rows.to_vec();
+        if let Some(n) = &self.obs_norm {
+            n.apply(&mut v, width);
+        }
+        v
+    }
+
     /// The agent (config and layouts) of the checkpoint.
     pub fn agent(&self) -> &Agent {
         &self.agent
     }
 
-    /// V(s, g) for `n` row-major observations and goals (`obs` and `goals` `[n, obs_dim]`),
-    /// in batches of [`VALUE_BATCH`] rows: LAVL's value of its `value_arch`, for HIQL and GCIVL
-    /// the mean of the two online value heads ([`Agent::value`]).
+    /// V(s, g) for `n` row-major observations and goals (`obs` `[n, obs_dim]`, `goals`
+    /// `[n, goal_dim]`), in batches of [`VALUE_BATCH`] rows: LAVL's value of its `value_arch`,
+    /// for HIQL and GCIVL the mean of the two online value heads ([`Agent::value`]).
     pub fn values(&self, obs: &[f32], goals: &[f32]) -> Result<Vec<f32>> {
-        let d = self.agent.obs_dim;
+        let (d, gd) = (self.agent.obs_dim, self.agent.goal_dim);
         if !obs.len().is_multiple_of(d) {
             return Err(TrainerError::Shape {
                 what: "observations (a multiple of obs_dim)".into(),
@@ -148,21 +168,22 @@ impl ForwardModel {
                 found: obs.len(),
             });
         }
-        if goals.len() != obs.len() {
+        let n = obs.len() / d;
+        if goals.len() != n * gd {
             return Err(TrainerError::Shape {
-                what: "goals (one per observation)".into(),
-                expected: obs.len(),
+                what: "goals (one of goal_dim per observation)".into(),
+                expected: n * gd,
                 found: goals.len(),
             });
         }
-        let mut out = Vec::with_capacity(obs.len() / d);
+        let mut out = Vec::with_capacity(n);
         for (o, g) in obs
             .chunks(VALUE_BATCH * d)
-            .zip(goals.chunks(VALUE_BATCH * d))
+            .zip(goals.chunks(VALUE_BATCH * gd))
         {
             let rows = o.len() / d;
-            let s = tensor2(o.to_vec(), [rows, d], &self.device);
-            let g = tensor2(g.to_vec(), [rows, d], &self.device);
+            let s = tensor2(self.standardised(o, d), [rows, d], &self.device);
+            let g = tensor2(self.standardised(g, gd), [rows, gd], &self.device);
             out.extend(to_vec(self.agent.value(&self.params, s, g)));
         }
         Ok(out)

@@ -316,7 +316,15 @@ fn train(mut args: TrainArgs) -> anyhow::Result<()> {
 fn value(a: ValueArgs) -> anyhow::Result<()> {
     let model = ForwardModel::load(&a.checkpoint)?;
     let rows = lavl_trainer::values::ValueRows::read(&a.states, model.obs_dim())?;
-    let v = model.values(&rows.observations, &rows.goals)?;
+    // The files hold goal observations; a model of `goal_dims` reads their first coordinates.
+    let gd = model.goal_dim();
+    let goals: Vec<f32> = rows
+        .goals
+        .chunks(rows.dim)
+        .flat_map(|g| &g[..gd])
+        .copied()
+        .collect();
+    let v = model.values(&rows.observations, &goals)?;
     if let Some(i) = v.iter().position(|x| !x.is_finite()) {
         bail!(
             "{}: V is {} at row {i} of {}",

@@ -176,12 +176,12 @@ impl BatchIndices {
     }
 }
 
-/// Gathers the observation rows of `rows` into one row-major buffer.
-pub fn gather_obs(data: &Dataset, rows: &[usize], out: &mut Vec<f32>) {
+/// Gathers the first `dim` coordinates of the observation rows `rows` into one row-major buffer.
+pub fn gather_obs(data: &Dataset, rows: &[usize], dim: usize, out: &mut Vec<f32>) {
     out.clear();
-    out.reserve(rows.len() * data.obs_dim);
+    out.reserve(rows.len() * dim);
     for &r in rows {
-        out.extend_from_slice(data.obs(r));
+        out.extend_from_slice(&data.obs(r)[..dim]);
     }
 }
 

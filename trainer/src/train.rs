@@ -9,8 +9,8 @@ use burn::tensor::{Device, Tensor};
 
 use crate::agent::{Agent, DeviceBatch};
 use crate::checkpoint::{self, Checkpoint, TrainState};
-use crate::config::Config;
-use crate::data::Dataset;
+use crate::config::{Config, SubgoalSpace};
+use crate::data::{Dataset, ObsNorm};
 use crate::error::{Result, TrainerError};
 use crate::nn::{clip_scale, global_norm, grads_of, scalar, with_grad};
 use crate::rng::Rng;
@@ -102,8 +102,14 @@ impl Trainer {
         device: Device,
     ) -> Result<Trainer> {
         config.validate()?;
+        config.goal_dim(data.obs_dim)?;
         let agent = Agent::new(config, data.obs_dim, data.action_dim);
-        let state = TrainState::new(&agent, &device);
+        let mut state = TrainState::new(&agent, &device);
+        // The statistics of the training set, kept in the checkpoint for resumption and export.
+        state.obs_norm = agent
+            .config
+            .normalize_obs
+            .then(|| ObsNorm::of(&data, agent.config.subgoals == SubgoalSpace::XyDirection));
         Ok(Trainer {
             agent,
             data,
@@ -137,6 +143,7 @@ impl Trainer {
                 ),
             });
         }
+        config.goal_dim(obs_dim)?;
         let agent = Agent::new(config, obs_dim, action_dim);
         let state = ck.train_state(path, &agent, &device)?;
         Ok(Trainer {
@@ -152,7 +159,13 @@ impl Trainer {
     pub fn step(&mut self) -> StepMetrics {
         let spec = self.agent.batch_spec(self.agent.config.batch_size);
         let idx = BatchIndices::sample(&self.data, &spec, &mut self.state.rng);
-        let batch = DeviceBatch::upload(&self.data, &idx, &self.device);
+        let batch = DeviceBatch::upload(
+            &self.data,
+            &idx,
+            self.agent.goal_dim,
+            self.state.obs_norm.as_ref(),
+            &self.device,
+        );
         let st = &mut self.state;
         let leaves = with_grad(&st.params);
         let out = self
@@ -189,7 +202,13 @@ impl Trainer {
         let mut rng = Rng::new(self.agent.config.seed ^ 0x5A17_D00D ^ self.state.step);
         let spec = self.agent.batch_spec(size);
         let idx = BatchIndices::sample(val, &spec, &mut rng);
-        let batch = DeviceBatch::upload(val, &idx, &self.device);
+        let batch = DeviceBatch::upload(
+            val,
+            &idx,
+            self.agent.goal_dim,
+            self.state.obs_norm.as_ref(),
+            &self.device,
+        );
         let st = &self.state;
         let out = self
             .agent

@@ -7,7 +7,7 @@ use common::{RefLayer, assert_close, log_prob, normalize, ref_mlp};
 use lavl_runtime::names::Net;
 use lavl_trainer::agent::{Agent, DeviceBatch, LossOut};
 use lavl_trainer::checkpoint::TrainState;
-use lavl_trainer::config::{AgentKind, Config, Continuity};
+use lavl_trainer::config::{AgentKind, Config, Continuity, SubgoalSpace};
 use lavl_trainer::nn::{Layout, NetId, scalar, tensor2, to_vec};
 use lavl_trainer::train::default_device;
 
@@ -168,8 +168,26 @@ fn lavl_state(agent: &Agent) -> (Vec<Tensor<2>>, Vec<Tensor<2>>) {
     (params, target)
 }
 
-fn check_lavl(continuity: Continuity, high_alpha: f64, normalize_adv: bool) {
-    let mut c = tiny_config(AgentKind::Lavl);
+/// `normalize(g - s)`: the xy-direction subgoal of a state and a goal (both 2-d here: all xy).
+fn direction(s: &[f64], g: &[f64]) -> Vec<f64> {
+    normalize(&g.iter().zip(s).map(|(g, s)| g - s).collect::<Vec<_>>())
+}
+
+/// Configures `subgoals`; with xy-direction subgoals, phi is made 3 wide (the policy's subgoal
+/// stays 2) and the actor-gradient flags are set, which must then have no effect.
+fn with_subgoals(mut c: Config, subgoals: SubgoalSpace) -> Config {
+    c.subgoals = subgoals;
+    if subgoals == SubgoalSpace::XyDirection {
+        c.subgoal_dim = 3;
+        c.high_actor_rep_grad = true;
+        c.low_actor_rep_grad = true;
+    }
+    c
+}
+
+fn check_lavl(continuity: Continuity, high_alpha: f64, normalize_adv: bool, sub: SubgoalSpace) {
+    let mut c = with_subgoals(tiny_config(AgentKind::Lavl), sub);
+    let xy = sub == SubgoalSpace::XyDirection;
     c.continuity = continuity;
     c.high_alpha = high_alpha;
     c.normalize_adv = normalize_adv;
@@ -252,14 +270,23 @@ fn check_lavl(continuity: Continuity, high_alpha: f64, normalize_adv: bool) {
         &(0..B)
             .map(|i| {
                 let m = ref_mlp(&hi, &cat(&r.obs[i], &r.high[i]));
-                e_h[i] * log_prob(&m, &normalize(&ref_mlp(&rep, &r.tgt[i])))
+                let target = if xy {
+                    direction(&r.obs[i], &r.tgt[i])
+                } else {
+                    normalize(&ref_mlp(&rep, &r.tgt[i]))
+                };
+                e_h[i] * log_prob(&m, &target)
             })
             .collect::<Vec<_>>(),
     );
     let low: f64 = -mean(
         &(0..B)
             .map(|i| {
-                let w = normalize(&ref_mlp(&rep, &r.low[i]));
+                let w = if xy {
+                    direction(&r.obs[i], &r.low[i])
+                } else {
+                    normalize(&ref_mlp(&rep, &r.low[i]))
+                };
                 let m = ref_mlp(&lo, &cat(&r.obs[i], &w));
                 e_l[i] * log_prob(&m, &r.act[i])
             })
@@ -315,13 +342,28 @@ fn check_lavl(continuity: Continuity, high_alpha: f64, normalize_adv: bool) {
 
 #[test]
 fn lavl_losses_official_form() {
-    check_lavl(Continuity::Official, 3.0, true);
+    check_lavl(
+        Continuity::Official,
+        3.0,
+        true,
+        SubgoalSpace::Representation,
+    );
 }
 
 #[test]
 fn lavl_losses_paper_form_with_clipped_advantages() {
     // alpha 400 pushes exp(alpha A) past the clip at 100 for positive advantages.
-    check_lavl(Continuity::Paper, 400.0, false);
+    check_lavl(
+        Continuity::Paper,
+        400.0,
+        false,
+        SubgoalSpace::Representation,
+    );
+}
+
+#[test]
+fn lavl_losses_with_xy_direction_subgoals() {
+    check_lavl(Continuity::Official, 3.0, true, SubgoalSpace::XyDirection);
 }
 
 /// A reference value head `(head, s, g) -> V`.
@@ -406,7 +448,17 @@ fn gcivl_losses() {
 
 #[test]
 fn hiql_losses() {
-    let c = tiny_config(AgentKind::Hiql);
+    check_hiql(SubgoalSpace::Representation);
+}
+
+#[test]
+fn hiql_losses_with_xy_direction_subgoals() {
+    check_hiql(SubgoalSpace::XyDirection);
+}
+
+fn check_hiql(sub: SubgoalSpace) {
+    let c = with_subgoals(tiny_config(AgentKind::Hiql), sub);
+    let xy = sub == SubgoalSpace::XyDirection;
     let agent = Agent::new(c.clone(), OD, AD);
     let d = default_device();
     let params = TrainState::new(&agent, &d).params;
@@ -433,6 +485,7 @@ fn hiql_losses() {
         ref_net(&agent.target_layout, &target, NetId::TrainOnly("value.1")),
     ];
     let phi = |s: &[f64], g: &[f64]| normalize(&ref_mlp(&goal_rep, &cat(s, g)));
+    let sub_of = |s: &[f64], g: &[f64]| if xy { direction(s, g) } else { phi(s, g) };
     // The target heads use the current (online) goal representation, as OGBench's HIQL does.
     let v = |h: usize, s: &[f64], g: &[f64]| ref_mlp(&heads[h], &cat(s, &phi(s, g)))[0];
     let vt = |h: usize, s: &[f64], g: &[f64]| ref_mlp(&t_heads[h], &cat(s, &phi(s, g)))[0];
@@ -453,7 +506,7 @@ fn hiql_losses() {
             .map(|i| {
                 e_l[i]
                     * log_prob(
-                        &ref_mlp(&lo, &cat(&r.obs[i], &phi(&r.obs[i], &r.low[i]))),
+                        &ref_mlp(&lo, &cat(&r.obs[i], &sub_of(&r.obs[i], &r.low[i]))),
                         &r.act[i],
                     )
             })
@@ -465,7 +518,7 @@ fn hiql_losses() {
                 e_h[i]
                     * log_prob(
                         &ref_mlp(&hi, &cat(&r.obs[i], &r.high[i])),
-                        &phi(&r.obs[i], &r.tgt[i]),
+                        &sub_of(&r.obs[i], &r.tgt[i]),
                     )
             })
             .collect::<Vec<_>>(),

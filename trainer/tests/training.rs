@@ -172,20 +172,26 @@ fn flat(ts: &[Tensor<2>]) -> Vec<f32> {
 }
 
 fn resume_matches_uninterrupted(agent: AgentKind) {
+    resume_matches_uninterrupted_with(agent, agent.as_str(), |_| {});
+}
+
+/// `label` names the run folders (tests run in parallel).
+fn resume_matches_uninterrupted_with(agent: AgentKind, label: &str, tweak: fn(&mut Config)) {
     let data = point_line(10, 51, 5.0, 3);
     let mut c = small_config(agent);
+    tweak(&mut c);
     c.steps = 40;
     c.checkpoint_interval = 20;
     c.log_interval = 10;
     c.val_batch_size = 0;
     let d = default_device();
 
-    let full_dir = tmp(&format!("full-{}", agent.as_str()));
+    let full_dir = tmp(&format!("full-{label}"));
     let mut full = Trainer::new(c.clone(), data.clone(), None, d.clone()).unwrap();
     full.run(&full_dir, false, None).unwrap();
 
     // "Killed" after step 25: the last checkpoint is from step 20.
-    let dir = tmp(&format!("resume-{}", agent.as_str()));
+    let dir = tmp(&format!("resume-{label}"));
     let mut first = Trainer::new(c.clone(), data.clone(), None, d.clone()).unwrap();
     first.run(&dir, false, Some(25)).unwrap();
     let ck = Checkpoint::read(&checkpoint_path(&dir)).unwrap();
@@ -207,6 +213,8 @@ fn resume_matches_uninterrupted(agent: AgentKind) {
         to_vec(at20.state.ema_v.clone())
     );
     assert_eq!(restored.agent.config, c);
+    assert_eq!(restored.state.obs_norm, at20.state.obs_norm);
+    assert_eq!(restored.state.obs_norm.is_some(), c.normalize_obs);
 
     let mut resumed = restored;
     resumed.run(&dir, false, None).unwrap();
@@ -241,6 +249,15 @@ fn lavl_resume_matches_uninterrupted_run() {
 #[test]
 fn hiql_resume_matches_uninterrupted_run() {
     resume_matches_uninterrupted(AgentKind::Hiql);
+}
+
+#[test]
+fn lavl_of_standardised_inputs_and_xy_direction_subgoals_resumes_exactly() {
+    resume_matches_uninterrupted_with(AgentKind::Lavl, "lavl-xy", |c| {
+        c.normalize_obs = true;
+        c.goal_dims = 2;
+        c.subgoals = lavl_trainer::config::SubgoalSpace::XyDirection;
+    });
 }
 
 #[test]
