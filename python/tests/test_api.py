@@ -26,9 +26,11 @@ def test_shipped_blobs_dims_and_metadata():
     assert m["networks"]["high_actor"] == {"input_dim": 4, "widths": [128, 128, 10], "dtypes": ["f32"] * 3, "layer_norm": False}
     assert m["kernels"] == p.kernels
     a = lavl.Policy.load(str(ANT))
-    assert a.dims["obs_dim"] == 29 and a.dims["action_dim"] == 8
-    assert (a.metadata["crc"], a.metadata["blob_bytes"]) == (0xC0989C08, 504512)
-    assert "antmaze-medium-navigate-v0 hierarchical f32 with value" in repr(a)
+    # Goals of xy and xy-direction subgoals; a policy without value networks.
+    assert a.dims == {"obs_dim": 29, "goal_dim": 2, "action_dim": 8, "subgoal_dim": 2, "latent_dim": 0}
+    assert (a.metadata["crc"], a.metadata["blob_bytes"]) == (0xCCEB7A22, 170400)
+    assert (a.metadata["agent"], a.metadata["train_steps"], a.metadata["has_value"]) == ("lavl", 210000, False)
+    assert "antmaze-medium-navigate-v0 hierarchical f32" in repr(a) and "with value" not in repr(a)
 
 
 def test_a_missing_file_is_an_os_error(tmp_path):
@@ -134,7 +136,7 @@ def test_batched_calls_release_the_gil():
     rng = np.random.default_rng(0)
     n = 40000
     obs = rng.uniform(-2, 2, (n, 29)).astype(np.float32)
-    goals = rng.uniform(-2, 2, (n, 29)).astype(np.float32)
+    goals = rng.uniform(-2, 2, (n, p.dims["goal_dim"])).astype(np.float32)
     window = {}
 
     def work():
