@@ -158,6 +158,10 @@ pub mod obs_norm {
     pub const STD: &str = "obs_norm.std";
 }
 
+/// The `goal_dim` of a maze model whose goals are xy positions: a goal observation's first two
+/// coordinates (FORMAT.md section 1, `goal_dim`; OGBench's oracle goal representation).
+pub const XY_GOAL_DIM: usize = 2;
+
 /// Checkpoint metadata keys (safetensors `__metadata__`).
 pub mod meta {
     /// Naming convention version ([`super::CHECKPOINT_VERSION`]).

@@ -1,5 +1,6 @@
 //! Adapter from a `lavl_runtime` policy to the evaluation [`Controller`].
 
+use lavl_runtime::names::XY_GOAL_DIM;
 use rand_chacha::ChaCha8Rng;
 
 use crate::env::{Env, EnvSpec};
@@ -37,10 +38,6 @@ pub enum MismatchError {
         env: String,
     },
 }
-
-/// The goal dimension of a model whose goals are xy positions (the first two coordinates of a maze
-/// observation).
-pub const XY_GOAL_DIM: usize = 2;
 
 /// Checks that a model with `meta` can drive `env`: same agent and maze (and dataset kind when
 /// both name one), and obs/action dimensions equal to the env's, goal dimension the observation's

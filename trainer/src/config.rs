@@ -178,7 +178,7 @@ pub struct Config {
 }
 
 /// Coordinates of a maze position: observations and goals start with xy.
-pub const XY: usize = 2;
+pub const XY: usize = lavl_runtime::names::XY_GOAL_DIM;
 
 /// The 22 datasets of the LAVL paper (without the `-v0` suffix).
 pub const DATASETS: [&str; 22] = [
