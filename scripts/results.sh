@@ -15,7 +15,7 @@
 #        LAVL: sim-harness value --policy policy.bin --states ... --out ...   (the runtime's V)
 #        others: lavl-train value --checkpoint ... --states ... --out ...       (when it exists)
 #        sim-harness plot-values ... --out docs/results/DS--seedS.values.png   (LAVL | HIQL | GCIVL)
-#        scripts/results_table.py kendall --trajectories traj.npz --values V.npy --out ...
+#        sim-harness kendall --trajectories traj.npz --values V.npy --out ...
 #   6. scripts/results_table.py record ... --out docs/results/NAME.record.json
 # and finally scripts/results_table.py table --results docs/results --out docs/results.md.
 #
@@ -321,7 +321,7 @@ for ds in "${DS_LIST[@]}"; do
             kendall=$dir/kendall.json
             if stale "$vtraj" "$ck" "$traj"; then value_cmd "$traj" "$vtraj" || rm -f "$vtraj"; fi
             if [[ -e $vtraj ]] && stale "$kendall" "$vtraj"; then
-                run python3 scripts/results_table.py kendall --trajectories "$traj" --values "$vtraj" --out "$kendall"
+                run "$SIM_HARNESS" kendall --trajectories "$traj" --values "$vtraj" --out "$kendall"
             fi
             record=(python3 scripts/results_table.py record --run "$dir" --eval "$eval_json"
                     --dataset "$ds" "${record_gait[@]}" --dataset-file "$data" --agent "$agent" --seed "$seed"

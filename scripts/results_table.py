@@ -2,13 +2,10 @@
 """Results bookkeeping for scripts/results.sh (Python 3 standard library only).
 
   results_table.py record --run RUN_DIR --eval EVAL.json --dataset DS --agent A --seed S \
-                          --out RECORD.json [--expert GAIT] [--kendall KENDALL.json] [--command CMD ...]
+                          --out RECORD.json [--expert GAIT] [--kendall KENDALL.json (sim-harness kendall)] [--command CMD ...]
       One record per (dataset, agent, seed): the evaluation report's success rates (sim-harness
       --json), the training budget read from the run folder (config.json, metrics.jsonl) and the
       commands that produced them.
-  results_table.py kendall --trajectories TRAJ.npz --values V.npy --out KENDALL.json
-      Kendall order consistency (the paper's definition) of V on every successful episode of a
-      `sim-harness trajectories` file; mean, std, min, max, episode count.
   results_table.py ckpt-step CHECKPOINT
       Prints the step a lavl-train checkpoint was written at (its train_steps metadata).
   results_table.py curves --column LABEL=CURVE_DIR [--column ...] --out RESULTS.md --marker NAME
@@ -16,7 +13,7 @@
       training step that any CURVE_DIR has a `stepK.eval.json` for (scripts/results.sh
       --eval-every writes them), one column of success per LABEL.
   results_table.py selftest
-      Checks kendall() on hand-computed cases and the table on two synthetic records.
+      Checks the table on two synthetic records and the curves table.
   results_table.py table --results DIR --out RESULTS.md
       Rewrites the table between the markers in RESULTS.md (creating the file when missing) from
       every DIR/*.record.json: mean and spread over seeds, the budget next to every number, the
@@ -24,14 +21,11 @@
 """
 
 import argparse
-import ast
 import glob
 import json
 import math
 import os
-import struct
 import sys
-import zipfile
 
 BEGIN = "<!-- results-table:begin (scripts/results_table.py writes this part) -->"
 END = "<!-- results-table:end -->"
@@ -76,70 +70,6 @@ the columns compare methods, not identical data. Every number here is regenerate
 
 def fail(msg):
     sys.exit(f"results_table.py: error: {msg}")
-
-
-def read_npy_bytes(name, b):
-    if b[:6] != b"\x93NUMPY":
-        fail(f"{name}: not a .npy stream")
-    if b[6] == 1:
-        hlen, start = struct.unpack("<H", b[8:10])[0], 10
-    else:
-        hlen, start = struct.unpack("<I", b[8:12])[0], 12
-    h = ast.literal_eval(b[start:start + hlen].decode("latin1"))
-    if h["fortran_order"]:
-        fail(f"{name}: Fortran-order arrays are not supported")
-    fmt = {"<f4": "f", "<f8": "d", "<i8": "q", "|b1": "?"}.get(h["descr"])
-    if fmt is None:
-        fail(f"{name}: dtype {h['descr']}: expected <f4, <f8, <i8 or |b1")
-    n = math.prod(h["shape"])
-    size = struct.calcsize(fmt)
-    data = b[start + hlen:start + hlen + n * size]
-    if len(data) != n * size:
-        fail(f"{name}: expected {n * size} data bytes for shape {h['shape']}, found {len(data)}")
-    return list(h["shape"]), list(struct.unpack(f"<{n}{fmt}", data))
-
-
-def read_npz(path):
-    with zipfile.ZipFile(path) as z:
-        return {m[:-4]: read_npy_bytes(f"{path}:{m}", z.read(m)) for m in z.namelist()}
-
-
-def kendall(v):
-    """2 / (T (T + 1)) * #{i < j : v[j] > v[i]}, T + 1 = len(v)."""
-    n = len(v)
-    if n < 2:
-        return None
-    # O(n log n) would need a Fenwick tree; trajectories are at most a few thousand rows.
-    count = sum(1 for i in range(n) for j in range(i + 1, n) if v[j] > v[i])
-    t = n - 1
-    return 2.0 * count / (t * (t + 1))
-
-
-def cmd_kendall(a):
-    traj = read_npz(a.trajectories)
-    for key in ("episode_offsets", "success"):
-        if key not in traj:
-            fail(f"{a.trajectories}: no array '{key}' (expected a `sim-harness trajectories` file)")
-    _, offsets = traj["episode_offsets"]
-    _, success = traj["success"]
-    with open(a.values, "rb") as f:
-        shape, v = read_npy_bytes(a.values, f.read())
-    rows = offsets[-1]
-    if shape not in ([rows], [rows, 1]):
-        fail(f"{a.values}: expected shape [{rows}] or [{rows}, 1] (one value per trajectory row), found {shape}")
-    ks = []
-    for e in range(len(offsets) - 1):
-        if success[e]:
-            k = kendall(v[offsets[e]:offsets[e + 1]])
-            if k is not None:
-                ks.append(k)
-    if not ks:
-        fail(f"{a.trajectories}: no successful episode with two or more rows")
-    mean = sum(ks) / len(ks)
-    std = math.sqrt(sum((k - mean) ** 2 for k in ks) / len(ks))
-    out = {"kendall_mean": mean, "kendall_std": std, "kendall_min": min(ks),
-           "kendall_max": max(ks), "episodes": len(ks), "trajectories": a.trajectories}
-    write_json(a.out, out)
 
 
 def write_json(path, obj):
@@ -331,10 +261,6 @@ def cmd_curves(a):
 
 def cmd_selftest(_a):
     import tempfile
-    assert kendall([0, 1, 2, 3]) == 1.0
-    assert kendall([3, 2, 1, 0]) == 0.0
-    assert abs(kendall([0, 2, 1]) - 2 / 3) < 1e-12  # (0,1), (0,2) increase; (1,2) does not
-    assert kendall([1, 1]) == 0.0 and kendall([1]) is None
     with tempfile.TemporaryDirectory() as d:
         budget = {"steps_target": 1000, "steps_trained": 1000, "batch_size": 256,
                   "value_hidden": [512, 512, 512], "actor_hidden": [512, 512, 512]}
@@ -373,10 +299,6 @@ def main():
     r.add_argument("--kendall")
     r.add_argument("--command", action="append")
     r.add_argument("--out", required=True)
-    k = sub.add_parser("kendall")
-    k.add_argument("--trajectories", required=True)
-    k.add_argument("--values", required=True)
-    k.add_argument("--out", required=True)
     sub.add_parser("selftest")
     c = sub.add_parser("ckpt-step")
     c.add_argument("checkpoint")
@@ -388,7 +310,7 @@ def main():
     t.add_argument("--results", required=True)
     t.add_argument("--out", required=True)
     a = p.parse_args()
-    {"record": cmd_record, "kendall": cmd_kendall, "table": cmd_table, "curves": cmd_curves,
+    {"record": cmd_record, "table": cmd_table, "curves": cmd_curves,
      "selftest": cmd_selftest, "ckpt-step": cmd_ckpt_step}[a.cmd](a)
 
 

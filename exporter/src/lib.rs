@@ -14,8 +14,6 @@
 
 use std::collections::{BTreeMap, HashMap};
 use std::fmt::Write as _;
-use std::io::Write as _;
-use std::path::Path;
 
 use lavl_runtime::blob::write::{BlobWriter, LayerF32, WriteError};
 use lavl_runtime::blob::{self, Activation, DType, Header, Provenance};
@@ -787,32 +785,6 @@ fn list(v: &[f32]) -> String {
     }
 }
 
-/// Writes `bytes` to `path` so that a reader never sees a partial file: a sibling temporary file,
-/// fsync, then rename over the target.
-pub fn write_atomic(path: &Path, bytes: &[u8]) -> std::io::Result<()> {
-    let dir = path
-        .parent()
-        .filter(|d| !d.as_os_str().is_empty())
-        .unwrap_or(Path::new("."));
-    let file_name = path.file_name().ok_or_else(|| {
-        std::io::Error::new(
-            std::io::ErrorKind::InvalidInput,
-            "output path has no file name",
-        )
-    })?;
-    let tmp = dir.join(format!(
-        ".{}.tmp-{}",
-        file_name.to_string_lossy(),
-        std::process::id()
-    ));
-    let result = (|| {
-        let mut f = std::fs::File::create(&tmp)?;
-        f.write_all(bytes)?;
-        f.sync_all()?;
-        std::fs::rename(&tmp, path)
-    })();
-    if result.is_err() {
-        let _ = std::fs::remove_file(&tmp);
-    }
-    result
-}
+/// Writes `bytes` to `path` so that a reader never sees a partial file (the project's one atomic
+/// write, `lavl_datafiles::write_atomic`).
+pub use lavl_datafiles::write_atomic;

@@ -9,7 +9,7 @@ use rand_chacha::ChaCha8Rng;
 use crate::env::{Agent, DatasetKind, Env, EnvError, EnvSpec, add_noise};
 use crate::expert::{AntGait, Expert};
 use crate::maze::{Cell, Maze};
-use crate::npy::{self, Array, Data, NpyError};
+use lavl_datafiles::npy::{self, Array, Data, NpyError};
 
 /// Generation settings.
 #[derive(Clone, Debug)]

@@ -14,7 +14,6 @@ pub mod faults;
 pub mod generate;
 pub mod maze;
 pub mod mjcf;
-pub mod npy;
 pub mod plot;
 pub mod policy;
 pub mod replay;

@@ -9,13 +9,14 @@ use anyhow::{Context, Result, bail};
 use clap::{Args, Parser, Subcommand, ValueEnum};
 use indicatif::{ProgressBar, ProgressStyle};
 
+use lavl_datafiles::npy;
 use sim_harness::env::{DatasetKind, Env, EnvSpec, default_assets_dir};
 use sim_harness::eval::{self, Controller, EvalConfig, Report};
 use sim_harness::expert::{AntGait, Expert};
 use sim_harness::generate::{self, ActionLabel, GenConfig};
 use sim_harness::maze::Maze;
 use sim_harness::policy::{RuntimeController, Subgoals, check_model};
-use sim_harness::{curves, npy, plot, replay, valueplot, values};
+use sim_harness::{curves, plot, replay, valueplot, values};
 
 #[derive(Parser, Debug)]
 #[command(
@@ -48,8 +49,24 @@ enum Command {
     Value(ValueArgs),
     /// Record scripted-expert trajectories on the evaluation tasks (Kendall order consistency).
     Trajectories(TrajArgs),
+    /// Kendall order consistency of values along the successful episodes of a trajectories file.
+    Kendall(KendallArgs),
     /// Plot training curves: success of evaluated checkpoints and logged losses, one line per run.
     PlotCurves(PlotCurvesArgs),
+}
+
+#[derive(Args, Debug)]
+struct KendallArgs {
+    /// A `sim-harness trajectories` file.
+    #[arg(long)]
+    trajectories: PathBuf,
+    /// Values .npy, one per trajectory row ([n] or [n, 1], float32/float64), as `sim-harness
+    /// value` or `lavl-train value` writes them for that file.
+    #[arg(long)]
+    values: PathBuf,
+    /// Output JSON: kendall_mean, kendall_std, kendall_min, kendall_max, episodes, trajectories.
+    #[arg(long)]
+    out: PathBuf,
 }
 
 #[derive(Args, Debug)]
@@ -348,6 +365,7 @@ fn main() -> Result<()> {
         Some(Command::ValueMap(a)) => run_value_map(a),
         Some(Command::Value(a)) => run_value(a),
         Some(Command::Trajectories(a)) => run_trajectories(a),
+        Some(Command::Kendall(a)) => run_kendall(a),
         Some(Command::PlotCurves(a)) => run_plot_curves(a),
         None => run_eval(cli.eval),
     }
@@ -505,7 +523,8 @@ fn run_eval(a: EvalArgs) -> Result<()> {
     print_report(&report);
     if let Some(p) = &a.json {
         let s = serde_json::to_string_pretty(&report)?;
-        std::fs::write(p, s).with_context(|| format!("writing {}", p.display()))?;
+        lavl_datafiles::write_atomic(p, s.as_bytes())
+            .with_context(|| format!("writing {}", p.display()))?;
         println!("report: {}", p.display());
     }
     if let Some(p) = &a.plot {
@@ -854,7 +873,7 @@ fn run_value(a: ValueArgs) -> Result<()> {
         );
     }
     // The files hold goal observations; a model of xy goals reads their first coordinates.
-    let rows = values::RowsWithGoals::read(&a.states, meta.obs_dim, meta.obs_dim)?;
+    let rows = lavl_datafiles::rows::RowsWithGoals::read(&a.states, meta.obs_dim)?;
     let mut policy = lavl_runtime::Policy::new(&model);
     let mut v = Vec::with_capacity(rows.len());
     for k in 0..rows.len() {
@@ -869,5 +888,28 @@ fn run_value(a: ValueArgs) -> Result<()> {
     };
     npy::write_npy(&a.out, &arr)?;
     println!("{} values -> {}", rows.len(), a.out.display());
+    Ok(())
+}
+
+fn run_kendall(a: KendallArgs) -> Result<()> {
+    let k = values::kendall_summary(&a.trajectories, &a.values)?;
+    let report = serde_json::json!({
+        "kendall_mean": k.mean,
+        "kendall_std": k.std,
+        "kendall_min": k.min,
+        "kendall_max": k.max,
+        "episodes": k.episodes,
+        "trajectories": a.trajectories.display().to_string(),
+    });
+    let text = serde_json::to_string_pretty(&report)? + "\n";
+    lavl_datafiles::write_atomic(&a.out, text.as_bytes())
+        .with_context(|| format!("writing {}", a.out.display()))?;
+    println!(
+        "Kendall {:.4} +- {:.4} over {} successful episodes -> {}",
+        k.mean,
+        k.std,
+        k.episodes,
+        a.out.display()
+    );
     Ok(())
 }

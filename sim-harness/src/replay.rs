@@ -3,7 +3,7 @@
 use std::path::Path;
 
 use crate::env::{Env, EnvError};
-use crate::npy::{self, Array, NpyError};
+use lavl_datafiles::npy::{self, Array, NpyError};
 
 /// Errors of replay.
 #[derive(Debug, thiserror::Error)]

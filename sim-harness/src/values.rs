@@ -14,7 +14,7 @@ use crate::env::{Agent, Env, EnvError, EnvSpec};
 use crate::expert::{AntGait, Expert, oracle_direction};
 use crate::generate::episode_rng;
 use crate::maze::Maze;
-use crate::npy::{self, Array, Data, NpyError};
+use lavl_datafiles::npy::{self, Array, Data, NpyError};
 
 /// Errors of this module.
 #[derive(Debug, thiserror::Error)]
@@ -33,18 +33,6 @@ pub enum ValuesError {
         /// What is accepted.
         expected: String,
         /// What was given.
-        found: String,
-    },
-    /// An array in a file has the wrong shape, dtype or contents.
-    #[error("{path}: array '{name}': expected {expected}, found {found}")]
-    BadArray {
-        /// File.
-        path: String,
-        /// Array name.
-        name: String,
-        /// What was expected.
-        expected: String,
-        /// What was found.
         found: String,
     },
 }
@@ -267,12 +255,7 @@ fn bad(
     expected: impl Into<String>,
     found: impl Into<String>,
 ) -> ValuesError {
-    ValuesError::BadArray {
-        path: path.display().to_string(),
-        name: name.to_string(),
-        expected: expected.into(),
-        found: found.into(),
-    }
+    ValuesError::Npy(NpyError::field(path, name, expected, found.into()))
 }
 
 fn shape_str(a: &Array) -> String {
@@ -420,96 +403,6 @@ pub fn read_values(path: &Path, n: usize) -> Result<Vec<f64>, ValuesError> {
         ));
     }
     Ok(v)
-}
-
-/// Observations and their goals from a `value-states` file (one `goal` for every row) or a
-/// `trajectories` file (`goals`, one per row), as float32.
-#[derive(Clone, Debug)]
-pub struct RowsWithGoals {
-    obs_dim: usize,
-    goal_dim: usize,
-    observations: Vec<f32>,
-    goals: Vec<f32>,
-    per_row_goals: bool,
-}
-
-fn as_f32(path: &Path, name: &str, a: &Array) -> Result<Vec<f32>, ValuesError> {
-    match &a.data {
-        Data::F32(v) => Ok(v.clone()),
-        Data::F64(v) => Ok(v.iter().map(|&x| x as f32).collect()),
-        _ => Err(bad(path, name, "dtype float32 or float64", "another dtype")),
-    }
-}
-
-impl RowsWithGoals {
-    /// Reads `observations` `[n, obs_dim]` and `goals` `[n, goal_dim]` or `goal` `[goal_dim]`.
-    pub fn read(path: &Path, obs_dim: usize, goal_dim: usize) -> Result<Self, ValuesError> {
-        let arrays = npy::read_npz(path)?;
-        let obs = npy::get(path, &arrays, "observations")?;
-        if obs.shape.len() != 2 || obs.shape[1] != obs_dim {
-            return Err(bad(
-                path,
-                "observations",
-                format!("shape [n, {obs_dim}] (the model's obs_dim)"),
-                shape_str(obs),
-            ));
-        }
-        let n = obs.shape[0];
-        let observations = as_f32(path, "observations", obs)?;
-        let (goals, per_row_goals) = match npy::get(path, &arrays, "goals") {
-            Ok(g) => {
-                if g.shape != [n, goal_dim] {
-                    return Err(bad(
-                        path,
-                        "goals",
-                        format!("shape [{n}, {goal_dim}] (one goal per row)"),
-                        shape_str(g),
-                    ));
-                }
-                (as_f32(path, "goals", g)?, true)
-            }
-            Err(_) => {
-                let g = npy::get(path, &arrays, "goal")?;
-                if g.shape != [goal_dim] {
-                    return Err(bad(
-                        path,
-                        "goal",
-                        format!("shape [{goal_dim}] (the model's goal_dim)"),
-                        shape_str(g),
-                    ));
-                }
-                (as_f32(path, "goal", g)?, false)
-            }
-        };
-        Ok(RowsWithGoals {
-            obs_dim,
-            goal_dim,
-            observations,
-            goals,
-            per_row_goals,
-        })
-    }
-
-    /// Rows.
-    pub fn len(&self) -> usize {
-        self.observations.len() / self.obs_dim
-    }
-
-    /// True when there are no rows.
-    pub fn is_empty(&self) -> bool {
-        self.observations.is_empty()
-    }
-
-    /// Observation of row `k`.
-    pub fn observation(&self, k: usize) -> &[f32] {
-        &self.observations[k * self.obs_dim..(k + 1) * self.obs_dim]
-    }
-
-    /// Goal of row `k`.
-    pub fn goal(&self, k: usize) -> &[f32] {
-        let k = if self.per_row_goals { k } else { 0 };
-        &self.goals[k * self.goal_dim..(k + 1) * self.goal_dim]
-    }
 }
 
 /// Expert trajectories for Kendall order consistency.
@@ -712,22 +605,46 @@ impl Trajectories {
     }
 }
 
-/// Kendall order consistency of values along one trajectory (the paper's definition):
-/// `2 / (T (T + 1)) * #{i < j : v[j] > v[i]}` for `v = V(s_0..s_T, g)`, `T = v.len() - 1`;
-/// `None` for fewer than two states. A reference for the trainer's implementation.
-pub fn kendall_order_consistency(v: &[f64]) -> Option<f64> {
-    let n = v.len();
-    if n < 2 {
-        return None;
-    }
-    let mut count = 0usize;
-    for i in 0..n {
-        for j in i + 1..n {
-            if v[j] > v[i] {
-                count += 1;
-            }
+/// Kendall order consistency of `values` (one per row of the trajectories file `trajectories`)
+/// over its successful episodes: the file's `episode_offsets` split the rows into episodes, and
+/// episodes whose `success` is false are left out (the metric is defined on trajectories that
+/// reach their goal).
+pub fn kendall_summary(
+    trajectories: &Path,
+    values: &Path,
+) -> Result<lavl_datafiles::kendall::Summary, ValuesError> {
+    let mut npz = lavl_datafiles::Npz::open(trajectories)?;
+    let offsets = match npz.array("episode_offsets")?.data {
+        Data::I64(v) if v.first() == Some(&0) && v.windows(2).all(|w| w[0] <= w[1]) => v,
+        _ => {
+            return Err(bad(
+                trajectories,
+                "episode_offsets",
+                "int64 offsets from 0, non-decreasing",
+                "another array",
+            ));
         }
+    };
+    let offsets: Vec<usize> = offsets.iter().map(|&o| o as usize).collect();
+    let Data::Bool(success) = npz.array("success")?.data else {
+        return Err(bad(trajectories, "success", "dtype bool", "another dtype"));
+    };
+    if success.len() + 1 != offsets.len() {
+        return Err(bad(
+            trajectories,
+            "success",
+            format!("{} entries (one per episode)", offsets.len() - 1),
+            format!("{}", success.len()),
+        ));
     }
-    let t = (n - 1) as f64;
-    Some(2.0 * count as f64 / (t * (t + 1.0)))
+    let rows = *offsets.last().unwrap_or(&0);
+    let v = read_values(values, rows)?;
+    lavl_datafiles::kendall::summarise(&v, &offsets, &success).ok_or_else(|| {
+        bad(
+            trajectories,
+            "success",
+            "a successful episode with two or more rows",
+            "none",
+        )
+    })
 }

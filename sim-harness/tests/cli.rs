@@ -4,7 +4,7 @@
 use std::path::Path;
 use std::process::Command;
 
-use sim_harness::npy::{self, Data};
+use lavl_datafiles::npy::{self, Data};
 
 fn bin() -> Command {
     Command::new(env!("CARGO_BIN_EXE_sim-harness"))

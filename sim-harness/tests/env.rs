@@ -182,14 +182,14 @@ fn torso_up_axis() {
 
 #[test]
 fn replay_checks_shapes_and_reproduces_steps() {
-    use sim_harness::npy::Array;
+    use lavl_datafiles::npy::Array;
     use sim_harness::replay::replay;
     let mut e = env("antmaze-medium");
     let q0 = e.model().qpos0().to_vec();
     let f32s = |v: &[f64]| v.iter().map(|&x| x as f32).collect::<Vec<f32>>();
     let qpos = Array {
         shape: vec![15],
-        data: sim_harness::npy::Data::F32(f32s(&q0)),
+        data: lavl_datafiles::npy::Data::F32(f32s(&q0)),
     };
     let qvel = Array::f32_2d(1, 14, vec![0.0; 14]);
     let acts: Vec<f32> = (0..3 * 8).map(|k| ((k as f32) * 0.37).sin()).collect();

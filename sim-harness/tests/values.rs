@@ -1,12 +1,12 @@
 //! Value-landscape states, their plot, expert trajectories and the Kendall statistic, checked
 //! against hand-computed references.
 
+use lavl_datafiles::npy::{self, Array, Data};
 use plotters::prelude::*;
 use sim_harness::generate::episode_rng;
 use sim_harness::maze::{MAZE_UNIT, Maze, MazeSize};
-use sim_harness::npy::{self, Array, Data};
 use sim_harness::valueplot::{self, GOAL, Layout, ValuePanel, WALL, viridis};
-use sim_harness::values::{self, GridLayout, StatesFile, TrajConfig, kendall_order_consistency};
+use sim_harness::values::{self, GridLayout, StatesFile, TrajConfig};
 use sim_harness::{Env, EnvSpec};
 
 fn env(id: &str) -> Env {
@@ -172,17 +172,6 @@ fn read_values_checks_length_dtype_and_finiteness() {
             .to_string()
             .contains("float32 or float64")
     );
-}
-
-#[test]
-fn kendall_matches_hand_computed_values() {
-    assert_eq!(kendall_order_consistency(&[0.0, 1.0, 2.0, 3.0]), Some(1.0));
-    assert_eq!(kendall_order_consistency(&[3.0, 2.0, 1.0, 0.0]), Some(0.0));
-    // Pairs (0,1) and (0,2) increase, (1,2) does not: 2 of 3.
-    assert_eq!(kendall_order_consistency(&[0.0, 2.0, 1.0]), Some(2.0 / 3.0));
-    // Ties do not count as increases.
-    assert_eq!(kendall_order_consistency(&[1.0, 1.0]), Some(0.0));
-    assert_eq!(kendall_order_consistency(&[1.0]), None);
 }
 
 #[test]

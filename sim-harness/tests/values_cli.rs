@@ -4,8 +4,8 @@
 use std::path::Path;
 use std::process::{Command, Output};
 
+use lavl_datafiles::npy::{self, Array, Data};
 use lavl_runtime::random::RandomArch;
-use sim_harness::npy::{self, Array, Data};
 
 fn bin() -> Command {
     Command::new(env!("CARGO_BIN_EXE_sim-harness"))
@@ -340,4 +340,52 @@ fn trajectories_command_writes_the_layout() {
     };
     let id: String = id.iter().map(|&b| b as u8 as char).collect();
     assert_eq!(id, "antmaze-medium-navigate-v0");
+}
+
+/// `kendall` over a hand-made trajectories file: episode 0 rises (1.0), episode 1 falls (0.0),
+/// episode 2 rises but failed (left out), so the mean is 0.5 and the std 0.5.
+#[test]
+fn kendall_over_the_successful_episodes() {
+    let dir = tempfile::tempdir().unwrap();
+    let traj = dir.path().join("traj.npz");
+    let offsets = Array::vector(Data::I64(vec![0, 3, 5, 7]));
+    let success = Array::vector(Data::Bool(vec![true, true, false]));
+    npy::write_npz(
+        &traj,
+        &[("episode_offsets", &offsets), ("success", &success)],
+    )
+    .unwrap();
+    let values = dir.path().join("v.npy");
+    let v = vec![0.0f32, 1.0, 2.0, 1.0, 0.0, 0.0, 1.0];
+    npy::write_npy(&values, &Array::vector(Data::F32(v))).unwrap();
+    let out = dir.path().join("k.json");
+    run_ok(
+        bin()
+            .args(["kendall", "--trajectories"])
+            .arg(&traj)
+            .arg("--values")
+            .arg(&values)
+            .arg("--out")
+            .arg(&out),
+    );
+    let k: serde_json::Value = serde_json::from_slice(&std::fs::read(&out).unwrap()).unwrap();
+    assert_eq!(k["kendall_mean"], 0.5);
+    assert_eq!(k["kendall_std"], 0.5);
+    assert_eq!(k["episodes"], 2);
+
+    let short = dir.path().join("short.npy");
+    npy::write_npy(&short, &Array::vector(Data::F32(vec![0.0; 6]))).unwrap();
+    let e = stderr_of_failure(
+        bin()
+            .args(["kendall", "--trajectories"])
+            .arg(&traj)
+            .arg("--values")
+            .arg(&short)
+            .arg("--out")
+            .arg(&out),
+    );
+    assert!(
+        e.contains("array `values`: expected shape [7] or [7, 1]"),
+        "{e}"
+    );
 }

@@ -5,8 +5,6 @@
 //! the rest of the state that `--resume` needs.
 
 use std::collections::HashMap;
-use std::fs::File;
-use std::io::Write;
 use std::path::Path;
 
 use burn::tensor::{Device, Tensor};
@@ -129,22 +127,10 @@ pub fn metadata(
     m
 }
 
-/// Writes `path` atomically: temp file in the same folder, fsync, rename, fsync of the folder.
+/// Writes `path` atomically (`lavl_datafiles::write_atomic`: temp file in the same folder,
+/// fsync, rename, fsync of the folder, the temp file removed on error).
 pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
-    let tmp = path.with_extension("tmp");
-    {
-        let mut f = File::create(&tmp).map_err(|e| TrainerError::io(&tmp, e))?;
-        f.write_all(bytes).map_err(|e| TrainerError::io(&tmp, e))?;
-        f.sync_all().map_err(|e| TrainerError::io(&tmp, e))?;
-    }
-    std::fs::rename(&tmp, path).map_err(|e| TrainerError::io(path, e))?;
-    if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
-        // Persist the rename itself; not all filesystems allow opening a directory, so ignore.
-        if let Ok(d) = File::open(dir) {
-            let _ = d.sync_all();
-        }
-    }
-    Ok(())
+    lavl_datafiles::write_atomic(path, bytes).map_err(|e| TrainerError::io(path, e))
 }
 
 /// Serialises the agent's state with metadata into safetensors bytes.

@@ -5,7 +5,7 @@
 
 use std::path::{Path, PathBuf};
 
-use npyz::npz::NpzArchive;
+use lavl_datafiles::{NpyError, Npz};
 
 use crate::error::{Result, TrainerError};
 
@@ -165,11 +165,14 @@ impl Dataset {
     /// Loads an OGBench `np.savez_compressed` file. Extra arrays are ignored; `qpos`/`qvel`, when
     /// present, must have one row per observation.
     pub fn load_npz(path: &Path) -> Result<Dataset> {
-        let mut archive = NpzArchive::open(path).map_err(|e| TrainerError::io(path, e))?;
-        let names: Vec<String> = archive.array_names().map(str::to_string).collect();
-        let (observations, obs_shape) = read_f32(&mut archive, path, "observations", 2, &names)?;
-        let (actions, act_shape) = read_f32(&mut archive, path, "actions", 2, &names)?;
-        let (terminals, term_shape) = read_bool(&mut archive, path, "terminals", &names)?;
+        let mut npz = Npz::open(path).map_err(|e| from_npy(path, e))?;
+        let (observations, obs_shape) = npz
+            .f32_array("observations", 2)
+            .map_err(|e| from_npy(path, e))?;
+        let (actions, act_shape) = npz.f32_array("actions", 2).map_err(|e| from_npy(path, e))?;
+        let (terminals, term_shape) = npz
+            .bool_array("terminals", 1)
+            .map_err(|e| from_npy(path, e))?;
         let rows = obs_shape[0];
         if act_shape[0] != rows {
             return Err(dataset_err(
@@ -188,13 +191,9 @@ impl Dataset {
             ));
         }
         for optional in ["qpos", "qvel"] {
-            if names.iter().any(|n| n == optional) {
-                let npy = archive
-                    .by_name(optional)
-                    .map_err(|e| TrainerError::io(path, e))?
-                    .ok_or_else(|| dataset_err(path, optional, "readable array", "unreadable"))?;
-                let shape = npy.shape().to_vec();
-                if shape.len() != 2 || shape[0] as usize != rows {
+            if npz.has(optional) {
+                let shape = npz.shape(optional).map_err(|e| from_npy(path, e))?;
+                if shape.len() != 2 || shape[0] != rows {
                     return Err(dataset_err(
                         path,
                         optional,
@@ -224,93 +223,28 @@ impl Dataset {
     }
 }
 
-fn check_present(path: &Path, field: &str, names: &[String]) -> Result<()> {
-    if names.iter().any(|n| n == field) {
-        Ok(())
-    } else {
-        Err(dataset_err(
-            path,
+/// A dataset error of the shared reader, as the trainer's error that names the field.
+pub(crate) fn from_npy(path: &Path, e: NpyError) -> TrainerError {
+    match e {
+        NpyError::Field {
             field,
+            expected,
+            found,
+            ..
+        } => dataset_err(path, &field, expected, found),
+        NpyError::Missing { name, present, .. } => dataset_err(
+            path,
+            &name,
             "a required array",
-            format!("missing (arrays in file: {})", names.join(", ")),
-        ))
+            format!("missing (arrays in file: {present})"),
+        ),
+        NpyError::Format { name, why } => {
+            // `FILE:ARRAY` for an array inside an archive.
+            let field = name.rsplit(':').next().unwrap_or(&name).to_string();
+            dataset_err(path, &field, "a readable .npy array", why)
+        }
+        NpyError::Io { source, .. } => TrainerError::io(path, source),
     }
-}
-
-type Archive = NpzArchive<std::io::BufReader<std::fs::File>>;
-
-pub(crate) fn read_f32(
-    archive: &mut Archive,
-    path: &Path,
-    field: &str,
-    ndim: usize,
-    names: &[String],
-) -> Result<(Vec<f32>, Vec<usize>)> {
-    check_present(path, field, names)?;
-    let npy = archive
-        .by_name(field)
-        .map_err(|e| TrainerError::io(path, e))?
-        .ok_or_else(|| dataset_err(path, field, "a readable array", "unreadable entry"))?;
-    let shape: Vec<usize> = npy.shape().iter().map(|&d| d as usize).collect();
-    if shape.len() != ndim {
-        return Err(dataset_err(
-            path,
-            field,
-            format!("a {ndim}-D array"),
-            format!("shape {shape:?}"),
-        ));
-    }
-    let dtype = npy.dtype().descr();
-    if dtype != "'<f4'" {
-        return Err(dataset_err(
-            path,
-            field,
-            "dtype float32 ('<f4')",
-            format!("dtype {dtype}"),
-        ));
-    }
-    if npy.order() != npyz::Order::C {
-        return Err(dataset_err(path, field, "C order", "Fortran order"));
-    }
-    let data = npy
-        .into_vec::<f32>()
-        .map_err(|e| dataset_err(path, field, "readable float32 data", e))?;
-    Ok((data, shape))
-}
-
-fn read_bool(
-    archive: &mut Archive,
-    path: &Path,
-    field: &str,
-    names: &[String],
-) -> Result<(Vec<bool>, Vec<usize>)> {
-    check_present(path, field, names)?;
-    let npy = archive
-        .by_name(field)
-        .map_err(|e| TrainerError::io(path, e))?
-        .ok_or_else(|| dataset_err(path, field, "a readable array", "unreadable entry"))?;
-    let shape: Vec<usize> = npy.shape().iter().map(|&d| d as usize).collect();
-    if shape.len() != 1 {
-        return Err(dataset_err(
-            path,
-            field,
-            "a 1-D array",
-            format!("shape {shape:?}"),
-        ));
-    }
-    let dtype = npy.dtype().descr();
-    if dtype != "'|b1'" {
-        return Err(dataset_err(
-            path,
-            field,
-            "dtype bool ('|b1')",
-            format!("dtype {dtype}"),
-        ));
-    }
-    let data = npy
-        .into_vec::<bool>()
-        .map_err(|e| dataset_err(path, field, "readable bool data", e))?;
-    Ok((data, shape))
 }
 
 /// Per-coordinate observation standardisation (`normalize_obs`): networks read

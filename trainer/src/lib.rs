@@ -13,7 +13,6 @@ pub mod data;
 pub mod error;
 pub mod forward;
 pub mod fused;
-pub mod metrics;
 pub mod nn;
 pub mod rng;
 pub mod sampler;

@@ -315,16 +315,14 @@ fn train(mut args: TrainArgs) -> anyhow::Result<()> {
 
 fn value(a: ValueArgs) -> anyhow::Result<()> {
     let model = ForwardModel::load(&a.checkpoint)?;
-    let rows = lavl_trainer::values::ValueRows::read(&a.states, model.obs_dim())?;
+    let rows = lavl_trainer::values::read_rows(&a.states, model.obs_dim())?;
     // The files hold goal observations; a model of `goal_dims` reads their first coordinates.
     let gd = model.goal_dim();
-    let goals: Vec<f32> = rows
-        .goals
-        .chunks(rows.dim)
-        .flat_map(|g| &g[..gd])
+    let goals: Vec<f32> = (0..rows.len())
+        .flat_map(|k| &rows.goal(k)[..gd])
         .copied()
         .collect();
-    let v = model.values(&rows.observations, &goals)?;
+    let v = model.values(rows.observations(), &goals)?;
     if let Some(i) = v.iter().position(|x| !x.is_finite()) {
         bail!(
             "{}: V is {} at row {i} of {}",
@@ -344,7 +342,7 @@ fn value(a: ValueArgs) -> anyhow::Result<()> {
         } else {
             "mean of two heads"
         },
-        if rows.per_row_goals {
+        if rows.per_row_goals() {
             "a goal per row"
         } else {
             "one goal for all rows"

@@ -9,7 +9,6 @@ use lavl_trainer::checkpoint::Checkpoint;
 use lavl_trainer::config::{AgentKind, Config};
 use lavl_trainer::data::Dataset;
 use lavl_trainer::forward_checkpoint;
-use lavl_trainer::metrics::kendall_order_consistency;
 use lavl_trainer::nn::{tensor2, to_vec};
 use lavl_trainer::synthetic::point_line;
 use lavl_trainer::train::{METRICS_FILE, Trainer, checkpoint_path, default_device};
@@ -82,7 +81,7 @@ fn lavl_learns_an_ordered_value_on_a_point_line() {
         tensor2(states, [51, 2], &d),
         tensor2(goal, [51, 2], &d),
     ));
-    let k = kendall_order_consistency(&v);
+    let k = kendall(&v);
     assert!(
         k > 0.8,
         "Kendall order consistency {k} (chance is 0.5); values {v:?}"
@@ -155,7 +154,7 @@ fn lavl_learns_an_ordered_value_on_a_generated_pointmaze_dataset() {
             tensor2(states, [n, 2], &d),
             tensor2(goals, [n, 2], &d),
         ));
-        ks.push(kendall_order_consistency(&v));
+        ks.push(kendall(&v));
         start = end + 1;
     }
     assert_eq!(ks.len(), 10);
@@ -330,4 +329,10 @@ fn checkpoint_has_format_names_and_metadata() {
     assert_eq!(ck.config(&checkpoint_path(&dir)).unwrap(), t.agent.config);
     assert!(dir.join("config.json").exists());
     let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// Kendall order consistency of f32 values (trajectories here have many states).
+fn kendall(v: &[f32]) -> f64 {
+    let v: Vec<f64> = v.iter().map(|&x| x as f64).collect();
+    lavl_datafiles::kendall::order_consistency(&v).expect("two or more states")
 }

@@ -226,12 +226,12 @@ fn malformed_inputs_are_refused_naming_the_array() {
             &["`observations`", "[n, 3]", "[2, 4]"],
         ),
         (
-            "float64 observations",
+            "bool goal",
             vec![
-                Arr::F64("observations", vec![2, 3], vec![0.0; 6]),
-                Arr::F32("goal", vec![3], vec![0.0; 3]),
+                Arr::F32("observations", vec![2, 3], vec![0.0; 6]),
+                Arr::Bool("goal", vec![3], vec![false; 3]),
             ],
-            &["`observations`", "float32", "<f8"],
+            &["`goal`", "float32 or float64", "|b1"],
         ),
     ];
     for (what, arrays, needles) in cases {
