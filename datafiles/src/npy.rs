@@ -3,7 +3,7 @@
 //! float32 (`<f4`), float64 (`<f8`), bool (`|b1`) and int64 (`<i8`).
 
 use std::fs::File;
-use std::io::{BufReader, Read, Write};
+use std::io::{BufReader, Read, Seek, Write};
 use std::path::Path;
 
 use npyz::WriterBuilder;
@@ -19,6 +19,14 @@ pub enum NpyError {
         path: String,
         /// Cause.
         source: std::io::Error,
+    },
+    /// The file is not a readable zip archive (truncated, or not an `.npz` at all).
+    #[error("{path}: expected a .npz (zip) archive, found {why}")]
+    Archive {
+        /// File.
+        path: String,
+        /// What the zip reader found.
+        why: String,
     },
     /// Not a valid `.npy` stream.
     #[error("{name}: bad .npy data: {why}")]
@@ -277,16 +285,32 @@ pub fn write_npz(path: &Path, arrays: &[(&str, &Array)]) -> Result<(), NpyError>
 
 /// An open `.npz` whose arrays are read on demand (a dataset's `qpos` is not read when only its
 /// `observations` are wanted).
-pub struct Npz {
+pub struct Npz<R: Read + Seek = BufReader<File>> {
     path: std::path::PathBuf,
-    archive: NpzArchive<BufReader<File>>,
+    archive: NpzArchive<R>,
     names: Vec<String>,
 }
 
 impl Npz {
     /// Opens `path` and lists its arrays.
     pub fn open(path: &Path) -> Result<Npz, NpyError> {
-        let mut archive = NpzArchive::open(path).map_err(|e| io_err(path, e))?;
+        let file = File::open(path).map_err(|e| io_err(path, e))?;
+        Npz::from_reader(path, BufReader::new(file))
+    }
+}
+
+impl<R: Read + Seek> Npz<R> {
+    /// Reads an archive from `reader` (e.g. a `Cursor` over bytes); `path` labels errors.
+    pub fn from_reader(path: &Path, reader: R) -> Result<Npz<R>, NpyError> {
+        let mut archive = NpzArchive::new(reader).map_err(|e| match e.kind() {
+            std::io::ErrorKind::InvalidData | std::io::ErrorKind::UnexpectedEof => {
+                NpyError::Archive {
+                    path: path.display().to_string(),
+                    why: e.to_string(),
+                }
+            }
+            _ => io_err(path, e),
+        })?;
         // `array_names` follows a hash map; list the members by index to keep archive order.
         let zip = archive.zip_archive();
         let mut names = Vec::with_capacity(zip.len());

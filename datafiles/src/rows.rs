@@ -45,7 +45,15 @@ impl RowsWithGoals {
     /// Reads `path` for a model whose observations are `dim` wide; errors name the array, what
     /// was expected and what was found.
     pub fn read(path: &Path, dim: usize) -> Result<Self, NpyError> {
-        let mut npz = Npz::open(path)?;
+        Self::from_npz(&mut Npz::open(path)?, dim)
+    }
+
+    /// [`RowsWithGoals::read`] from an open archive.
+    pub fn from_npz<R: std::io::Read + std::io::Seek>(
+        npz: &mut Npz<R>,
+        dim: usize,
+    ) -> Result<Self, NpyError> {
+        let path = &npz.path().to_path_buf();
         let obs = npz.array("observations")?;
         if obs.shape.len() != 2 || obs.shape[1] != dim {
             return Err(NpyError::field(

@@ -206,5 +206,12 @@ fn rejects_a_truncated_npz() {
     let e = Npz::open(&p)
         .err()
         .expect("a truncated zip has no central directory");
-    assert!(e.to_string().starts_with(&p.display().to_string()), "{e}");
+    assert!(matches!(e, NpyError::Archive { .. }), "{e}");
+    assert!(
+        e.to_string().starts_with(&format!(
+            "{}: expected a .npz (zip) archive, found ",
+            p.display()
+        )),
+        "{e}"
+    );
 }

@@ -44,7 +44,10 @@ pub fn check_blob(data: &[u8]) {
     for _ in 0..3 {
         if policy.step(&obs, &goal, &mut action).is_ok() {
             let h = model.header();
-            for (a, (lo, hi)) in action.iter().zip(h.action_low.iter().zip(h.action_high.iter())) {
+            for (a, (lo, hi)) in action
+                .iter()
+                .zip(h.action_low.iter().zip(h.action_high.iter()))
+            {
                 assert!(a.is_finite() && lo <= a && a <= hi);
             }
         }
@@ -61,4 +64,50 @@ pub fn check_resealed(data: &[u8]) {
     let mut sealed = data.to_vec();
     lavl_runtime::blob::write::reseal(&mut sealed);
     check_blob(&sealed);
+}
+
+/// Any bytes as an `.npz` archive into `lavl-datafiles` (the reader of datasets, states and
+/// trajectories files), and as a bare `.npy` stream: every array is listed, its header read and
+/// its data read through every typed accessor. Nothing may panic or allocate beyond what the
+/// input can hold; errors are fine.
+pub fn check_npz(data: &[u8]) {
+    use lavl_datafiles::npy::{Array, Npz};
+    let _ = Array::from_npy_bytes("fuzz.npy", data);
+    let path = std::path::Path::new("fuzz.npz");
+    let Ok(mut npz) = Npz::from_reader(path, std::io::Cursor::new(data)) else {
+        return;
+    };
+    for name in npz.names().to_vec() {
+        let shape = npz.shape(&name);
+        if let Ok(a) = npz.array(&name) {
+            let n: usize = a.shape.iter().product();
+            assert_eq!(a.to_f64().len(), n, "{name}: elements match the shape");
+            assert_eq!(shape.ok().as_deref(), Some(&a.shape[..]));
+        }
+        let _ = npz.f32_array(&name, 2);
+        let _ = npz.bool_array(&name, 1);
+    }
+    for dim in [1, 2, 29] {
+        if let Ok(rows) = lavl_datafiles::rows::RowsWithGoals::from_npz(&mut npz, dim) {
+            for k in 0..rows.len() {
+                assert!(rows.observation(k).iter().all(|x| x.is_finite()));
+                assert_eq!(rows.goal(k).len(), dim);
+            }
+        }
+    }
+}
+
+/// Any bytes as a safetensors checkpoint into `lavl-exporter` (both with and without the value
+/// networks): nothing may panic, and whatever exports must be a blob the runtime loads.
+pub fn check_checkpoint(data: &[u8]) {
+    for with_value in [false, true] {
+        let opts = lavl_exporter::ExportOptions {
+            with_value,
+            ..Default::default()
+        };
+        if let Ok(export) = lavl_exporter::export(data, &opts) {
+            lavl_exporter::validate(&export.blob).expect("an exported blob loads");
+            check_blob(&export.blob);
+        }
+    }
 }

@@ -243,6 +243,7 @@ pub(crate) fn from_npy(path: &Path, e: NpyError) -> TrainerError {
             let field = name.rsplit(':').next().unwrap_or(&name).to_string();
             dataset_err(path, &field, "a readable .npy array", why)
         }
+        NpyError::Archive { why, .. } => dataset_err(path, "(file)", "a .npz (zip) archive", why),
         NpyError::Io { source, .. } => TrainerError::io(path, source),
     }
 }

@@ -40,6 +40,12 @@ fn input_err(path: &Path, e: NpyError) -> TrainerError {
             expected: "a readable .npy array".into(),
             found: why,
         },
+        NpyError::Archive { why, .. } => TrainerError::Input {
+            path: path.to_path_buf(),
+            field: "(file)".into(),
+            expected: "a .npz (zip) archive".into(),
+            found: why,
+        },
         NpyError::Io { source, .. } => TrainerError::Io {
             path: path.to_path_buf(),
             source,

@@ -251,3 +251,24 @@ fn missing_file_is_an_io_error_naming_the_path() {
     let err = Dataset::load_npz(std::path::Path::new("/nonexistent/x.npz")).unwrap_err();
     assert!(err.to_string().contains("/nonexistent/x.npz"), "{err}");
 }
+
+#[test]
+fn rejects_a_truncated_npz() {
+    let dir = tempdir::Dir::new("truncated");
+    let (obs, act, term) = good_arrays();
+    let p = write_with(
+        &dir,
+        vec![
+            Arr::F32("observations", vec![7, 2], obs),
+            Arr::F32("actions", vec![7, 1], act),
+            Arr::Bool("terminals", vec![7], term),
+        ],
+    );
+    let bytes = std::fs::read(&p).unwrap();
+    std::fs::write(&p, &bytes[..bytes.len() / 2]).unwrap();
+    let msg = expect_field(Dataset::load_npz(&p), "(file)");
+    assert!(
+        msg.contains("expected a .npz (zip) archive, found invalid Zip archive"),
+        "{msg}"
+    );
+}
