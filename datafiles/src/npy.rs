@@ -197,11 +197,7 @@ impl Array {
 
     /// Parses a `.npy` byte stream; `name` labels errors.
     pub fn from_npy_bytes(name: &str, b: &[u8]) -> Result<Self, NpyError> {
-        let npy = npyz::NpyFile::new(b).map_err(|e| NpyError::Format {
-            name: name.to_string(),
-            why: e.to_string(),
-        })?;
-        Self::from_npy(name, npy)
+        Self::from_npy(name, guarded(name, b)?)
     }
 
     fn from_npy<R: Read>(name: &str, npy: npyz::NpyFile<R>) -> Result<Self, NpyError> {
@@ -237,6 +233,75 @@ impl Array {
     }
 }
 
+/// The longest `.npy` header read. NumPy writes a few hundred bytes at most for the arrays of this
+/// project; format 1.0 allows 65,535.
+pub const MAX_HEADER_BYTES: usize = 65_535;
+
+/// The deepest bracket nesting a header may have: the dict and its shape tuple are 2; a
+/// structured dtype's list of tuples 4 (refused later, by name).
+const MAX_HEADER_NESTING: usize = 4;
+
+/// A `.npy` stream whose header [`guarded`] checked, with those bytes put back in front.
+type Guarded<R> = npyz::NpyFile<std::io::Chain<std::io::Cursor<Vec<u8>>, R>>;
+
+/// Reads the magic, version and header of a `.npy` stream and checks the header before `npyz`
+/// parses it: ASCII, at most [`MAX_HEADER_BYTES`], brackets nested at most 4 deep. `npyz`'s
+/// Python-literal parser backtracks exponentially on deeply nested brackets (a 305-byte header of
+/// `[[[[...` ran for minutes: found by the `npz` fuzz target), so such headers never reach it.
+/// Returns the stream with the checked bytes put back in front.
+fn guarded<R: Read>(name: &str, mut r: R) -> Result<Guarded<R>, NpyError> {
+    let err = |why: String| NpyError::Format {
+        name: name.to_string(),
+        why,
+    };
+    let mut prefix = vec![0u8; 10];
+    r.read_exact(&mut prefix)
+        .map_err(|e| err(format!("reading the magic and header length: {e}")))?;
+    if &prefix[..6] != b"\x93NUMPY" {
+        return Err(err("missing \\x93NUMPY magic".into()));
+    }
+    let len = match prefix[6] {
+        1 => u16::from_le_bytes([prefix[8], prefix[9]]) as usize,
+        2 | 3 => {
+            let mut more = [0u8; 2];
+            r.read_exact(&mut more)
+                .map_err(|e| err(format!("reading the header length: {e}")))?;
+            prefix.extend_from_slice(&more);
+            u32::from_le_bytes([prefix[8], prefix[9], more[0], more[1]]) as usize
+        }
+        v => return Err(err(format!("format version {v}: expected 1, 2 or 3"))),
+    };
+    if len > MAX_HEADER_BYTES {
+        return Err(err(format!(
+            "a header of {len} bytes: expected at most {MAX_HEADER_BYTES}"
+        )));
+    }
+    let start = prefix.len();
+    prefix.resize(start + len, 0);
+    r.read_exact(&mut prefix[start..])
+        .map_err(|e| err(format!("reading the {len}-byte header: {e}")))?;
+    let (mut depth, mut deepest) = (0usize, 0usize);
+    for &b in &prefix[start..] {
+        if !b.is_ascii() {
+            return Err(err("a header with non-ASCII bytes".into()));
+        }
+        match b {
+            b'(' | b'[' | b'{' => {
+                depth += 1;
+                deepest = deepest.max(depth);
+            }
+            b')' | b']' | b'}' => depth = depth.saturating_sub(1),
+            _ => {}
+        }
+    }
+    if deepest > MAX_HEADER_NESTING {
+        return Err(err(format!(
+            "a header with brackets nested {deepest} deep: expected at most {MAX_HEADER_NESTING}"
+        )));
+    }
+    npyz::NpyFile::new(std::io::Cursor::new(prefix).chain(r)).map_err(|e| err(e.to_string()))
+}
+
 /// `<f4` for a plain dtype; NumPy's repr for any other (structured, ...).
 fn descr_of(dtype: &npyz::DType) -> String {
     match dtype {
@@ -253,11 +318,8 @@ pub fn write_npy(path: &Path, a: &Array) -> Result<(), NpyError> {
 /// Reads one `.npy` file.
 pub fn read_npy(path: &Path) -> Result<Array, NpyError> {
     let f = File::open(path).map_err(|e| io_err(path, e))?;
-    let npy = npyz::NpyFile::new(BufReader::new(f)).map_err(|e| NpyError::Format {
-        name: path.display().to_string(),
-        why: e.to_string(),
-    })?;
-    Array::from_npy(&path.display().to_string(), npy)
+    let name = path.display().to_string();
+    Array::from_npy(&name, guarded(&name, BufReader::new(f))?)
 }
 
 /// Writes a compressed `.npz` (`np.savez_compressed` layout: deflate, one `NAME.npy` member per
@@ -357,24 +419,28 @@ impl<R: Read + Seek> Npz<R> {
     fn open_array(
         &mut self,
         name: &str,
-    ) -> Result<npyz::NpyFile<zip::read::ZipFile<'_>>, NpyError> {
+    ) -> Result<
+        npyz::NpyFile<std::io::Chain<std::io::Cursor<Vec<u8>>, zip::read::ZipFile<'_>>>,
+        NpyError,
+    > {
         if !self.has(name) {
             return Err(self.missing(name));
         }
         let label = self.label(name);
         let path = self.path.clone();
-        match self.archive.by_name(name) {
-            Ok(Some(f)) => Ok(f),
-            Ok(None) => Err(NpyError::Missing {
+        let file_name = npyz::npz::file_name_from_array_name(name);
+        match self.archive.zip_archive().by_name(&file_name) {
+            Ok(member) => guarded(&label, member),
+            Err(zip::result::ZipError::FileNotFound) => Err(NpyError::Missing {
                 path: path.display().to_string(),
                 name: name.to_string(),
                 present: self.names.join(", "),
             }),
-            Err(e) if e.kind() == std::io::ErrorKind::InvalidData => Err(NpyError::Format {
+            Err(zip::result::ZipError::Io(e)) => Err(io_err(&path, e)),
+            Err(e) => Err(NpyError::Format {
                 name: label,
                 why: e.to_string(),
             }),
-            Err(e) => Err(io_err(&path, e)),
         }
     }
 

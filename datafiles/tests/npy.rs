@@ -215,3 +215,36 @@ fn rejects_a_truncated_npz() {
         "{e}"
     );
 }
+
+#[test]
+fn rejects_deeply_nested_headers_before_parsing_them() {
+    // The `npz` fuzz target's hang: npyz's literal parser backtracks exponentially on this.
+    let mut header = format!(
+        "{{'descr': '<f4', 'fortran_order': False, 'shape': {}",
+        "[".repeat(40)
+    );
+    let unpadded = 10 + header.len() + 1;
+    header.push_str(&" ".repeat(unpadded.next_multiple_of(64) - unpadded));
+    header.push('\n');
+    let mut b = b"\x93NUMPY\x01\x00".to_vec();
+    b.extend_from_slice(&(header.len() as u16).to_le_bytes());
+    b.extend_from_slice(header.as_bytes());
+    let e = Array::from_npy_bytes("t", &b).unwrap_err().to_string();
+    assert!(
+        e.contains("brackets nested 41 deep: expected at most 4"),
+        "{e}"
+    );
+}
+
+#[test]
+fn rejects_non_ascii_headers_and_unknown_versions() {
+    let mut b = numpy_bytes("<f4", "(1,)", &f32_bytes(&[1.0]));
+    let k = b.iter().position(|&c| c == b'<').unwrap();
+    b[k] = 0xC3;
+    let e = Array::from_npy_bytes("t", &b).unwrap_err().to_string();
+    assert!(e.contains("non-ASCII"), "{e}");
+    let mut b = numpy_bytes("<f4", "(1,)", &f32_bytes(&[1.0]));
+    b[6] = 9;
+    let e = Array::from_npy_bytes("t", &b).unwrap_err().to_string();
+    assert!(e.contains("format version 9: expected 1, 2 or 3"), "{e}");
+}
