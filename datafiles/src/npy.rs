@@ -416,13 +416,7 @@ impl<R: Read + Seek> Npz<R> {
         format!("{}:{name}", self.path.display())
     }
 
-    fn open_array(
-        &mut self,
-        name: &str,
-    ) -> Result<
-        npyz::NpyFile<std::io::Chain<std::io::Cursor<Vec<u8>>, zip::read::ZipFile<'_>>>,
-        NpyError,
-    > {
+    fn open_array(&mut self, name: &str) -> Result<Guarded<zip::read::ZipFile<'_>>, NpyError> {
         if !self.has(name) {
             return Err(self.missing(name));
         }
