@@ -76,7 +76,7 @@ lavl-train|1-D observations|trainer/tests/npz.rs rejects_one_dimensional_observa
 lavl-train|a NaN in row 4|trainer/tests/npz.rs rejects_non_finite_observations|train $work/nan-row.npz
 lavl-train|int8 terminals|trainer/tests/npz.rs rejects_non_bool_terminals|train $work/int-terminals.npz
 lavl-train|one action row fewer than observations|trainer/tests/npz.rs rejects_action_row_mismatch|train $work/short-actions.npz
-lavl-train|a truncated .npz|none yet (the zip reader's own error, repeated by its cause)|train $work/truncated.npz
+lavl-train|a truncated .npz|trainer/tests/npz.rs rejects_a_truncated_npz|train $work/truncated.npz
 lavl-train|a config with an unknown field|trainer/tests/cli.rs config_errors_name_the_field_what_was_expected_and_found|train $work/ok.npz --config $work/unknown-field.toml
 lavl-train|a config field of the wrong type|trainer/tests/cli.rs config_errors_name_the_field_what_was_expected_and_found|train $work/ok.npz --config $work/wrong-type.toml
 lavl-export|a truncated checkpoint|exporter/tests/rejects.rs rejects_bytes_that_are_not_safetensors|$EXPORT $work/truncated.safetensors --out $work/x.bin
