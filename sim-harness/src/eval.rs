@@ -11,19 +11,21 @@ use crate::env::{Env, EnvError};
 use crate::expert::Expert;
 use crate::faults::{Fault, FaultReport, FaultState};
 use crate::generate::episode_rng;
-use crate::maze::Cell;
+use crate::goal_env::GoalEnv;
 
 /// First RNG stream of the faults' episode streams (above every evaluation and dataset stream).
 const FAULT_STREAMS: u64 = 1 << 40;
 
-/// Something that maps (observation, goal) to an action.
-pub trait Controller {
+/// Something that maps (observation, goal) to an action in an env of type `E` (the scripted
+/// experts and the oracle's subgoals read the maze env itself; a learned policy reads only the
+/// observation and the goal).
+pub trait Controller<E: ?Sized = Env> {
     /// Episode start.
     fn reset(&mut self, rng: &mut ChaCha8Rng);
     /// Writes the action into `out` (`action_dim` long).
     fn act(
         &mut self,
-        env: &Env,
+        env: &E,
         obs: &[f64],
         goal: &[f64],
         rng: &mut ChaCha8Rng,
@@ -105,12 +107,12 @@ pub struct EpisodeResult {
     pub success: bool,
     /// Steps taken.
     pub length: usize,
-    /// Start xy.
-    pub start: [f64; 2],
+    /// Start xy (envs with a planar position).
+    pub start: Option<[f64; 2]>,
     /// Goal xy.
-    pub goal: [f64; 2],
+    pub goal: Option<[f64; 2]>,
     /// xy at the end of the episode.
-    pub end: [f64; 2],
+    pub end: Option<[f64; 2]>,
     /// World z of the torso's up axis at the end (ant, humanoid; below 0 = ended upside down).
     pub end_up_z: Option<f64>,
     /// xy after every step, the start included (empty unless paths were kept).
@@ -125,10 +127,10 @@ pub struct TaskResult {
     pub task_id: usize,
     /// `taskN`.
     pub task_name: String,
-    /// Start cell.
-    pub init_ij: Cell,
+    /// Start cell (envs with a grid, e.g. the mazes' `(row, column)`).
+    pub init_ij: Option<[usize; 2]>,
     /// Goal cell.
-    pub goal_ij: Cell,
+    pub goal_ij: Option<[usize; 2]>,
     /// Fraction of successful episodes, 0..1.
     pub success_rate: f64,
     /// Mean episode length.
@@ -208,18 +210,17 @@ pub enum EvalError {
 }
 
 /// Runs the evaluation. `progress` is called after every episode.
-pub fn evaluate(
-    env: &mut Env,
-    ctrl: &mut dyn Controller,
+pub fn evaluate<E: GoalEnv + ?Sized>(
+    env: &mut E,
+    ctrl: &mut dyn Controller<E>,
     controller_name: &str,
     cfg: &EvalConfig,
     progress: &mut dyn FnMut(usize, bool),
 ) -> Result<Report, EvalError> {
     let start_wall = Instant::now();
-    let cap = cfg.max_steps.unwrap_or(env.spec().eval_cap());
-    let tasks = env.maze().tasks();
+    let cap = cfg.max_steps.unwrap_or(env.eval_cap());
     let ids: Vec<usize> = if cfg.tasks.is_empty() {
-        (1..=5).collect()
+        (1..=env.task_count()).collect()
     } else {
         cfg.tasks.clone()
     };
@@ -235,11 +236,14 @@ pub fn evaluate(
     let mut obs = Vec::with_capacity(env.obs_dim());
     let mut sensed = Vec::with_capacity(env.obs_dim());
     for &tid in &ids {
-        let (init, goal_cell) = *tasks.get(tid.wrapping_sub(1)).ok_or(EvalError::Task(tid))?;
+        if tid == 0 || tid > env.task_count() {
+            return Err(EvalError::Task(tid));
+        }
+        let cells = env.task_cells(tid);
         let mut eps = Vec::new();
         for e in 0..cfg.episodes {
             let mut rng = episode_rng(cfg.seed, (tid as u64) * 1_000_000 + e as u64);
-            let (o, goal) = env.reset_task(init, goal_cell, &mut rng)?;
+            let (o, goal) = env.reset_for_task(tid, &mut rng)?;
             obs.clone_from(&o);
             ctrl.reset(&mut rng);
             // The faults draw from a stream of their own, so the episode's start, goal and any
@@ -248,10 +252,9 @@ pub fn evaluate(
             faults.reset(episode_rng(cfg.seed, stream), &obs);
             command.iter_mut().for_each(|a| *a = 0.0);
             let start = env.xy();
-            let mut path = if cfg.keep_paths {
-                vec![start]
-            } else {
-                Vec::new()
+            let mut path: Vec<[f64; 2]> = match start {
+                Some(xy) if cfg.keep_paths => vec![xy],
+                _ => Vec::new(),
             };
             let mut success = false;
             let mut length = 0;
@@ -288,8 +291,8 @@ pub fn evaluate(
                 pol_lat.push((t1 - t0).as_secs_f64());
                 phys_lat.push((t2 - t1).as_secs_f64());
                 length = step + 1;
-                if cfg.keep_paths {
-                    path.push(env.xy());
+                if let Some(xy) = env.xy().filter(|_| cfg.keep_paths) {
+                    path.push(xy);
                 }
                 if let Some(period) = cfg.realtime_period {
                     next_deadline += period;
@@ -324,8 +327,8 @@ pub fn evaluate(
         results.push(TaskResult {
             task_id: tid,
             task_name: format!("task{tid}"),
-            init_ij: init,
-            goal_ij: goal_cell,
+            init_ij: cells.map(|c| c.0),
+            goal_ij: cells.map(|c| c.1),
             success_rate: succ.len() as f64 / n,
             mean_length: eps.iter().map(|e| e.length as f64).sum::<f64>() / n,
             mean_success_length: if succ.is_empty() {
@@ -343,7 +346,7 @@ pub fn evaluate(
     let success_rate =
         results.iter().map(|t| t.success_rate).sum::<f64>() / results.len().max(1) as f64;
     Ok(Report {
-        env: env.spec().id(),
+        env: env.id(),
         controller: controller_name.to_string(),
         episodes_per_task: cfg.episodes,
         seed: cfg.seed,

@@ -12,6 +12,7 @@ pub mod eval;
 pub mod expert;
 pub mod faults;
 pub mod generate;
+pub mod goal_env;
 pub mod maze;
 pub mod mjcf;
 pub mod plot;
@@ -21,4 +22,5 @@ pub mod valueplot;
 pub mod values;
 
 pub use env::{Agent, DatasetKind, Env, EnvError, EnvSpec};
+pub use goal_env::GoalEnv;
 pub use maze::{Maze, MazeSize};

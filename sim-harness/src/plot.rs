@@ -60,6 +60,10 @@ pub fn plot_report(
     for (k, task) in report.tasks.iter().enumerate() {
         let colour = TASK_COLOURS[k % TASK_COLOURS.len()];
         for ep in &task.episodes {
+            // Only envs with a planar position are plotted.
+            let (Some(start), Some(goal), Some(end)) = (ep.start, ep.goal, ep.end) else {
+                continue;
+            };
             if ep.path.len() > 1 {
                 chart
                     .draw_series(LineSeries::new(
@@ -70,7 +74,7 @@ pub fn plot_report(
             }
             chart
                 .draw_series(std::iter::once(Circle::new(
-                    (ep.start[0], ep.start[1]),
+                    (start[0], start[1]),
                     3,
                     colour.filled(),
                 )))
@@ -84,7 +88,7 @@ pub fn plot_report(
                 // Where a failed episode ended.
                 chart
                     .draw_series(std::iter::once(Cross::new(
-                        (ep.end[0], ep.end[1]),
+                        (end[0], end[1]),
                         5,
                         colour.stroke_width(2),
                     )))
@@ -92,7 +96,7 @@ pub fn plot_report(
             }
             chart
                 .draw_series(std::iter::once(Circle::new(
-                    (ep.goal[0], ep.goal[1]),
+                    (goal[0], goal[1]),
                     r_px,
                     style,
                 )))
