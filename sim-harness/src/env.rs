@@ -9,10 +9,11 @@ use rand_distr::{Distribution, StandardNormal};
 use crate::maze::{Cell, Maze, MazeSize, XY_NOISE};
 use crate::mjcf;
 
-/// The locomotion agent.
+/// The robot body of a locomaze env (OGBench calls it the agent: `pointmaze`, `antmaze`,
+/// `humanoidmaze`); not an RL agent.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, serde::Serialize)]
 #[serde(rename_all = "lowercase")]
-pub enum Agent {
+pub enum Body {
     /// Point mass moved by position increments (2-d obs, 2-d action).
     Point,
     /// Quadruped (29-d obs, 8-d action).
@@ -21,57 +22,57 @@ pub enum Agent {
     Humanoid,
 }
 
-impl Agent {
+impl Body {
     /// Env-id prefix (`pointmaze`, ...).
     pub fn prefix(self) -> &'static str {
         match self {
-            Agent::Point => "pointmaze",
-            Agent::Ant => "antmaze",
-            Agent::Humanoid => "humanoidmaze",
+            Body::Point => "pointmaze",
+            Body::Ant => "antmaze",
+            Body::Humanoid => "humanoidmaze",
         }
     }
     /// Agent XML file name in the OGBench assets.
     pub fn xml_name(self) -> &'static str {
         match self {
-            Agent::Point => "point.xml",
-            Agent::Ant => "ant.xml",
-            Agent::Humanoid => "humanoid.xml",
+            Body::Point => "point.xml",
+            Body::Ant => "ant.xml",
+            Body::Humanoid => "humanoid.xml",
         }
     }
     /// Observation dimension (docs/ogbench.md 1.4).
     pub fn obs_dim(self) -> usize {
         match self {
-            Agent::Point => 2,
-            Agent::Ant => 29,
-            Agent::Humanoid => 69,
+            Body::Point => 2,
+            Body::Ant => 29,
+            Body::Humanoid => 69,
         }
     }
     /// Action dimension.
     pub fn action_dim(self) -> usize {
         match self {
-            Agent::Point => 2,
-            Agent::Ant => 8,
-            Agent::Humanoid => 21,
+            Body::Point => 2,
+            Body::Ant => 8,
+            Body::Humanoid => 21,
         }
     }
     /// Success radius on xy.
     pub fn goal_tolerance(self) -> f64 {
         match self {
-            Agent::Point => 1.0,
+            Body::Point => 1.0,
             _ => 0.5,
         }
     }
     /// Random actions applied before recording the goal observation.
     pub fn goal_random_actions(self) -> usize {
         match self {
-            Agent::Humanoid => 40,
+            Body::Humanoid => 40,
             _ => 5,
         }
     }
     /// Control period in seconds (timestep x frame skip).
     pub fn control_dt(self) -> f64 {
         match self {
-            Agent::Humanoid => 0.025,
+            Body::Humanoid => 0.025,
             _ => 0.1,
         }
     }
@@ -100,8 +101,8 @@ impl DatasetKind {
 /// Parsed env id such as `antmaze-large-navigate-v0` (or the shorthand `antmaze-large`).
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
 pub struct EnvSpec {
-    /// Agent.
-    pub agent: Agent,
+    /// Body.
+    pub body: Body,
     /// Maze layout.
     pub maze: MazeSize,
     /// Dataset kind when the id names one.
@@ -173,9 +174,9 @@ impl EnvSpec {
         let s = id.strip_suffix("-v0").unwrap_or(id);
         let mut parts = s.split('-');
         let agent = match parts.next() {
-            Some("pointmaze") => Agent::Point,
-            Some("antmaze") => Agent::Ant,
-            Some("humanoidmaze") => Agent::Humanoid,
+            Some("pointmaze") => Body::Point,
+            Some("antmaze") => Body::Ant,
+            Some("humanoidmaze") => Body::Humanoid,
             _ => return Err(bad()),
         };
         let maze = parts.next().and_then(MazeSize::from_name).ok_or_else(bad)?;
@@ -188,14 +189,18 @@ impl EnvSpec {
         if parts.next().is_some() {
             return Err(bad());
         }
-        Ok(EnvSpec { agent, maze, kind })
+        Ok(EnvSpec {
+            body: agent,
+            maze,
+            kind,
+        })
     }
 
     /// Canonical OGBench id (`navigate` when no kind was given).
     pub fn id(&self) -> String {
         format!(
             "{}-{}-{}-v0",
-            self.agent.prefix(),
+            self.body.prefix(),
             self.maze.name(),
             self.kind.unwrap_or(DatasetKind::Navigate).name()
         )
@@ -203,20 +208,20 @@ impl EnvSpec {
 
     /// Evaluation episode cap (`ogbench/locomaze/__init__.py`).
     pub fn eval_cap(&self) -> usize {
-        match (self.agent, self.maze) {
-            (Agent::Humanoid, MazeSize::Giant) => 4000,
-            (Agent::Humanoid, _) => 2000,
+        match (self.body, self.maze) {
+            (Body::Humanoid, MazeSize::Giant) => 4000,
+            (Body::Humanoid, _) => 2000,
             _ => 1000,
         }
     }
 
     /// Dataset defaults `(train episodes, episode length)` from `commands.sh` (docs/ogbench.md 2.4).
     pub fn dataset_defaults(&self, kind: DatasetKind) -> (usize, usize) {
-        match (self.agent, kind, self.maze) {
-            (Agent::Humanoid, DatasetKind::Navigate, MazeSize::Giant) => (1000, 4001),
-            (Agent::Humanoid, DatasetKind::Navigate, _) => (1000, 2001),
-            (Agent::Humanoid, DatasetKind::Stitch, MazeSize::Giant) => (10000, 401),
-            (Agent::Humanoid, DatasetKind::Stitch, _) => (5000, 401),
+        match (self.body, kind, self.maze) {
+            (Body::Humanoid, DatasetKind::Navigate, MazeSize::Giant) => (1000, 4001),
+            (Body::Humanoid, DatasetKind::Navigate, _) => (1000, 2001),
+            (Body::Humanoid, DatasetKind::Stitch, MazeSize::Giant) => (10000, 401),
+            (Body::Humanoid, DatasetKind::Stitch, _) => (5000, 401),
             (_, DatasetKind::Navigate, MazeSize::Giant) => (500, 2001),
             (_, DatasetKind::Navigate, _) => (1000, 1001),
             (_, DatasetKind::Stitch, _) => (5000, 201),
@@ -254,14 +259,14 @@ pub struct Env {
 impl Env {
     /// Builds the env from the agent XML in `assets_dir`.
     pub fn new(spec: EnvSpec, assets_dir: &Path) -> Result<Self, EnvError> {
-        let path = assets_dir.join(spec.agent.xml_name());
+        let path = assets_dir.join(spec.body.xml_name());
         let agent_xml =
             std::fs::read_to_string(&path).map_err(|source| EnvError::Xml { path, source })?;
         let maze = Maze::new(spec.maze);
         let xml = mjcf::build_maze_xml(&agent_xml, &maze)?;
         let model = MjModel::from_xml_string(&xml).map_err(|e| EnvError::Compile(e.to_string()))?;
         let model = Box::new(model);
-        let (nu, obs) = (model.ffi().nu as usize, spec.agent.action_dim());
+        let (nu, obs) = (model.ffi().nu as usize, spec.body.action_dim());
         if nu != obs {
             return Err(EnvError::Layout {
                 field: "nu",
@@ -270,7 +275,7 @@ impl Env {
             });
         }
         let mut humanoid_bodies = [0; 6];
-        if spec.agent == Agent::Humanoid {
+        if spec.body == Body::Humanoid {
             for (k, name) in [
                 "torso",
                 "head",
@@ -325,11 +330,11 @@ impl Env {
     }
     /// Observation dimension.
     pub fn obs_dim(&self) -> usize {
-        self.spec.agent.obs_dim()
+        self.spec.body.obs_dim()
     }
     /// Action dimension.
     pub fn action_dim(&self) -> usize {
-        self.spec.agent.action_dim()
+        self.spec.body.action_dim()
     }
     /// Physics timestep of the compiled model.
     pub fn timestep(&self) -> f64 {
@@ -343,7 +348,7 @@ impl Env {
     pub fn qvel(&self) -> &[f64] {
         self.data.qvel()
     }
-    /// Agent xy (`qpos[0..2]`).
+    /// Body xy (`qpos[0..2]`).
     pub fn xy(&self) -> [f64; 2] {
         let q = self.data.qpos();
         [q[0], q[1]]
@@ -360,7 +365,7 @@ impl Env {
     /// World z component of the torso's up axis (1 upright, below 0 upside down), from the free
     /// root joint's quaternion; `None` for the point, which has no orientation.
     pub fn torso_up_z(&self) -> Option<f64> {
-        if self.spec.agent == Agent::Point {
+        if self.spec.body == Body::Point {
             return None;
         }
         let q = &self.data.qpos()[3..7];
@@ -373,7 +378,7 @@ impl Env {
     pub fn is_success(&self) -> bool {
         let [x, y] = self.xy();
         let d = ((x - self.goal_xy[0]).powi(2) + (y - self.goal_xy[1]).powi(2)).sqrt();
-        d <= self.spec.agent.goal_tolerance()
+        d <= self.spec.body.goal_tolerance()
     }
 
     /// The compiled MuJoCo model.
@@ -408,8 +413,8 @@ impl Env {
     pub fn base_reset<R: Rng>(&mut self, rng: &mut R) -> Result<(), EnvError> {
         self.data.reset();
         let (nq, nv) = (self.nq(), self.nv());
-        match self.spec.agent {
-            Agent::Point | Agent::Ant => {
+        match self.spec.body {
+            Body::Point | Body::Ant => {
                 let qpos0 = self.data.model().qpos0().to_vec();
                 let qpos: Vec<f64> = qpos0
                     .iter()
@@ -418,7 +423,7 @@ impl Env {
                 let qvel: Vec<f64> = (0..nv).map(|_| 0.1 * normal(rng)).collect();
                 self.set_state(&qpos, &qvel)?;
             }
-            Agent::Humanoid => {
+            Body::Humanoid => {
                 let ranges: Vec<[f64; 2]> = self.data.model().jnt_range().to_vec();
                 const TRIES: usize = 10_000;
                 let mut ok = false;
@@ -460,8 +465,8 @@ impl Env {
     /// ctrl to ctrlrange for ant and humanoid, the point moves by 0.2 * action).
     pub fn step(&mut self, action: &[f64]) -> Result<StepInfo, EnvError> {
         check("action", action, self.action_dim())?;
-        match self.spec.agent {
-            Agent::Point => {
+        match self.spec.body {
+            Body::Point => {
                 // Position increment, velocity zeroed, then 5 physics steps that only resolve
                 // wall contacts (point.py; the actuators are unused).
                 let q = self.data.qpos_mut();
@@ -472,7 +477,7 @@ impl Env {
                     self.data.step();
                 }
             }
-            Agent::Ant => {
+            Body::Ant => {
                 self.data.ctrl_mut().copy_from_slice(action);
                 for _ in 0..5 {
                     self.data.step();
@@ -480,7 +485,7 @@ impl Env {
                 // gymnasium also calls mj_rnePostConstraint here; it only fills cacc/cfrc_*,
                 // which neither the observation nor the next step reads.
             }
-            Agent::Humanoid => {
+            Body::Humanoid => {
                 // DMC step order (humanoid.py): step2 (finishing the step1 of the previous call
                 // or of the reset's forward), 4 full steps, then step1.
                 self.data.ctrl_mut().copy_from_slice(action);
@@ -501,13 +506,13 @@ impl Env {
         out.clear();
         let qpos = self.data.qpos();
         let qvel = self.data.qvel();
-        match self.spec.agent {
-            Agent::Point => out.extend_from_slice(qpos),
-            Agent::Ant => {
+        match self.spec.body {
+            Body::Point => out.extend_from_slice(qpos),
+            Body::Ant => {
                 out.extend_from_slice(qpos);
                 out.extend_from_slice(qvel);
             }
-            Agent::Humanoid => {
+            Body::Humanoid => {
                 let [torso, head, lh, lf, rh, rf] = self.humanoid_bodies;
                 let xpos = self.data.xpos();
                 let xmat = self.data.xmat();
@@ -566,7 +571,7 @@ impl Env {
         let goal_xy = add_noise(Maze::ij_to_xy(goal), rng);
         self.base_reset(rng)?;
         let na = self.action_dim();
-        let actions: Vec<Vec<f64>> = (0..self.spec.agent.goal_random_actions())
+        let actions: Vec<Vec<f64>> = (0..self.spec.body.goal_random_actions())
             .map(|_| (0..na).map(|_| rng.random_range(-1.0..=1.0)).collect())
             .collect();
         let goal_obs = self.goal_obs_after(&actions, goal_xy)?;
@@ -632,13 +637,13 @@ mod tests {
     fn parse_ids() {
         let s = EnvSpec::parse("antmaze-medium-navigate-v0").unwrap();
         assert_eq!(
-            (s.agent, s.maze, s.kind),
-            (Agent::Ant, MazeSize::Medium, Some(DatasetKind::Navigate))
+            (s.body, s.maze, s.kind),
+            (Body::Ant, MazeSize::Medium, Some(DatasetKind::Navigate))
         );
         let s = EnvSpec::parse("humanoidmaze-giant").unwrap();
         assert_eq!(
-            (s.agent, s.maze, s.kind),
-            (Agent::Humanoid, MazeSize::Giant, None)
+            (s.body, s.maze, s.kind),
+            (Body::Humanoid, MazeSize::Giant, None)
         );
         assert_eq!(s.id(), "humanoidmaze-giant-navigate-v0");
         assert_eq!(

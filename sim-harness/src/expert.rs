@@ -9,7 +9,7 @@ use std::f64::consts::PI;
 use rand::Rng;
 use rand_distr::{Distribution, Normal};
 
-use crate::env::{Agent, Env};
+use crate::env::{Body, Env};
 use crate::maze::Maze;
 
 /// Unit direction from `xy` to the oracle subgoal, `(sub - xy) / (||sub - xy|| + 1e-6)`.
@@ -115,17 +115,17 @@ const ANT_DT: f64 = 0.1;
 impl Expert {
     /// The OGBench-style expert for `agent` (noise 0.5 for point, 0.2 for ant), or `None` for the
     /// humanoid, which cannot be scripted (docs/ant-expert.md, "Limits").
-    pub fn for_agent(agent: Agent) -> Option<Self> {
+    pub fn for_body(agent: Body) -> Option<Self> {
         match agent {
-            Agent::Point => Some(Expert::Point { sigma: 0.5 }),
-            Agent::Ant => Some(Expert::Ant {
+            Body::Point => Some(Expert::Point { sigma: 0.5 }),
+            Body::Ant => Some(Expert::Ant {
                 params: TrotParams::TUNED,
                 gait: AntGait::default(),
                 sigma: 0.2,
                 phase: 0.0,
                 clock: 0.0,
             }),
-            Agent::Humanoid => None,
+            Body::Humanoid => None,
         }
     }
 

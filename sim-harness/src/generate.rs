@@ -6,7 +6,7 @@ use std::sync::atomic::{AtomicUsize, Ordering};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
-use crate::env::{Agent, DatasetKind, Env, EnvError, EnvSpec, add_noise};
+use crate::env::{Body, DatasetKind, Env, EnvError, EnvSpec, add_noise};
 use crate::expert::{AntGait, Expert};
 use crate::maze::{Cell, Maze};
 use lavl_datafiles::npy::{self, Array, Data, NpyError};
@@ -190,8 +190,8 @@ pub fn generate_episodes(
     count: usize,
     progress: &(dyn Fn() + Sync),
 ) -> Result<Vec<Episode>, GenError> {
-    let expert = Expert::for_agent(cfg.spec.agent)
-        .ok_or_else(|| GenError::NoExpert(cfg.spec.agent.prefix().to_string()))?
+    let expert = Expert::for_body(cfg.spec.body)
+        .ok_or_else(|| GenError::NoExpert(cfg.spec.body.prefix().to_string()))?
         .with_gait(cfg.gait);
     let expert = match cfg.sigma {
         Some(s) => expert.with_sigma(s),
@@ -241,7 +241,7 @@ pub fn generate_episodes(
 /// Assembles episodes into OGBench's arrays, `actions` holding `label`'s actions; plus
 /// `expert_directions`, `gait_phase` (ant) and, for [`ActionLabel::Expert`], `executed_actions`.
 pub fn to_arrays(
-    agent: Agent,
+    agent: Body,
     eps: &[Episode],
     nq: usize,
     nv: usize,
@@ -295,7 +295,7 @@ pub fn to_arrays(
             Array::f32_2d(rows, agent.action_dim(), cat(&|e| &e.actions)),
         ));
     }
-    if agent == Agent::Ant {
+    if agent == Body::Ant {
         out.push((
             "gait_phase",
             Array {
@@ -338,12 +338,12 @@ pub fn generate(
     let train = generate_episodes(cfg, 0, cfg.episodes, progress)?;
     let mean_goals = train.iter().map(|e| e.goals_reached as f64).sum::<f64>() / train.len() as f64;
     let mut flipped = train.iter().filter(|e| e.flipped).count();
-    write(out, &to_arrays(cfg.spec.agent, &train, nq, nv, cfg.label))?;
+    write(out, &to_arrays(cfg.spec.body, &train, nq, nv, cfg.label))?;
     drop(train);
     let vp = if n_val > 0 {
         let val = generate_episodes(cfg, cfg.episodes, n_val, progress)?;
         let vp = val_path(out);
-        write(&vp, &to_arrays(cfg.spec.agent, &val, nq, nv, cfg.label))?;
+        write(&vp, &to_arrays(cfg.spec.body, &val, nq, nv, cfg.label))?;
         flipped += val.iter().filter(|e| e.flipped).count();
         Some(vp)
     } else {

@@ -21,6 +21,6 @@ pub mod replay;
 pub mod valueplot;
 pub mod values;
 
-pub use env::{Agent, DatasetKind, Env, EnvError, EnvSpec};
+pub use env::{Body, DatasetKind, Env, EnvError, EnvSpec};
 pub use goal_env::GoalEnv;
 pub use maze::{Maze, MazeSize};

@@ -58,7 +58,7 @@ pub fn check_model(
     })?;
     let kind_clash = explicit_kind && m.kind.is_some() && m.kind != env.kind;
     let maze_clash = m.maze != env.maze || kind_clash;
-    if m.agent != env.agent || (maze_clash && !any_maze) {
+    if m.body != env.body || (maze_clash && !any_maze) {
         return Err(MismatchError::Env {
             model: env_id.to_string(),
             env: env.id(),
@@ -69,12 +69,12 @@ pub fn check_model(
     let goal_expected = if goal_dim == XY_GOAL_DIM {
         XY_GOAL_DIM
     } else {
-        env.agent.obs_dim()
+        env.body.obs_dim()
     };
     for (field, expected, found) in [
-        ("obs_dim", env.agent.obs_dim(), obs_dim),
+        ("obs_dim", env.body.obs_dim(), obs_dim),
         ("goal_dim", goal_expected, goal_dim),
-        ("action_dim", env.agent.action_dim(), action_dim),
+        ("action_dim", env.body.action_dim(), action_dim),
     ] {
         if expected != found {
             return Err(MismatchError::Dim {

@@ -10,7 +10,7 @@ use std::path::Path;
 use rand::Rng;
 use rand_distr::{Distribution, StandardNormal};
 
-use crate::env::{Agent, Env, EnvError, EnvSpec};
+use crate::env::{Body, Env, EnvError, EnvSpec};
 use crate::expert::{AntGait, Expert, oracle_direction};
 use crate::generate::episode_rng;
 use crate::maze::Maze;
@@ -144,7 +144,7 @@ pub fn value_states(
     let mut rng = episode_rng(seed, task as u64);
     env.base_reset(&mut rng)?;
     let na = env.action_dim();
-    let actions: Vec<Vec<f64>> = (0..env.spec().agent.goal_random_actions())
+    let actions: Vec<Vec<f64>> = (0..env.spec().body.goal_random_actions())
         .map(|_| (0..na).map(|_| rng.random_range(-1.0..=1.0)).collect())
         .collect();
     let goal = env.goal_obs_after(&actions, goal_xy)?;
@@ -476,8 +476,8 @@ pub fn trajectories(
     cfg: &TrajConfig,
     progress: &mut dyn FnMut(),
 ) -> Result<Trajectories, ValuesError> {
-    let agent = env.spec().agent;
-    let mut expert = Expert::for_agent(agent)
+    let agent = env.spec().body;
+    let mut expert = Expert::for_body(agent)
         .ok_or_else(|| ValuesError::Setting {
             field: "--env",
             expected: "a pointmaze or antmaze env (the humanoid has no scripted expert)".into(),
@@ -517,7 +517,7 @@ pub fn trajectories(
             out.observations.extend_from_slice(&ob);
             out.xy.push(env.xy());
             for _ in 0..cap {
-                if agent == Agent::Point {
+                if agent == Body::Point {
                     point_towards_goal(env, cfg.sigma, &mut rng, &mut action);
                 } else {
                     expert.act(env, &mut rng, &mut action);

@@ -13,7 +13,7 @@ use std::f64::consts::PI;
 fn success_with(id: &str, gait: AntGait, episodes: usize, tasks: Vec<usize>) -> f64 {
     let spec = EnvSpec::parse(id).unwrap();
     let mut env = Env::new(spec, &default_assets_dir()).unwrap();
-    let mut ex = Expert::for_agent(spec.agent).unwrap().with_gait(gait);
+    let mut ex = Expert::for_body(spec.body).unwrap().with_gait(gait);
     let cfg = EvalConfig {
         episodes,
         seed: 9,
@@ -57,7 +57,7 @@ fn clocked_trot_solves_medium_tasks() {
 
 #[test]
 fn reflex_is_the_default_gait() {
-    let ex = Expert::for_agent(EnvSpec::parse("antmaze-medium").unwrap().agent).unwrap();
+    let ex = Expert::for_body(EnvSpec::parse("antmaze-medium").unwrap().body).unwrap();
     assert_eq!(ex.gait(), Some(AntGait::Reflex));
 }
 
@@ -113,7 +113,7 @@ fn reflex_action_is_a_function_of_the_state_and_the_trot_is_not() {
     let mut env = Env::new(spec, &default_assets_dir()).unwrap();
     let mut rng = ChaCha8Rng::seed_from_u64(3);
     env.reset_task((1, 1), (6, 6), &mut rng).unwrap();
-    let mut walker = Expert::for_agent(spec.agent).unwrap().with_sigma(0.2);
+    let mut walker = Expert::for_body(spec.body).unwrap().with_sigma(0.2);
     walker.reset(&mut rng);
     let mut a = vec![0.0; 8];
     for _ in 0..30 {
@@ -125,7 +125,7 @@ fn reflex_action_is_a_function_of_the_state_and_the_trot_is_not() {
         let mut actions = Vec::new();
         for seed in [10, 11] {
             let mut r = ChaCha8Rng::seed_from_u64(seed);
-            let mut ex = Expert::for_agent(spec.agent)
+            let mut ex = Expert::for_body(spec.body)
                 .unwrap()
                 .with_sigma(0.0)
                 .with_gait(gait);
@@ -150,7 +150,7 @@ fn reflex_action_is_the_pd_law_at_the_read_phase() {
     let mut env = Env::new(spec, &default_assets_dir()).unwrap();
     let mut rng = ChaCha8Rng::seed_from_u64(5);
     env.reset_task((1, 1), (1, 6), &mut rng).unwrap();
-    let mut ex = Expert::for_agent(spec.agent).unwrap().with_sigma(0.0);
+    let mut ex = Expert::for_body(spec.body).unwrap().with_sigma(0.0);
     let mut a = vec![0.0; 8];
     let p = TrotParams::TUNED;
     for _ in 0..20 {
@@ -195,7 +195,7 @@ fn short_cap_fails_ant_tasks() {
     // reached, so every episode must fail and run to the cap.
     let spec = EnvSpec::parse("antmaze-medium").unwrap();
     let mut env = Env::new(spec, &default_assets_dir()).unwrap();
-    let mut ex = Expert::for_agent(spec.agent).unwrap();
+    let mut ex = Expert::for_body(spec.body).unwrap();
     let cfg = EvalConfig {
         episodes: 2,
         seed: 1,

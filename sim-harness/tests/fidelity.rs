@@ -243,7 +243,7 @@ fn agent_models_dynamics_and_goal_observations() {
                 gc["actions"].as_array().unwrap().iter().map(f64s).collect();
             assert_eq!(
                 actions.len(),
-                env.spec().agent.goal_random_actions(),
+                env.spec().body.goal_random_actions(),
                 "{agent} random actions"
             );
             let gxy = f64s(&gc["goal_xy"]);

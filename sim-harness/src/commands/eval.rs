@@ -127,7 +127,7 @@ pub(crate) fn run_eval(a: EvalArgs) -> Result<()> {
         )
         .with_context(|| {
             // The --any-maze hint only helps when the blob is for this agent.
-            let same_agent = EnvSpec::parse(meta.env_id()).is_ok_and(|m| m.agent == spec.agent);
+            let same_agent = EnvSpec::parse(meta.env_id()).is_ok_and(|m| m.body == spec.body);
             if same_agent && !a.any_maze {
                 "refusing to run this policy (--any-maze accepts a blob of the same agent trained on another maze)"
             } else {
@@ -137,7 +137,7 @@ pub(crate) fn run_eval(a: EvalArgs) -> Result<()> {
     }
     let mut env = Env::new(spec, &assets)?;
     let period = a.realtime.then(|| {
-        Duration::from_secs_f64(a.rate.map(|r| 1.0 / r).unwrap_or(spec.agent.control_dt()))
+        Duration::from_secs_f64(a.rate.map(|r| 1.0 / r).unwrap_or(spec.body.control_dt()))
     });
     let cfg = EvalConfig {
         episodes: a.episodes,
@@ -174,10 +174,10 @@ pub(crate) fn run_eval(a: EvalArgs) -> Result<()> {
             )
         }
         None => {
-            let ex = Expert::for_agent(spec.agent).with_context(|| {
+            let ex = Expert::for_body(spec.body).with_context(|| {
                 format!(
                     "no scripted expert for {} (the humanoid cannot be scripted)",
-                    spec.agent.prefix()
+                    spec.body.prefix()
                 )
             })?;
             let ex = match a.expert_sigma {
@@ -202,7 +202,7 @@ pub(crate) fn run_eval(a: EvalArgs) -> Result<()> {
         println!("report: {}", p.display());
     }
     if let Some(p) = &a.plot {
-        plot::plot_report(p, env.maze(), &report, spec.agent.goal_tolerance())?;
+        plot::plot_report(p, env.maze(), &report, spec.body.goal_tolerance())?;
         println!("plot: {}", p.display());
     }
     Ok(())

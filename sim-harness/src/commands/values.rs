@@ -183,7 +183,7 @@ pub(crate) fn run_plot_values(a: PlotValuesArgs) -> Result<()> {
     let spec = match &a.env {
         Some(e) => {
             let s = EnvSpec::parse(e)?;
-            if (s.agent, s.maze) != (stored.agent, stored.maze) {
+            if (s.body, s.maze) != (stored.body, stored.maze) {
                 bail!(
                     "--env {} does not match the states file {}, made for {}",
                     s.id(),
