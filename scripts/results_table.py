@@ -2,7 +2,7 @@
 """Results bookkeeping for scripts/results.sh (Python 3 standard library only).
 
   results_table.py record --run RUN_DIR --eval EVAL.json --dataset DS --agent A --seed S \
-                          --out RECORD.json [--expert GAIT] [--kendall KENDALL.json (sim-harness kendall)] [--command CMD ...]
+                          --out RECORD.json [--expert GAIT] [--variant TEXT] [--kendall KENDALL.json (sim-harness kendall)] [--command CMD ...]
       One record per (dataset, agent, seed): the evaluation report's success rates (sim-harness
       --json), the training budget read from the run folder (config.json, metrics.jsonl) and the
       commands that produced them.
@@ -110,6 +110,7 @@ def cmd_record(a):
         "dataset": a.dataset,
         "agent": a.agent,
         **({"expert": a.expert} if a.expert else {}),
+        **({"variant": a.variant} if a.variant else {}),
         "seed": a.seed,
         "success_rate": ev["success_rate"],
         "task_success": [t["success_rate"] for t in ev["tasks"]],
@@ -174,7 +175,11 @@ def cmd_table(a):
     groups = {}
     for r in recs:
         # Datasets of one name made by different experts (the ant's gaits) are separate rows.
-        ds = r["dataset"] + (f" ({r['expert']} expert)" if r.get("expert") else "")
+        ds = r["dataset"] + (f" ({r['expert']} expert" if r.get("expert") else "")
+        if r.get("variant"):
+            ds += ("; " if r.get("expert") else " (") + r["variant"]
+        if r.get("expert") or r.get("variant"):
+            ds += ")"
         groups.setdefault((ds, r["dataset"], r["agent"]), []).append(r)
     lines = [
         "| dataset | agent | ours: success % (mean +- std over seeds) | seeds | per seed | budget (steps x batch, widths) | eval | Kendall order consistency (V on expert trajectories) | paper |",
@@ -296,6 +301,7 @@ def main():
     r.add_argument("--agent", required=True)
     r.add_argument("--seed", type=int, required=True)
     r.add_argument("--expert", help="the scripted expert that made the dataset, e.g. reflex or trot")
+    r.add_argument("--variant", help="what else sets the row apart (data or config), shown after the expert")
     r.add_argument("--kendall")
     r.add_argument("--command", action="append")
     r.add_argument("--out", required=True)

@@ -28,8 +28,8 @@ def test_shipped_blobs_dims_and_metadata():
     a = lavl.Policy.load(str(ANT))
     # Goals of xy and xy-direction subgoals; a policy without value networks.
     assert a.dims == {"obs_dim": 29, "goal_dim": 2, "action_dim": 8, "subgoal_dim": 2, "latent_dim": 0}
-    assert (a.metadata["crc"], a.metadata["blob_bytes"]) == (0xCCEB7A22, 170400)
-    assert (a.metadata["agent"], a.metadata["train_steps"], a.metadata["has_value"]) == ("lavl", 210000, False)
+    assert (a.metadata["crc"], a.metadata["blob_bytes"]) == (0x73E51ACD, 170400)
+    assert (a.metadata["agent"], a.metadata["train_steps"], a.metadata["has_value"]) == ("lavl", 500000, False)
     assert "antmaze-medium-navigate-v0 hierarchical f32" in repr(a) and "with value" not in repr(a)
 
 
