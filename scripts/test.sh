@@ -96,10 +96,10 @@ else
     echo "SKIPPED: no aarch64 cross toolchain or qemu-aarch64 (Debian: apt-get install gcc-aarch64-linux-gnu libc6-dev-arm64-cross qemu-user)"
 fi
 
-step "fuzz corpus replay (stable): every corpus file through both blob targets' checks"
+step "fuzz corpus replay (stable): every corpus file through its target's checks"
 cargo test --release --locked --manifest-path fuzz/Cargo.toml
 
-step "fuzz smoke run of the blob loader, raw and with the CRC resealed"
+step "fuzz smoke runs: the blob loader (raw and with the CRC resealed), the .npz reader, the exporter on checkpoints"
 seconds="${LAVL_FUZZ_SECONDS:-30}"
 if [ "$seconds" = 0 ]; then
     echo "skipped: LAVL_FUZZ_SECONDS=0"
@@ -107,12 +107,13 @@ elif ! cargo +nightly --version >/dev/null 2>&1; then
     echo "skipped: no nightly toolchain (cargo fuzz needs one); run: cd fuzz && cargo +nightly fuzz run load"
 else
     if command -v cargo-fuzz >/dev/null 2>&1 || cargo install cargo-fuzz --locked --version 0.13.2; then
-        for target in load load_resealed; do
+        for target in load load_resealed npz checkpoint; do
             # A copy of the corpus: libFuzzer adds what it finds to the directory it is given.
+            # The blob targets share the seeds of corpus/load.
             work="$(mktemp -d)"
-            cp fuzz/corpus/load/* "$work/"
+            case $target in load*) cp fuzz/corpus/load/* "$work/" ;; esac
             if [ -d "fuzz/corpus/$target" ]; then cp "fuzz/corpus/$target"/* "$work/" 2>/dev/null || true; fi
-            (cd fuzz && cargo +nightly fuzz run "$target" "$work" -- -max_total_time="$seconds")
+            (cd fuzz && cargo +nightly fuzz run "$target" "$work" -- -max_total_time="$seconds" -timeout=10)
             rm -rf "$work"
         done
     else
