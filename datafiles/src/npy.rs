@@ -237,17 +237,18 @@ impl Array {
 /// project; format 1.0 allows 65,535.
 pub const MAX_HEADER_BYTES: usize = 65_535;
 
-/// The deepest bracket nesting a header may have: the dict and its shape tuple are 2; a
-/// structured dtype's list of tuples 4 (refused later, by name).
-const MAX_HEADER_NESTING: usize = 4;
+/// The most opening brackets a header may hold: NumPy writes two (the dict and its shape
+/// tuple) for every plain dtype; a structured dtype has more and is refused later by name.
+const MAX_HEADER_BRACKETS: usize = 4;
 
 /// A `.npy` stream whose header [`guarded`] checked, with those bytes put back in front.
 type Guarded<R> = npyz::NpyFile<std::io::Chain<std::io::Cursor<Vec<u8>>, R>>;
 
 /// Reads the magic, version and header of a `.npy` stream and checks the header before `npyz`
-/// parses it: ASCII, at most [`MAX_HEADER_BYTES`], brackets nested at most 4 deep. `npyz`'s
-/// Python-literal parser backtracks exponentially on deeply nested brackets (a 305-byte header of
-/// `[[[[...` ran for minutes: found by the `npz` fuzz target), so such headers never reach it.
+/// parses it: ASCII, at most [`MAX_HEADER_BYTES`], at most four opening brackets. `npyz`'s
+/// Python-literal parser backtracks exponentially in the brackets of a malformed header (the
+/// `npz` fuzz target found a 305-byte header of nested `[` and a 282-byte one of `{{` pairs that
+/// each ran for minutes), so such headers never reach it.
 /// Returns the stream with the checked bytes put back in front.
 fn guarded<R: Read>(name: &str, mut r: R) -> Result<Guarded<R>, NpyError> {
     let err = |why: String| NpyError::Format {
@@ -280,23 +281,17 @@ fn guarded<R: Read>(name: &str, mut r: R) -> Result<Guarded<R>, NpyError> {
     prefix.resize(start + len, 0);
     r.read_exact(&mut prefix[start..])
         .map_err(|e| err(format!("reading the {len}-byte header: {e}")))?;
-    let (mut depth, mut deepest) = (0usize, 0usize);
+    let mut brackets = 0usize;
     for &b in &prefix[start..] {
         if !b.is_ascii() {
             return Err(err("a header with non-ASCII bytes".into()));
         }
-        match b {
-            b'(' | b'[' | b'{' => {
-                depth += 1;
-                deepest = deepest.max(depth);
-            }
-            b')' | b']' | b'}' => depth = depth.saturating_sub(1),
-            _ => {}
-        }
+        brackets += usize::from(matches!(b, b'(' | b'[' | b'{'));
     }
-    if deepest > MAX_HEADER_NESTING {
+    if brackets > MAX_HEADER_BRACKETS {
         return Err(err(format!(
-            "a header with brackets nested {deepest} deep: expected at most {MAX_HEADER_NESTING}"
+            "a header with {brackets} opening brackets: expected at most {MAX_HEADER_BRACKETS} \
+             (a plain dtype's dict and shape have 2)"
         )));
     }
     npyz::NpyFile::new(std::io::Cursor::new(prefix).chain(r)).map_err(|e| err(e.to_string()))

@@ -217,7 +217,7 @@ fn rejects_a_truncated_npz() {
 }
 
 #[test]
-fn rejects_deeply_nested_headers_before_parsing_them() {
+fn rejects_headers_of_many_brackets_before_parsing_them() {
     // The `npz` fuzz target's hang: npyz's literal parser backtracks exponentially on this.
     let mut header = format!(
         "{{'descr': '<f4', 'fortran_order': False, 'shape': {}",
@@ -231,7 +231,7 @@ fn rejects_deeply_nested_headers_before_parsing_them() {
     b.extend_from_slice(header.as_bytes());
     let e = Array::from_npy_bytes("t", &b).unwrap_err().to_string();
     assert!(
-        e.contains("brackets nested 41 deep: expected at most 4"),
+        e.contains("a header with 41 opening brackets: expected at most 4"),
         "{e}"
     );
 }
