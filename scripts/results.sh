@@ -40,6 +40,10 @@
 #                        RUN/curve/stepK.eval.json; plot-curves draws them with the losses of
 #                        metrics.jsonl into docs/results/DS--seedS.curves.png (default 0: off)
 #   --curve-episodes N   evaluation episodes per task of each curve point (default 10)
+#   --chunk-checkpoints  with --eval-every, also copy each chunk's checkpoint to
+#                        RUN/chunks/stepK.safetensors (run folders are not committed), so that
+#                        every chunk can be evaluated again later, e.g. by
+#                        scripts/eval-checkpoints.sh on another evaluation seed
 #   --oracle-subgoals D  with --eval-every, LAVL only: also evaluate each curve checkpoint's
 #                        low-level actor on the BFS oracle's subgoals D ahead (sim-harness
 #                        --oracle-subgoals D) into RUN/oracle-curve/stepK.eval.json, which says
@@ -85,6 +89,7 @@ CURVE_EPISODES=10
 ORACLE_SUBGOALS=
 CONFIG=
 KEEP=
+CHUNK_CHECKPOINTS=0
 GAIT=
 DART=
 QUICK=0
@@ -99,6 +104,7 @@ while [[ $# -gt 0 ]]; do
         --episodes) EPISODES=$2; shift 2 ;;
         --eval-every) EVAL_EVERY=$2; shift 2 ;;
         --curve-episodes) CURVE_EPISODES=$2; shift 2 ;;
+        --chunk-checkpoints) CHUNK_CHECKPOINTS=1; shift ;;
         --oracle-subgoals) ORACLE_SUBGOALS=$2; shift 2 ;;
         --config) CONFIG=$(realpath "$2"); shift 2 ;;
         --gait) GAIT=$2; shift 2 ;;
@@ -276,6 +282,10 @@ for ds in "${DS_LIST[@]}"; do
                             run "${chunk[@]}"
                         fi
                         mkdir -p "$dir/curve"
+                        if (( CHUNK_CHECKPOINTS )); then
+                            mkdir -p "$dir/chunks"
+                            cp "$ck" "$dir/chunks/step$target.safetensors"
+                        fi
                         curve_export=("$LAVL_EXPORT" "$ck" --out "$dir/curve/policy.bin")
                         oracle=$([[ -n $ORACLE_SUBGOALS && $agent == lavl && $XY_SUBGOALS == 0 ]] && echo yes || true)
                         # The oracle's subgoals go through `rep`, which --with-value exports.

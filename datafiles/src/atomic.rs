@@ -19,12 +19,9 @@ pub fn write_atomic_with(
     path: &Path,
     fill: impl FnOnce(&mut BufWriter<&mut File>) -> std::io::Result<()>,
 ) -> std::io::Result<()> {
-    let dir = path
-        .parent()
-        .filter(|d| !d.as_os_str().is_empty())
-        .unwrap_or(Path::new("."));
+    let dir = folder_of(path);
     std::fs::create_dir_all(dir)?;
-    let tmp = temp_path(path, dir)?;
+    let tmp = temp_path_of(path)?;
     let result = (|| {
         let mut file = File::create(&tmp)?;
         {
@@ -48,28 +45,25 @@ pub fn write_atomic_with(
     Ok(())
 }
 
-/// `.NAME.tmp-PID` beside the target: hidden, and distinct per process so two writers of one
-/// target never share a temporary file.
-fn temp_path(path: &Path, dir: &Path) -> std::io::Result<PathBuf> {
+/// The folder `path` is in (`.` for a bare file name).
+fn folder_of(path: &Path) -> &Path {
+    path.parent()
+        .filter(|d| !d.as_os_str().is_empty())
+        .unwrap_or(Path::new("."))
+}
+
+/// The temporary file [`write_atomic`] uses for `path` in this process, `.NAME.tmp-PID` beside
+/// the target: hidden, and distinct per process so two writers of one target never share it.
+pub fn temp_path_of(path: &Path) -> std::io::Result<PathBuf> {
     let name = path.file_name().ok_or_else(|| {
         std::io::Error::new(
             std::io::ErrorKind::InvalidInput,
             format!("output path {} has no file name", path.display()),
         )
     })?;
-    Ok(dir.join(format!(
+    Ok(folder_of(path).join(format!(
         ".{}.tmp-{}",
         name.to_string_lossy(),
         std::process::id()
     )))
-}
-
-/// The temporary file [`write_atomic`] would use for `path` in this process (for tests that
-/// check it is cleaned up).
-pub fn temp_path_of(path: &Path) -> std::io::Result<PathBuf> {
-    let dir = path
-        .parent()
-        .filter(|d| !d.as_os_str().is_empty())
-        .unwrap_or(Path::new("."));
-    temp_path(path, dir)
 }

@@ -33,6 +33,8 @@ pub enum NpyError {
     Format {
         /// `FILE` or `FILE:ARRAY`.
         name: String,
+        /// The array inside an `.npz`; `None` for a bare `.npy`.
+        array: Option<String>,
         /// Reason.
         why: String,
     },
@@ -81,6 +83,36 @@ fn io_err(path: &Path, source: std::io::Error) -> NpyError {
     NpyError::Io {
         path: path.display().to_string(),
         source,
+    }
+}
+
+/// Where a `.npy` stream comes from, for its errors: a file, or an array inside an `.npz`.
+struct Origin {
+    name: String,
+    array: Option<String>,
+}
+
+impl Origin {
+    fn file(name: &str) -> Origin {
+        Origin {
+            name: name.to_string(),
+            array: None,
+        }
+    }
+
+    fn member(path: &Path, array: &str) -> Origin {
+        Origin {
+            name: format!("{}:{array}", path.display()),
+            array: Some(array.to_string()),
+        }
+    }
+
+    fn error(&self, why: String) -> NpyError {
+        NpyError::Format {
+            name: self.name.clone(),
+            array: self.array.clone(),
+            why,
+        }
     }
 }
 
@@ -197,14 +229,12 @@ impl Array {
 
     /// Parses a `.npy` byte stream; `name` labels errors.
     pub fn from_npy_bytes(name: &str, b: &[u8]) -> Result<Self, NpyError> {
-        Self::from_npy(name, guarded(name, b)?)
+        let origin = Origin::file(name);
+        Self::from_npy(&origin, guarded(&origin, b)?)
     }
 
-    fn from_npy<R: Read>(name: &str, npy: npyz::NpyFile<R>) -> Result<Self, NpyError> {
-        let err = |why: String| NpyError::Format {
-            name: name.to_string(),
-            why,
-        };
+    fn from_npy<R: Read>(origin: &Origin, npy: npyz::NpyFile<R>) -> Result<Self, NpyError> {
+        let err = |why: String| origin.error(why);
         if npy.order() != npyz::Order::C {
             return Err(err("fortran_order arrays are not supported".into()));
         }
@@ -250,11 +280,8 @@ type Guarded<R> = npyz::NpyFile<std::io::Chain<std::io::Cursor<Vec<u8>>, R>>;
 /// `npz` fuzz target found a 305-byte header of nested `[` and a 282-byte one of `{{` pairs that
 /// each ran for minutes), so such headers never reach it.
 /// Returns the stream with the checked bytes put back in front.
-fn guarded<R: Read>(name: &str, mut r: R) -> Result<Guarded<R>, NpyError> {
-    let err = |why: String| NpyError::Format {
-        name: name.to_string(),
-        why,
-    };
+fn guarded<R: Read>(origin: &Origin, mut r: R) -> Result<Guarded<R>, NpyError> {
+    let err = |why: String| origin.error(why);
     let mut prefix = vec![0u8; 10];
     r.read_exact(&mut prefix)
         .map_err(|e| err(format!("reading the magic and header length: {e}")))?;
@@ -313,8 +340,8 @@ pub fn write_npy(path: &Path, a: &Array) -> Result<(), NpyError> {
 /// Reads one `.npy` file.
 pub fn read_npy(path: &Path) -> Result<Array, NpyError> {
     let f = File::open(path).map_err(|e| io_err(path, e))?;
-    let name = path.display().to_string();
-    Array::from_npy(&name, guarded(&name, BufReader::new(f))?)
+    let origin = Origin::file(&path.display().to_string());
+    Array::from_npy(&origin, guarded(&origin, BufReader::new(f))?)
 }
 
 /// Writes a compressed `.npz` (`np.savez_compressed` layout: deflate, one `NAME.npy` member per
@@ -407,29 +434,21 @@ impl<R: Read + Seek> Npz<R> {
         }
     }
 
-    fn label(&self, name: &str) -> String {
-        format!("{}:{name}", self.path.display())
-    }
-
     fn open_array(&mut self, name: &str) -> Result<Guarded<zip::read::ZipFile<'_>>, NpyError> {
         if !self.has(name) {
             return Err(self.missing(name));
         }
-        let label = self.label(name);
+        let origin = Origin::member(&self.path, name);
         let path = self.path.clone();
         let file_name = npyz::npz::file_name_from_array_name(name);
         match self.archive.zip_archive().by_name(&file_name) {
-            Ok(member) => guarded(&label, member),
-            Err(zip::result::ZipError::FileNotFound) => Err(NpyError::Missing {
-                path: path.display().to_string(),
-                name: name.to_string(),
-                present: self.names.join(", "),
-            }),
+            Ok(member) => guarded(&origin, member),
+            // Listed (`has` above) under a name that does not map back to its member.
+            Err(zip::result::ZipError::FileNotFound) => {
+                Err(origin.error(format!("no member {file_name} for this array")))
+            }
             Err(zip::result::ZipError::Io(e)) => Err(io_err(&path, e)),
-            Err(e) => Err(NpyError::Format {
-                name: label,
-                why: e.to_string(),
-            }),
+            Err(e) => Err(origin.error(e.to_string())),
         }
     }
 
@@ -445,9 +464,9 @@ impl<R: Read + Seek> Npz<R> {
 
     /// Reads array `name`.
     pub fn array(&mut self, name: &str) -> Result<Array, NpyError> {
-        let label = self.label(name);
+        let origin = Origin::member(&self.path, name);
         let npy = self.open_array(name)?;
-        Array::from_npy(&label, npy)
+        Array::from_npy(&origin, npy)
     }
 
     /// Reads array `name`, which must be float32 with `ndim` dimensions: its elements and shape.
@@ -483,7 +502,7 @@ impl<R: Read + Seek> Npz<R> {
         take: impl FnOnce(Data) -> Result<Vec<T>, Data>,
     ) -> Result<(Vec<T>, Vec<usize>), NpyError> {
         let path = self.path.clone();
-        let label = self.label(name);
+        let origin = Origin::member(&path, name);
         let npy = self.open_array(name)?;
         let shape: Vec<usize> = npy.shape().iter().map(|&d| d as usize).collect();
         if shape.len() != ndim {
@@ -503,7 +522,7 @@ impl<R: Read + Seek> Npz<R> {
                 format!("dtype '{descr}'"),
             ));
         }
-        let a = Array::from_npy(&label, npy)?;
+        let a = Array::from_npy(&origin, npy)?;
         take(a.data).map(|v| (v, shape)).map_err(|d| {
             NpyError::field(
                 &path,

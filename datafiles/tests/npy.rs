@@ -7,7 +7,12 @@ use lavl_datafiles::npy::{self, Array, Data, NpyError, Npz};
 
 /// NumPy's format 1.0 bytes of `descr` and `shape`, built independently of the crate.
 fn numpy_bytes(descr: &str, shape: &str, data: &[u8]) -> Vec<u8> {
-    let mut header = format!("{{'descr': '{descr}', 'fortran_order': False, 'shape': {shape}, }}");
+    let header = format!("{{'descr': '{descr}', 'fortran_order': False, 'shape': {shape}, }}");
+    with_header(header, data)
+}
+
+/// A format 1.0 stream of any header text (padded as NumPy pads it) and data.
+fn with_header(mut header: String, data: &[u8]) -> Vec<u8> {
     let unpadded = 10 + header.len() + 1;
     header.push_str(&" ".repeat(unpadded.next_multiple_of(64) - unpadded));
     header.push('\n');
@@ -115,14 +120,8 @@ fn rejects_unsupported_dtype_naming_it() {
 
 #[test]
 fn rejects_fortran_order() {
-    let mut header = "{'descr': '<f4', 'fortran_order': True, 'shape': (2, 2), }".to_string();
-    let unpadded = 10 + header.len() + 1;
-    header.push_str(&" ".repeat(unpadded.next_multiple_of(64) - unpadded));
-    header.push('\n');
-    let mut b = b"\x93NUMPY\x01\x00".to_vec();
-    b.extend_from_slice(&(header.len() as u16).to_le_bytes());
-    b.extend_from_slice(header.as_bytes());
-    b.extend_from_slice(&f32_bytes(&[0.0; 4]));
+    let header = "{'descr': '<f4', 'fortran_order': True, 'shape': (2, 2), }".to_string();
+    let b = with_header(header, &f32_bytes(&[0.0; 4]));
     let e = Array::from_npy_bytes("t", &b).unwrap_err().to_string();
     assert!(e.contains("fortran_order"), "{e}");
 }
@@ -219,16 +218,11 @@ fn rejects_a_truncated_npz() {
 #[test]
 fn rejects_headers_of_many_brackets_before_parsing_them() {
     // The `npz` fuzz target's hang: npyz's literal parser backtracks exponentially on this.
-    let mut header = format!(
+    let header = format!(
         "{{'descr': '<f4', 'fortran_order': False, 'shape': {}",
         "[".repeat(40)
     );
-    let unpadded = 10 + header.len() + 1;
-    header.push_str(&" ".repeat(unpadded.next_multiple_of(64) - unpadded));
-    header.push('\n');
-    let mut b = b"\x93NUMPY\x01\x00".to_vec();
-    b.extend_from_slice(&(header.len() as u16).to_le_bytes());
-    b.extend_from_slice(header.as_bytes());
+    let b = with_header(header, &[]);
     let e = Array::from_npy_bytes("t", &b).unwrap_err().to_string();
     assert!(
         e.contains("a header with 41 opening brackets: expected at most 4"),

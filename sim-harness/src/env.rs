@@ -162,7 +162,7 @@ pub enum EnvError {
     /// The humanoid reset could not find a contact-free pose.
     #[error("humanoid reset found no contact-free pose in {0} tries")]
     NoFreePose(usize),
-    /// A task id the env does not have.
+    /// A task id the maze does not have (each has OGBench's five).
     #[error("task id {0} out of range: expected 1..=5")]
     Task(usize),
 }

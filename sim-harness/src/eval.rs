@@ -202,8 +202,13 @@ pub enum EvalError {
         msg: String,
     },
     /// Bad task id.
-    #[error("task id {0} out of range: expected 1..=5")]
-    Task(usize),
+    #[error("task id {task} out of range: expected 1..={count}")]
+    Task {
+        /// The id asked for.
+        task: usize,
+        /// The env's number of tasks.
+        count: usize,
+    },
     /// Bad fault list.
     #[error("--fault: {0}")]
     Fault(String),
@@ -237,7 +242,10 @@ pub fn evaluate<E: GoalEnv + ?Sized>(
     let mut sensed = Vec::with_capacity(env.obs_dim());
     for &tid in &ids {
         if tid == 0 || tid > env.task_count() {
-            return Err(EvalError::Task(tid));
+            return Err(EvalError::Task {
+                task: tid,
+                count: env.task_count(),
+            });
         }
         let cells = env.task_cells(tid);
         let mut eps = Vec::new();

@@ -120,5 +120,6 @@ fn evaluates_an_env_without_a_maze() {
         tasks: vec![6],
         ..cfg
     };
-    assert!(evaluate(&mut env, &mut Towards, "towards", &bad, &mut |_, _| ()).is_err());
+    let e = evaluate(&mut env, &mut Towards, "towards", &bad, &mut |_, _| ()).unwrap_err();
+    assert_eq!(e.to_string(), "task id 6 out of range: expected 1..=5");
 }

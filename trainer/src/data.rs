@@ -238,11 +238,12 @@ pub(crate) fn from_npy(path: &Path, e: NpyError) -> TrainerError {
             "a required array",
             format!("missing (arrays in file: {present})"),
         ),
-        NpyError::Format { name, why } => {
-            // `FILE:ARRAY` for an array inside an archive.
-            let field = name.rsplit(':').next().unwrap_or(&name).to_string();
-            dataset_err(path, &field, "a readable .npy array", why)
-        }
+        NpyError::Format { array, why, .. } => dataset_err(
+            path,
+            array.as_deref().unwrap_or("(file)"),
+            "a readable .npy array",
+            why,
+        ),
         NpyError::Archive { why, .. } => dataset_err(path, "(file)", "a .npz (zip) archive", why),
         NpyError::Io { source, .. } => TrainerError::io(path, source),
     }

@@ -15,41 +15,22 @@ pub fn read_rows(path: &Path, obs_dim: usize) -> Result<RowsWithGoals> {
     RowsWithGoals::read(path, obs_dim).map_err(|e| input_err(path, e))
 }
 
+/// The shared reader's error as the trainer's, naming the array; `Input` rather than `Dataset`,
+/// since a states file is not a dataset.
 fn input_err(path: &Path, e: NpyError) -> TrainerError {
-    match e {
-        NpyError::Field {
+    match crate::data::from_npy(path, e) {
+        TrainerError::Dataset {
+            path,
             field,
             expected,
             found,
-            ..
         } => TrainerError::Input {
-            path: path.to_path_buf(),
+            path,
             field,
             expected,
             found,
         },
-        NpyError::Missing { name, present, .. } => TrainerError::Input {
-            path: path.to_path_buf(),
-            field: name,
-            expected: "a required array".into(),
-            found: format!("missing (arrays in file: {present})"),
-        },
-        NpyError::Format { name, why } => TrainerError::Input {
-            path: path.to_path_buf(),
-            field: name.rsplit(':').next().unwrap_or(&name).to_string(),
-            expected: "a readable .npy array".into(),
-            found: why,
-        },
-        NpyError::Archive { why, .. } => TrainerError::Input {
-            path: path.to_path_buf(),
-            field: "(file)".into(),
-            expected: "a .npz (zip) archive".into(),
-            found: why,
-        },
-        NpyError::Io { source, .. } => TrainerError::Io {
-            path: path.to_path_buf(),
-            source,
-        },
+        other => other,
     }
 }
 

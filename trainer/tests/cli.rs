@@ -2,31 +2,11 @@
 
 mod common;
 
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 use std::process::Command;
 
-use common::{Arr, write_npz};
+use common::{logged_steps, write_line_dataset};
 use lavl_trainer::checkpoint::Checkpoint;
-use lavl_trainer::synthetic::point_line;
-
-const ROWS_PER_EPISODE: usize = 41;
-
-fn write_dataset(path: &Path, episodes: usize, seed: u64) {
-    let d = point_line(episodes, ROWS_PER_EPISODE, 5.0, seed);
-    let rows = d.rows() as u64;
-    let term = (0..d.rows())
-        .map(|i| (i + 1) % ROWS_PER_EPISODE == 0)
-        .collect();
-    write_npz(
-        path,
-        vec![
-            Arr::F32("observations", vec![rows, 2], d.observations),
-            Arr::F32("actions", vec![rows, 2], d.actions),
-            Arr::Bool("terminals", vec![rows], term),
-            Arr::F32("qpos", vec![rows, 2], vec![0.0; 2 * rows as usize]),
-        ],
-    );
-}
 
 fn train(args: &[&str]) -> std::process::Output {
     let out = Command::new(env!("CARGO_BIN_EXE_lavl-train"))
@@ -41,26 +21,14 @@ fn train(args: &[&str]) -> std::process::Output {
     out
 }
 
-fn steps(dir: &Path) -> Vec<u64> {
-    std::fs::read_to_string(dir.join("metrics.jsonl"))
-        .unwrap()
-        .lines()
-        .map(|l| {
-            serde_json::from_str::<serde_json::Value>(l).unwrap()["step"]
-                .as_u64()
-                .unwrap()
-        })
-        .collect()
-}
-
 #[test]
 fn config_file_run_folder_and_resume() {
     let root: PathBuf = std::env::temp_dir().join(format!("lavl-cli-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&root);
     std::fs::create_dir_all(&root).unwrap();
     let data = root.join("line.npz");
-    write_dataset(&data, 8, 1);
-    write_dataset(&root.join("line-val.npz"), 2, 2);
+    write_line_dataset(&data, 8, 1);
+    write_line_dataset(&root.join("line-val.npz"), 2, 2);
     let out = root.join("run");
     let config = root.join("config.toml");
     std::fs::write(
@@ -84,7 +52,7 @@ fn config_file_run_folder_and_resume() {
         "20",
         "--no-progress",
     ]);
-    assert_eq!(steps(&out), vec![5, 10, 15, 20]);
+    assert_eq!(logged_steps(&out), vec![5, 10, 15, 20]);
     let line: serde_json::Value = serde_json::from_str(
         std::fs::read_to_string(out.join("metrics.jsonl"))
             .unwrap()
@@ -123,7 +91,7 @@ fn config_file_run_folder_and_resume() {
         "30",
         "--no-progress",
     ]);
-    assert_eq!(steps(&out), vec![5, 10, 15, 20, 25, 30]);
+    assert_eq!(logged_steps(&out), vec![5, 10, 15, 20, 25, 30]);
     let ck = Checkpoint::read(&out.join("checkpoint.safetensors")).unwrap();
     assert_eq!(ck.u64s["train.step"], vec![30]);
     assert_eq!(ck.config(&out).unwrap().value_hidden, vec![16, 16]);
@@ -181,7 +149,7 @@ fn config_errors_name_the_field_what_was_expected_and_found() {
     let _ = std::fs::remove_dir_all(&root);
     std::fs::create_dir_all(&root).unwrap();
     let data = root.join("d.npz");
-    write_dataset(&data, 4, 1);
+    write_line_dataset(&data, 4, 1);
     let run = |config: &str, name: &str| {
         let path = root.join(name);
         std::fs::write(&path, config).unwrap();

@@ -9,11 +9,9 @@ use std::path::{Path, PathBuf};
 use std::process::Command;
 use std::time::Duration;
 
-use common::{Arr, write_npz};
+use common::{logged_steps, write_line_dataset};
 use lavl_trainer::checkpoint::Checkpoint;
-use lavl_trainer::synthetic::point_line;
 
-const ROWS_PER_EPISODE: usize = 41;
 const STEPS: u64 = 600;
 
 fn fresh_dir(name: &str) -> PathBuf {
@@ -25,20 +23,8 @@ fn fresh_dir(name: &str) -> PathBuf {
 
 /// A tiny dataset and a config that checkpoints after every step.
 fn setup(root: &Path) -> PathBuf {
-    let d = point_line(8, ROWS_PER_EPISODE, 5.0, 1);
-    let rows = d.rows() as u64;
-    let term = (0..d.rows())
-        .map(|i| (i + 1) % ROWS_PER_EPISODE == 0)
-        .collect();
     let data = root.join("line.npz");
-    write_npz(
-        &data,
-        vec![
-            Arr::F32("observations", vec![rows, 2], d.observations),
-            Arr::F32("actions", vec![rows, 2], d.actions),
-            Arr::Bool("terminals", vec![rows], term),
-        ],
-    );
+    write_line_dataset(&data, 8, 1);
     let config = root.join("config.toml");
     std::fs::write(
         &config,
@@ -67,21 +53,18 @@ fn command(config: &Path, out: &Path) -> Command {
     c
 }
 
-fn step_of(ck: &Checkpoint) -> u64 {
-    ck.u64s["train.step"][0]
+/// Runs `cmd` to the end, which must be a success.
+fn run_ok(cmd: &mut Command) {
+    let out = cmd.output().unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
 }
 
-/// Steps logged in metrics.jsonl, in file order.
-fn logged_steps(out: &Path) -> Vec<u64> {
-    std::fs::read_to_string(out.join("metrics.jsonl"))
-        .unwrap()
-        .lines()
-        .map(|l| {
-            serde_json::from_str::<serde_json::Value>(l).unwrap()["step"]
-                .as_u64()
-                .unwrap()
-        })
-        .collect()
+fn step_of(ck: &Checkpoint) -> u64 {
+    ck.u64s["train.step"][0]
 }
 
 #[test]
@@ -90,12 +73,7 @@ fn sigkill_at_any_moment_then_resume_ends_where_an_uninterrupted_run_does() {
     let config = setup(&root);
 
     let reference = root.join("reference");
-    let out = command(&config, &reference).output().unwrap();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    run_ok(&mut command(&config, &reference));
     let want = Checkpoint::read(&reference.join("checkpoint.safetensors")).unwrap();
     assert_eq!(step_of(&want), STEPS);
 
@@ -134,12 +112,7 @@ fn sigkill_at_any_moment_then_resume_ends_where_an_uninterrupted_run_does() {
         assert!(kills < 200, "the run never finished between kills");
     }
     // The last start may have been killed just as it finished; one more start completes it.
-    let out = command(&config, &run).output().unwrap();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    run_ok(&mut command(&config, &run));
     assert!(
         kills >= 3,
         "only {kills} kills: the delays no longer reach into training"
@@ -172,15 +145,7 @@ fn a_failed_checkpoint_write_is_named_and_keeps_the_previous_checkpoint() {
     let root = fresh_dir("full");
     let config = setup(&root);
     let run = root.join("run");
-    let out = command(&config, &run)
-        .args(["--steps", "10"])
-        .output()
-        .unwrap();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    run_ok(command(&config, &run).args(["--steps", "10"]));
     let ck_path = run.join("checkpoint.safetensors");
     let before = std::fs::read(&ck_path).unwrap();
     let limit = before.len() as u64 / 2;
@@ -224,15 +189,7 @@ fn a_failed_checkpoint_write_is_named_and_keeps_the_previous_checkpoint() {
         .collect();
     assert!(leftovers.is_empty(), "temporary files left: {leftovers:?}");
     // And the run goes on from it once the disk has room.
-    let out = command(&config, &run)
-        .args(["--steps", "20"])
-        .output()
-        .unwrap();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    run_ok(command(&config, &run).args(["--steps", "20"]));
     assert_eq!(step_of(&Checkpoint::read(&ck_path).unwrap()), 20);
     let _ = std::fs::remove_dir_all(&root);
 }

@@ -1,4 +1,5 @@
-//! Shared test helpers: npz writing and a plain-f64 reference MLP.
+//! Shared test helpers: npz writing, a small line dataset, the steps of a run's metrics, and a
+//! plain-f64 reference MLP.
 #![allow(dead_code)]
 
 use std::path::Path;
@@ -11,6 +12,40 @@ pub enum Arr<'a> {
     F64(&'a str, Vec<u64>, Vec<f64>),
     Bool(&'a str, Vec<u64>, Vec<bool>),
     U8(&'a str, Vec<u64>, Vec<u8>),
+}
+
+/// Rows per episode of [`write_line_dataset`].
+pub const LINE_ROWS_PER_EPISODE: usize = 41;
+
+/// `synthetic::point_line` written as an OGBench `.npz` (`qpos` of zeros included).
+pub fn write_line_dataset(path: &Path, episodes: usize, seed: u64) {
+    let d = lavl_trainer::synthetic::point_line(episodes, LINE_ROWS_PER_EPISODE, 5.0, seed);
+    let rows = d.rows() as u64;
+    let term = (0..d.rows())
+        .map(|i| (i + 1) % LINE_ROWS_PER_EPISODE == 0)
+        .collect();
+    write_npz(
+        path,
+        vec![
+            Arr::F32("observations", vec![rows, 2], d.observations),
+            Arr::F32("actions", vec![rows, 2], d.actions),
+            Arr::Bool("terminals", vec![rows], term),
+            Arr::F32("qpos", vec![rows, 2], vec![0.0; 2 * rows as usize]),
+        ],
+    );
+}
+
+/// The `step` of every line of a run folder's metrics.jsonl, in file order.
+pub fn logged_steps(run: &Path) -> Vec<u64> {
+    std::fs::read_to_string(run.join("metrics.jsonl"))
+        .unwrap()
+        .lines()
+        .map(|l| {
+            serde_json::from_str::<serde_json::Value>(l).unwrap()["step"]
+                .as_u64()
+                .unwrap()
+        })
+        .collect()
 }
 
 pub fn write_npz(path: &Path, arrays: Vec<Arr<'_>>) {
