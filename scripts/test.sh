@@ -99,7 +99,7 @@ fi
 step "fuzz corpus replay (stable): every corpus file through its target's checks"
 cargo test --release --locked --manifest-path fuzz/Cargo.toml
 
-step "fuzz smoke runs: the blob loader (raw and with the CRC resealed), the .npz reader, the exporter on checkpoints"
+step "fuzz smoke runs: the blob loader (raw and with the CRC resealed), the .npz reader, the exporter on checkpoints, the config parser"
 seconds="${LAVL_FUZZ_SECONDS:-30}"
 if [ "$seconds" = 0 ]; then
     echo "skipped: LAVL_FUZZ_SECONDS=0"
@@ -107,7 +107,7 @@ elif ! cargo +nightly --version >/dev/null 2>&1; then
     echo "skipped: no nightly toolchain (cargo fuzz needs one); run: cd fuzz && cargo +nightly fuzz run load"
 else
     if command -v cargo-fuzz >/dev/null 2>&1 || cargo install cargo-fuzz --locked --version 0.13.2; then
-        for target in load load_resealed npz checkpoint; do
+        for target in load load_resealed npz checkpoint config; do
             # A copy of the corpus: libFuzzer adds what it finds to the directory it is given.
             # The blob targets share the seeds of corpus/load.
             work="$(mktemp -d)"

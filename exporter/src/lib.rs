@@ -5,6 +5,10 @@
 //! them). This crate only maps one onto the other and refuses anything it does not understand:
 //! every error names the tensor or metadata key, what was expected and what was found.
 //!
+//! `lavl-export` writes the blob with [`write_atomic`]: a kill leaves the previous blob or the
+//! whole new one, and a full disk or a read-only folder is an error naming the file, with the
+//! previous blob intact (tests/crash.rs).
+//!
 //! ```no_run
 //! let checkpoint = std::fs::read("runs/alm/checkpoint.safetensors")?;
 //! let export = lavl_exporter::export(&checkpoint, &lavl_exporter::ExportOptions::default())?;

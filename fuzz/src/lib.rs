@@ -111,3 +111,48 @@ pub fn check_checkpoint(data: &[u8]) {
         }
     }
 }
+
+/// Any bytes as the text of a `lavl-train --config` file, as TOML and as JSON, with no flags and
+/// with flags: nothing may panic; an error names a field or the file; a config that resolves
+/// serialises to what it deserialises from, and resolving it again (as a JSON object) gives it
+/// back unchanged, so what a run stores in `config.json` reads back as the same run.
+pub fn check_config(data: &[u8]) {
+    use lavl_train_config::{AgentKind, ConfigError, Format, Overrides, resolve_text};
+    let Ok(text) = std::str::from_utf8(data) else {
+        return;
+    };
+    let flags = Overrides {
+        agent: Some(AgentKind::Hiql),
+        steps: Some(7),
+        lr: Some(1e-3),
+        ..Overrides::default()
+    };
+    for format in [Format::Toml, Format::Json] {
+        for flags in [&Overrides::default(), &flags] {
+            match resolve_text(text, format, flags) {
+                Ok(r) => {
+                    let _ = r.config.validate();
+                    let value = serde_json::to_value(&r.config).expect("a Config serialises");
+                    let back: lavl_train_config::Config =
+                        serde_json::from_value(value.clone()).expect("it deserialises");
+                    assert_eq!(back, r.config);
+                    let again = resolve_text(&value.to_string(), Format::Json, flags)
+                        .expect("a resolved config resolves");
+                    assert_eq!(again.config, r.config);
+                }
+                Err(e) => {
+                    let msg = e.to_string();
+                    match e {
+                        ConfigError::Field { .. } | ConfigError::Unknown { .. } => {
+                            assert!(msg.starts_with("config field `"), "{msg}")
+                        }
+                        ConfigError::Syntax { .. } => {
+                            assert!(msg.starts_with("config file "), "{msg}")
+                        }
+                        ConfigError::Io { .. } => panic!("no file was read: {msg}"),
+                    }
+                }
+            }
+        }
+    }
+}

@@ -34,6 +34,7 @@ fn main() {
     std::fs::write(dir.join("bad-crc.bin"), flipped).unwrap();
     println!("wrote {} seeds to {}", seeds.len() * 2 + 1, dir.display());
     npz_seeds();
+    config_seeds();
 }
 
 fn npz_seeds() {
@@ -87,4 +88,46 @@ fn npz_seeds() {
     }
     std::fs::write(dir.join("bare.npy"), obs.to_npy_bytes()).unwrap();
     println!("wrote {} seeds to {}", 2 * sets.len() + 1, dir.display());
+}
+
+/// The project's own config files (docs/results/*.toml), each agent's defaults as JSON (a run's
+/// `config.json`), and a few hand-written ones, among them nested fields and every flag-like key.
+fn config_seeds() {
+    use lavl_train_config::{AgentKind, Config};
+    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR"));
+    let dir = root.join("corpus/config");
+    std::fs::create_dir_all(&dir).unwrap();
+    let mut n = 0;
+    for entry in std::fs::read_dir(root.join("../docs/results")).unwrap() {
+        let path = entry.unwrap().path();
+        if path.extension().is_some_and(|e| e == "toml") {
+            std::fs::copy(&path, dir.join(path.file_name().unwrap())).unwrap();
+            n += 1;
+        }
+    }
+    for agent in [AgentKind::Lavl, AgentKind::Hiql, AgentKind::Gcivl] {
+        let c = Config::preset(agent, "pointmaze-giant-stitch", false).unwrap();
+        let json = serde_json::to_string_pretty(&c).unwrap();
+        std::fs::write(dir.join(format!("{}.json", agent.as_str())), json).unwrap();
+        n += 1;
+    }
+    let hand = [
+        (
+            "flags.toml",
+            "preset = \"antmaze-large-stitch\"\nminimal_tuning = true\ndataset = \"d.npz\"\nout = \"run\"\nagent = \"hiql\"\n",
+        ),
+        (
+            "nested.toml",
+            "[value_goals]\np_cur = 0.2\np_traj = 0.3\np_rand = 0.5\ngeom = false\n\n[actor_goals]\np_cur = 0.0\np_traj = 1.0\np_rand = 0.0\ngeom = true\n",
+        ),
+        (
+            "enums.json",
+            "{\"continuity\": \"paper\", \"value_arch\": \"iqe\", \"subgoals\": \"xy_direction\", \"grad_clip\": null, \"goal_dims\": 2}",
+        ),
+    ];
+    for (name, text) in hand {
+        std::fs::write(dir.join(name), text).unwrap();
+        n += 1;
+    }
+    println!("wrote {n} seeds to {}", dir.display());
 }

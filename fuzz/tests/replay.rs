@@ -53,6 +53,13 @@ fn every_checkpoint_corpus_file_passes_the_check() {
 }
 
 #[test]
+fn every_config_corpus_file_passes_the_check() {
+    // 8 project TOMLs, 3 agents' JSON and 3 hand-written seeds, plus what fuzz runs kept.
+    let files = replay("config", lavl_fuzz::check_config);
+    assert!(files >= 14, "found {files} corpus files");
+}
+
+#[test]
 fn the_checkpoint_seeds_export() {
     // The check must see real checkpoints, not only malformed bytes.
     let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("corpus/checkpoint");

@@ -39,15 +39,8 @@ pub enum TrainerError {
         message: String,
     },
     /// A config value is invalid.
-    #[error("config field `{field}`: expected {expected}, found {found}")]
-    Config {
-        /// The field.
-        field: String,
-        /// What was expected.
-        expected: String,
-        /// What was found.
-        found: String,
-    },
+    #[error(transparent)]
+    Config(#[from] lavl_train_config::ConfigError),
     /// Input of the wrong size to a library call.
     #[error("{what}: expected {expected} values, found {found}")]
     Shape {
@@ -84,10 +77,8 @@ impl TrainerError {
         expected: impl Into<String>,
         found: impl std::fmt::Display,
     ) -> Self {
-        TrainerError::Config {
-            field: field.into(),
-            expected: expected.into(),
-            found: found.to_string(),
-        }
+        TrainerError::Config(lavl_train_config::ConfigError::field(
+            field, expected, found,
+        ))
     }
 }

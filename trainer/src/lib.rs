@@ -8,7 +8,6 @@
 pub mod agent;
 pub mod bench;
 pub mod checkpoint;
-pub mod config;
 pub mod data;
 pub mod error;
 pub mod forward;
@@ -20,6 +19,9 @@ pub mod synthetic;
 pub mod train;
 pub mod value_arch;
 pub mod values;
+
+/// The run configuration (its own crate, `lavl-train-config`, so that it builds without burn).
+pub use lavl_train_config as config;
 
 pub use checkpoint::{write_random_checkpoint, write_random_checkpoint_with_config};
 pub use error::{Result, TrainerError};

@@ -1,12 +1,12 @@
 //! `lavl-train`: train LAVL / HIQL / GCIVL on an OGBench dataset, or benchmark throughput.
 
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 
 use anyhow::{Context, bail};
 use clap::{Args, Parser, Subcommand};
 use lavl_trainer::ForwardModel;
 use lavl_trainer::bench::{BenchSize, run_bench};
-use lavl_trainer::config::{AgentKind, Config, Continuity, ValueArch};
+use lavl_trainer::config::{AgentKind, Continuity, Overrides, Resolved, ValueArch, resolve_file};
 use lavl_trainer::data::Dataset;
 use lavl_trainer::train::{Backend, Trainer, checkpoint_path};
 
@@ -127,139 +127,35 @@ struct TrainArgs {
     backend: Backend,
 }
 
-/// Reads a TOML or JSON config file into a JSON object.
-fn read_config_file(path: &Path) -> anyhow::Result<serde_json::Map<String, serde_json::Value>> {
-    let text =
-        std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
-    let value: serde_json::Value = if path.extension().is_some_and(|e| e == "toml") {
-        toml::from_str(&text).with_context(|| format!("parsing TOML {}", path.display()))?
-    } else {
-        serde_json::from_str(&text).with_context(|| format!("parsing JSON {}", path.display()))?
-    };
-    match value {
-        serde_json::Value::Object(m) => Ok(m),
-        other => bail!(
-            "{}: expected a table/object at top level, found {other}",
-            path.display()
-        ),
+impl TrainArgs {
+    /// What the flags set over the config file.
+    fn overrides(&self) -> Overrides {
+        Overrides {
+            agent: self.agent,
+            preset: self.preset.clone(),
+            minimal_tuning: self.minimal_tuning,
+            dataset: self.dataset.clone(),
+            out: self.out.clone(),
+            steps: self.steps,
+            seed: self.seed,
+            batch_size: self.batch_size,
+            lr: self.lr,
+            continuity: self.continuity,
+            value_arch: self.value_arch,
+            log_interval: self.log_interval,
+            checkpoint_interval: self.checkpoint_interval,
+        }
     }
 }
 
-fn take_str(
-    m: &mut serde_json::Map<String, serde_json::Value>,
-    key: &str,
-) -> anyhow::Result<Option<String>> {
-    match m.remove(key) {
-        None => Ok(None),
-        Some(serde_json::Value::String(s)) => Ok(Some(s)),
-        Some(other) => bail!("config field `{key}`: expected a string, found {other}"),
-    }
-}
-
-/// Builds the effective config: file (or preset/defaults), then flags.
-fn resolve_config(args: &mut TrainArgs) -> anyhow::Result<Config> {
-    let mut file = match &args.config {
-        Some(p) => read_config_file(p)?,
-        None => serde_json::Map::new(),
-    };
-    let preset = args.preset.clone().or(take_str(&mut file, "preset")?);
-    let minimal = args.minimal_tuning
-        || matches!(
-            file.remove("minimal_tuning"),
-            Some(serde_json::Value::Bool(true))
-        );
-    if args.dataset.is_none() {
-        args.dataset = take_str(&mut file, "dataset")?.map(PathBuf::from);
-    } else {
-        file.remove("dataset");
-    }
-    if args.out.is_none() {
-        args.out = take_str(&mut file, "out")?.map(PathBuf::from);
-    } else {
-        file.remove("out");
-    }
-    let file_agent = match file.get("agent") {
-        Some(v) => {
-            Some(serde_json::from_value::<AgentKind>(v.clone()).context("config field `agent`")?)
-        }
-        None => None,
-    };
-    let agent = args.agent.or(file_agent).unwrap_or(AgentKind::Lavl);
-    let base = match &preset {
-        Some(p) => Config::preset(agent, p, minimal)?,
-        None => Config::defaults(agent),
-    };
-    let mut merged = match serde_json::to_value(&base)? {
-        serde_json::Value::Object(m) => m,
-        _ => unreachable!("Config serialises to an object"),
-    };
-    let defaults = merged.clone();
-    for (k, v) in &file {
-        if !merged.contains_key(k) {
-            bail!(
-                "config field `{k}`: unknown (expected one of {})",
-                merged.keys().cloned().collect::<Vec<_>>().join(", ")
-            );
-        }
-        merged.insert(k.clone(), v.clone());
-    }
-    let mut c: Config = match serde_json::from_value(serde_json::Value::Object(merged)) {
-        Ok(c) => c,
-        Err(e) => {
-            // Name the field: the first of the file's that the defaults refuse on its own.
-            for (k, v) in &file {
-                let mut one = defaults.clone();
-                one.insert(k.clone(), v.clone());
-                if let Err(field_err) =
-                    serde_json::from_value::<Config>(serde_json::Value::Object(one))
-                {
-                    bail!(
-                        "config field `{k}`: expected a value like {} (the default's), found {v} ({field_err})",
-                        defaults[k]
-                    );
-                }
-            }
-            return Err(e).context("config");
-        }
-    };
-    c.agent = agent;
-    if let Some(v) = args.steps {
-        c.steps = v;
-    }
-    if let Some(v) = args.seed {
-        c.seed = v;
-    }
-    if let Some(v) = args.batch_size {
-        c.batch_size = v;
-    }
-    if let Some(v) = args.lr {
-        c.lr = v;
-    }
-    if let Some(v) = args.continuity {
-        c.continuity = v;
-    }
-    if let Some(v) = args.value_arch {
-        c.value_arch = v;
-    }
-    if let Some(v) = args.log_interval {
-        c.log_interval = v;
-    }
-    if let Some(v) = args.checkpoint_interval {
-        c.checkpoint_interval = v;
-    }
-    Ok(c)
-}
-
-fn train(mut args: TrainArgs) -> anyhow::Result<()> {
-    let config = resolve_config(&mut args)?;
-    let dataset = args
-        .dataset
-        .clone()
-        .context("--dataset is required (or `dataset` in --config)")?;
-    let out = args
-        .out
-        .clone()
-        .context("--out is required (or `out` in --config)")?;
+fn train(args: TrainArgs) -> anyhow::Result<()> {
+    let Resolved {
+        config,
+        dataset,
+        out,
+    } = resolve_file(args.config.as_deref(), &args.overrides())?;
+    let dataset = dataset.context("--dataset is required (or `dataset` in --config)")?;
+    let out = out.context("--out is required (or `out` in --config)")?;
     let data = Dataset::load_npz(&dataset)?;
     let val_path = Dataset::val_path(&dataset);
     let val = if val_path.exists() {

@@ -3,24 +3,10 @@
 //! Everything here works on row indices; [`gather_obs`] and [`gather_actions`] turn them into
 //! row-major buffers (see [`crate::agent::DeviceBatch::upload`]).
 
-use serde::{Deserialize, Serialize};
-
 use crate::data::Dataset;
 use crate::rng::Rng;
 
-/// A goal mixture: current state, future state of the same trajectory, or a random state.
-#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct GoalMix {
-    /// Probability of the current state.
-    pub p_cur: f64,
-    /// Probability of a future state of the same trajectory.
-    pub p_traj: f64,
-    /// Probability of a uniformly random valid row.
-    pub p_rand: f64,
-    /// Future states are geometric (parameter `1 - discount`) rather than uniform.
-    pub geom: bool,
-}
+pub use lavl_train_config::GoalMix;
 
 /// Samples goal rows for a dataset.
 #[derive(Clone, Copy, Debug)]

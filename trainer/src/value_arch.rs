@@ -11,9 +11,7 @@
 use burn::tensor::Tensor;
 use burn::tensor::activation::{relu, sigmoid};
 
-/// Components of IQE have this many coordinates (OGBench's `GCIQEValue`: 512-d latents in 64
-/// components of 8), so `latent_dim` must be a multiple of it.
-pub const IQE_COMPONENT_DIM: usize = 8;
+pub use lavl_train_config::IQE_COMPONENT_DIM;
 
 /// Floor under MRN's squared distance before the square root (OGBench's `GCMRNValue`).
 pub const MRN_EPS: f64 = 1e-12;

@@ -1,7 +1,7 @@
-//! Crash safety of `lavl-train`: SIGKILL at pseudo-random moments (inside checkpoint writes too,
+//! Crash safety of `lavl-train`: SIGKILL at scattered moments (inside checkpoint writes too,
 //! with a checkpoint every step), then `--resume`; and a checkpoint write that fails as on a full
-//! disk. The run folder must always hold a complete checkpoint, and the resumed run must end
-//! exactly where an uninterrupted one does.
+//! disk or in a read-only folder. The run folder must always hold a complete checkpoint, and the
+//! resumed run must end exactly where an uninterrupted one does.
 
 mod common;
 
@@ -10,6 +10,10 @@ use std::process::Command;
 use std::time::Duration;
 
 use common::{logged_steps, write_line_dataset};
+use lavl_tests::{
+    ReadOnlyFolder, fails_naming, kill_after_each, limit_file_size, obey_permissions, run_ok,
+    scattered, temp_files_in,
+};
 use lavl_trainer::checkpoint::Checkpoint;
 
 const STEPS: u64 = 600;
@@ -53,16 +57,6 @@ fn command(config: &Path, out: &Path) -> Command {
     c
 }
 
-/// Runs `cmd` to the end, which must be a success.
-fn run_ok(cmd: &mut Command) {
-    let out = cmd.output().unwrap();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-}
-
 fn step_of(ck: &Checkpoint) -> u64 {
     ck.u64s["train.step"][0]
 }
@@ -78,43 +72,36 @@ fn sigkill_at_any_moment_then_resume_ends_where_an_uninterrupted_run_does() {
     assert_eq!(step_of(&want), STEPS);
 
     let run = root.join("killed");
-    // SplitMix64-style delays from 30 to 1,000 ms: some land in start-up (dataset load, burn
-    // init), most in steps and the checkpoint writes that follow every step.
-    let mut state = 0x5eed_u64;
-    let mut delay = || {
-        state = state.wrapping_add(0x9e37_79b9_7f4a_7c15);
-        let mut z = state;
-        z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
-        z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
-        Duration::from_millis(30 + (z ^ (z >> 31)) % 970)
-    };
-    let (mut kills, mut last_step) = (0, 0);
-    loop {
-        let mut child = command(&config, &run).spawn().unwrap();
-        std::thread::sleep(delay());
-        if child.try_wait().unwrap().is_some() {
-            break;
-        }
-        child.kill().unwrap(); // SIGKILL
-        child.wait().unwrap();
-        kills += 1;
-        let ck_path = run.join("checkpoint.safetensors");
-        if ck_path.exists() {
-            // Never a partial checkpoint under the final name, and never an older one.
-            let ck = Checkpoint::read(&ck_path)
-                .unwrap_or_else(|e| panic!("after kill {kills}: corrupt checkpoint: {e}"));
-            assert!(
-                step_of(&ck) >= last_step,
-                "after kill {kills}: the checkpoint went back"
-            );
-            last_step = step_of(&ck);
-        }
-        assert!(kills < 200, "the run never finished between kills");
-    }
-    // The last start may have been killed just as it finished; one more start completes it.
+    // Delays from 30 to 1,000 ms: some land in start-up (dataset load, burn init), most in steps
+    // and the checkpoint writes that follow every step. Each start resumes from the last.
+    let ck_path = run.join("checkpoint.safetensors");
+    let mut last_step = 0;
+    let starts = 40;
+    let delays = scattered(
+        Duration::from_millis(30),
+        Duration::from_millis(1000),
+        starts,
+    );
+    let kills = kill_after_each(
+        || command(&config, &run),
+        delays,
+        |k| {
+            if ck_path.exists() {
+                // Never a partial checkpoint under the final name, and never an older one.
+                let ck = Checkpoint::read(&ck_path)
+                    .unwrap_or_else(|e| panic!("after start {k}: corrupt checkpoint: {e}"));
+                assert!(
+                    step_of(&ck) >= last_step,
+                    "after start {k}: the checkpoint went back"
+                );
+                last_step = step_of(&ck);
+            }
+        },
+    );
+    // The kills may have left steps to go; one more start completes the run.
     run_ok(&mut command(&config, &run));
     assert!(
-        kills >= 3,
+        kills >= 10,
         "only {kills} kills: the delays no longer reach into training"
     );
 
@@ -137,11 +124,10 @@ fn sigkill_at_any_moment_then_resume_ends_where_an_uninterrupted_run_does() {
     let _ = std::fs::remove_dir_all(&root);
 }
 
-/// A write that fails as on a full disk: the checkpoint file may not grow past half its size
-/// (`RLIMIT_FSIZE`, with SIGXFSZ ignored, so writes fail with EFBIG as they would with ENOSPC).
+/// A write that fails as on a full disk (no file may grow past half the checkpoint's size), and
+/// one into a folder without write permission.
 #[test]
 fn a_failed_checkpoint_write_is_named_and_keeps_the_previous_checkpoint() {
-    use std::os::unix::process::CommandExt;
     let root = fresh_dir("full");
     let config = setup(&root);
     let run = root.join("run");
@@ -150,44 +136,33 @@ fn a_failed_checkpoint_write_is_named_and_keeps_the_previous_checkpoint() {
     let before = std::fs::read(&ck_path).unwrap();
     let limit = before.len() as u64 / 2;
 
-    let mut c = command(&config, &run);
-    c.args(["--steps", "20"]);
-    // SAFETY: only async-signal-safe calls (signal, setrlimit) between fork and exec.
-    unsafe {
-        c.pre_exec(move || {
-            libc::signal(libc::SIGXFSZ, libc::SIG_IGN);
-            let lim = libc::rlimit {
-                rlim_cur: limit,
-                rlim_max: limit,
-            };
-            if libc::setrlimit(libc::RLIMIT_FSIZE, &lim) != 0 {
-                return Err(std::io::Error::last_os_error());
-            }
-            Ok(())
-        });
-    }
-    let out = c.output().unwrap();
-    let stderr = String::from_utf8_lossy(&out.stderr);
-    assert_eq!(out.status.code(), Some(1), "{stderr}");
-    assert!(
-        stderr.contains("checkpoint.safetensors"),
-        "the error names the file: {stderr}"
-    );
-    assert!(
-        stderr.contains("File too large"),
-        "the error says why: {stderr}"
-    );
+    let mut full = command(&config, &run);
+    full.args(["--steps", "20"]);
+    limit_file_size(&mut full, limit);
+    fails_naming(&mut full, &["checkpoint.safetensors", "File too large"]);
     assert_eq!(
         std::fs::read(&ck_path).unwrap(),
         before,
         "the previous checkpoint is intact"
     );
-    let leftovers: Vec<_> = std::fs::read_dir(&run)
-        .unwrap()
-        .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
-        .filter(|n| n.contains(".tmp"))
-        .collect();
-    assert!(leftovers.is_empty(), "temporary files left: {leftovers:?}");
+    assert_eq!(temp_files_in(&run), Vec::<String>::new());
+
+    // A run folder that cannot be written to.
+    {
+        let _read_only = ReadOnlyFolder::new(&run);
+        let mut read_only = command(&config, &run);
+        read_only.args(["--steps", "20"]);
+        fails_naming(
+            obey_permissions(&mut read_only),
+            &["checkpoint.safetensors", "Permission denied"],
+        );
+    }
+    assert_eq!(
+        std::fs::read(&ck_path).unwrap(),
+        before,
+        "the previous checkpoint is intact"
+    );
+    assert_eq!(temp_files_in(&run), Vec::<String>::new());
     // And the run goes on from it once the disk has room.
     run_ok(command(&config, &run).args(["--steps", "20"]));
     assert_eq!(step_of(&Checkpoint::read(&ck_path).unwrap()), 20);

@@ -1,9 +1,8 @@
-//! Training configuration and the per-dataset presets (docs/lavl.md 7, docs/ogbench.md 4.6).
+//! The fields of a run's configuration, and the checks of their ranges.
 
 use serde::{Deserialize, Serialize};
 
-use crate::error::{Result, TrainerError};
-use crate::sampler::GoalMix;
+use crate::error::{ConfigError, Result};
 
 /// Which agent to train.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
@@ -18,6 +17,9 @@ pub enum AgentKind {
 }
 
 impl AgentKind {
+    /// The names a config may give, for error messages.
+    pub const NAMES: &'static str = "one of lavl, hiql, gcivl";
+
     /// The name stored in checkpoint metadata.
     pub fn as_str(self) -> &'static str {
         match self {
@@ -96,6 +98,20 @@ impl ValueArch {
     }
 }
 
+/// A goal mixture: current state, future state of the same trajectory, or a random state.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct GoalMix {
+    /// Probability of the current state.
+    pub p_cur: f64,
+    /// Probability of a future state of the same trajectory.
+    pub p_traj: f64,
+    /// Probability of a uniformly random valid row.
+    pub p_rand: f64,
+    /// Future states are geometric (parameter `1 - discount`) rather than uniform.
+    pub geom: bool,
+}
+
 /// Every hyperparameter of a run. Serialised as the effective config (run folder and checkpoint).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -172,7 +188,7 @@ pub struct Config {
     #[serde(default)]
     pub subgoals: SubgoalSpace,
     /// Standardise every observation and goal coordinate by the training set's mean and standard
-    /// deviation ([`crate::data::ObsNorm`]); OGBench's agents do not.
+    /// deviation (the trainer's `ObsNorm`); OGBench's agents do not.
     #[serde(default)]
     pub normalize_obs: bool,
 }
@@ -180,193 +196,11 @@ pub struct Config {
 /// Coordinates of a maze position: observations and goals start with xy.
 pub const XY: usize = lavl_runtime::names::XY_GOAL_DIM;
 
-/// The 22 datasets of the LAVL paper (without the `-v0` suffix).
-pub const DATASETS: [&str; 22] = [
-    "pointmaze-medium-navigate",
-    "pointmaze-large-navigate",
-    "pointmaze-giant-navigate",
-    "pointmaze-medium-stitch",
-    "pointmaze-large-stitch",
-    "pointmaze-giant-stitch",
-    "antmaze-medium-navigate",
-    "antmaze-large-navigate",
-    "antmaze-giant-navigate",
-    "antmaze-medium-stitch",
-    "antmaze-large-stitch",
-    "antmaze-giant-stitch",
-    "humanoidmaze-medium-navigate",
-    "humanoidmaze-large-navigate",
-    "humanoidmaze-giant-navigate",
-    "humanoidmaze-medium-stitch",
-    "humanoidmaze-large-stitch",
-    "humanoidmaze-giant-stitch",
-    "cube-single-play",
-    "cube-double-play",
-    "cube-triple-play",
-    "scene-play",
-];
-
-const fn mix(p_cur: f64, p_traj: f64, p_rand: f64, geom: bool) -> GoalMix {
-    GoalMix {
-        p_cur,
-        p_traj,
-        p_rand,
-        geom,
-    }
-}
+/// Components of IQE have this many coordinates (OGBench's `GCIQEValue`: 512-d latents in 64
+/// components of 8), so `latent_dim` must be a multiple of it.
+pub const IQE_COMPONENT_DIM: usize = 8;
 
 impl Config {
-    /// OGBench/LAVL defaults of an agent (`get_config`), before any dataset preset.
-    pub fn defaults(agent: AgentKind) -> Config {
-        let base = Config {
-            agent,
-            env_id: "antmaze-medium-navigate-v0".into(),
-            seed: 0,
-            steps: 1_000_000,
-            batch_size: 1024,
-            lr: 3e-4,
-            discount: 0.99,
-            tau: 0.005,
-            expectile: 0.9,
-            value_hidden: vec![512, 512, 512],
-            actor_hidden: vec![512, 512, 512],
-            layer_norm: true,
-            latent_dim: 64,
-            subgoal_dim: 10,
-            subgoal_steps: 25,
-            high_alpha: 3.0,
-            low_alpha: 3.0,
-            alpha: 10.0,
-            smoothness_weight: 0.0,
-            continuity: Continuity::Official,
-            normalize_adv: false,
-            high_actor_rep_grad: false,
-            low_actor_rep_grad: false,
-            value_arch: ValueArch::Lan,
-            value_goals: mix(0.2, 0.5, 0.3, true),
-            actor_goals: mix(0.0, 1.0, 0.0, false),
-            gc_negative: true,
-            grad_clip: None,
-            log_interval: 1000,
-            checkpoint_interval: 50_000,
-            val_batch_size: 1024,
-            goal_dims: 0,
-            subgoals: SubgoalSpace::Representation,
-            normalize_obs: false,
-        };
-        match agent {
-            AgentKind::Lavl => Config {
-                discount: 0.999,
-                normalize_adv: true,
-                actor_goals: mix(0.0, 0.5, 0.5, false),
-                grad_clip: Some(1000.0),
-                ..base
-            },
-            AgentKind::Hiql => Config {
-                expectile: 0.7,
-                ..base
-            },
-            AgentKind::Gcivl => base,
-        }
-    }
-
-    /// The published settings for one of [`DATASETS`] (`-v0` optional). `minimal_tuning` applies
-    /// the paper's "minimal tuning" LAVL variant (beta_h 1, beta_l 3, kappa 0.7).
-    pub fn preset(agent: AgentKind, dataset: &str, minimal_tuning: bool) -> Result<Config> {
-        let name = dataset.strip_suffix("-v0").unwrap_or(dataset);
-        if !DATASETS.contains(&name) {
-            return Err(TrainerError::config(
-                "preset",
-                format!("one of {}", DATASETS.join(", ")),
-                dataset,
-            ));
-        }
-        let mut c = Config::defaults(agent);
-        c.env_id = format!("{name}-v0");
-        let stitch = name.contains("stitch");
-        let giant = name.contains("giant");
-        let family = name.split('-').next().unwrap_or_default();
-        match agent {
-            AgentKind::Lavl => {
-                c.discount = 0.999;
-                c.expectile = 0.9;
-                c.low_alpha = 3.0;
-                c.subgoal_steps = 25;
-                match family {
-                    "pointmaze" => {
-                        c.lr = 1e-4;
-                        c.smoothness_weight = 10.0;
-                        c.high_alpha = if stitch {
-                            0.5
-                        } else if name.contains("medium") {
-                            2.0
-                        } else {
-                            1.0
-                        };
-                        c.high_actor_rep_grad = true;
-                        c.low_actor_rep_grad = true;
-                    }
-                    "antmaze" => {
-                        c.smoothness_weight = 10.0;
-                        c.high_alpha = 1.0;
-                        c.high_actor_rep_grad = true;
-                        c.low_actor_rep_grad = true;
-                        if stitch {
-                            // The published flags are mis-prefixed; this is the intended mixture.
-                            c.value_goals = mix(0.2, 0.3, 0.5, false);
-                        }
-                    }
-                    "humanoidmaze" => {
-                        c.smoothness_weight = 0.0;
-                        c.high_alpha = if name.contains("medium") { 2.0 } else { 1.0 };
-                        c.subgoal_steps = 100;
-                        c.high_actor_rep_grad = true;
-                        c.low_actor_rep_grad = true;
-                        if stitch {
-                            c.value_goals = mix(0.2, 0.3, 0.5, false);
-                        }
-                    }
-                    "cube" => {
-                        c.discount = 0.99;
-                        c.expectile = 0.7;
-                        c.high_alpha = if name.contains("double") { 1.0 } else { 0.5 };
-                        c.low_alpha = 10.0;
-                        c.subgoal_steps = 10;
-                    }
-                    _ => {
-                        // scene
-                        c.discount = 0.998;
-                        c.expectile = 0.7;
-                        c.smoothness_weight = 10.0;
-                        c.high_alpha = 1.0;
-                        c.subgoal_steps = 10;
-                    }
-                }
-                if minimal_tuning {
-                    c.high_alpha = 1.0;
-                    c.low_alpha = 3.0;
-                    c.expectile = 0.7;
-                }
-            }
-            AgentKind::Hiql | AgentKind::Gcivl => {
-                c.discount = if giant || family == "humanoidmaze" {
-                    0.995
-                } else {
-                    0.99
-                };
-                c.subgoal_steps = match family {
-                    "humanoidmaze" => 100,
-                    "cube" | "scene" => 10,
-                    _ => 25,
-                };
-                if stitch {
-                    c.actor_goals = mix(0.0, 0.5, 0.5, false);
-                }
-            }
-        }
-        Ok(c)
-    }
-
     /// The goal dimension for observations of `obs_dim` (see [`Config::goal_dims`]); errors when
     /// the config does not fit observations of that width.
     pub fn goal_dim(&self, obs_dim: usize) -> Result<usize> {
@@ -374,7 +208,7 @@ impl Config {
             0 => obs_dim,
             d if d <= obs_dim => d,
             d => {
-                return Err(TrainerError::config(
+                return Err(ConfigError::field(
                     "goal_dims",
                     format!(
                         "0 (whole observations) or at most the observation's {obs_dim} coordinates"
@@ -384,7 +218,7 @@ impl Config {
             }
         };
         if self.subgoals == SubgoalSpace::XyDirection && d < XY {
-            return Err(TrainerError::config(
+            return Err(ConfigError::field(
                 "subgoals",
                 format!("goals of at least {XY} coordinates (xy first) for xy_direction"),
                 format!("goals of {d}"),
@@ -407,7 +241,7 @@ impl Config {
             if (0.0..=1.0).contains(&p) {
                 Ok(())
             } else {
-                Err(TrainerError::config(field, "a probability in [0, 1]", p))
+                Err(ConfigError::field(field, "a probability in [0, 1]", p))
             }
         };
         for (name, m) in [
@@ -419,7 +253,7 @@ impl Config {
             prob(&format!("{name}.p_rand"), m.p_rand)?;
             let sum = m.p_cur + m.p_traj + m.p_rand;
             if (sum - 1.0).abs() > 1e-6 {
-                return Err(TrainerError::config(
+                return Err(ConfigError::field(
                     format!("{name}.p_cur + p_traj + p_rand"),
                     "1",
                     sum,
@@ -427,55 +261,55 @@ impl Config {
             }
         }
         if !(self.discount > 0.0 && self.discount < 1.0) {
-            return Err(TrainerError::config(
+            return Err(ConfigError::field(
                 "discount",
                 "a value in (0, 1)",
                 self.discount,
             ));
         }
         if self.batch_size == 0 {
-            return Err(TrainerError::config("batch_size", "> 0", self.batch_size));
+            return Err(ConfigError::field("batch_size", "> 0", self.batch_size));
         }
         if self.value_hidden.is_empty() || self.actor_hidden.is_empty() {
-            return Err(TrainerError::config(
+            return Err(ConfigError::field(
                 "value_hidden/actor_hidden",
                 "at least one hidden layer",
                 "an empty list",
             ));
         }
         if !(0.0..=1.0).contains(&self.expectile) {
-            return Err(TrainerError::config(
+            return Err(ConfigError::field(
                 "expectile",
                 "a value in [0, 1]",
                 self.expectile,
             ));
         }
         if self.value_arch != ValueArch::Lan && self.agent != AgentKind::Lavl {
-            return Err(TrainerError::config(
+            return Err(ConfigError::field(
                 "value_arch",
                 "`lan` for hiql and gcivl (the variants exist inside lavl only)",
                 self.value_arch.as_str(),
             ));
         }
-        let iqe_dim = crate::value_arch::IQE_COMPONENT_DIM;
+        let iqe_dim = IQE_COMPONENT_DIM;
         if self.value_arch == ValueArch::Iqe
             && (self.latent_dim == 0 || !self.latent_dim.is_multiple_of(iqe_dim))
         {
-            return Err(TrainerError::config(
+            return Err(ConfigError::field(
                 "latent_dim",
                 format!("a positive multiple of {iqe_dim} for value_arch iqe"),
                 self.latent_dim,
             ));
         }
         if self.value_arch == ValueArch::Mrn && self.latent_dim < 2 {
-            return Err(TrainerError::config(
+            return Err(ConfigError::field(
                 "latent_dim",
                 "at least 2 for value_arch mrn",
                 self.latent_dim,
             ));
         }
         if self.log_interval == 0 || self.checkpoint_interval == 0 {
-            return Err(TrainerError::config(
+            return Err(ConfigError::field(
                 "log_interval/checkpoint_interval",
                 "> 0",
                 0,

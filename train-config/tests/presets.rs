@@ -1,7 +1,6 @@
 //! Presets against the published tables (docs/lavl.md 7, docs/ogbench.md 4.6).
 
-use lavl_trainer::config::{AgentKind, Config, DATASETS};
-use lavl_trainer::sampler::GoalMix;
+use lavl_train_config::{AgentKind, Config, DATASETS, GoalMix};
 
 fn lavl(name: &str) -> Config {
     Config::preset(AgentKind::Lavl, name, false).unwrap()
