@@ -125,6 +125,19 @@ fn hierarchical_policy_only_matches_f64_reference() {
     check_outputs(&ckpt, &model, false);
 }
 
+/// Exports `ckpt` with its value networks, loads the blob into caller storage and checks every
+/// output against the f64 reference.
+fn exported_matches_reference_with_value(ckpt: &Ckpt) {
+    let opts = ExportOptions {
+        with_value: true,
+        ..Default::default()
+    };
+    let export = export(&ckpt.bytes(), &opts).unwrap();
+    let mut storage = vec![0.0f32; Model::weights_len(&export.blob).unwrap()];
+    let model = Model::load_into(&export.blob, &mut storage).unwrap();
+    check_outputs(ckpt, &model, true);
+}
+
 #[test]
 fn flat_actor_matches_f64_reference() {
     let arch = Arch {
@@ -133,17 +146,7 @@ fn flat_actor_matches_f64_reference() {
         ..Arch::antmaze_like()
     };
     let ckpt = Ckpt::random(&arch, 3);
-    let export = export(
-        &ckpt.bytes(),
-        &ExportOptions {
-            with_value: true,
-            ..Default::default()
-        },
-    )
-    .unwrap();
-    let mut storage = vec![0.0f32; Model::weights_len(&export.blob).unwrap()];
-    let model = Model::load_into(&export.blob, &mut storage).unwrap();
-    check_outputs(&ckpt, &model, true);
+    exported_matches_reference_with_value(&ckpt);
 }
 
 #[test]
@@ -157,17 +160,7 @@ fn paper_sized_antmaze_matches_f64_reference() {
     // 512-wide Glorot actors give small means: narrow bounds so that clipping is exercised.
     ckpt.meta.insert("action_low".into(), "-0.05".into());
     ckpt.meta.insert("action_high".into(), "0.05".into());
-    let export = export(
-        &ckpt.bytes(),
-        &ExportOptions {
-            with_value: true,
-            ..Default::default()
-        },
-    )
-    .unwrap();
-    let mut storage = vec![0.0f32; Model::weights_len(&export.blob).unwrap()];
-    let model = Model::load_into(&export.blob, &mut storage).unwrap();
-    check_outputs(&ckpt, &model, true);
+    exported_matches_reference_with_value(&ckpt);
 }
 
 #[test]

@@ -117,6 +117,16 @@ pub enum EnvError {
         "unknown env id '{0}': expected {{pointmaze,antmaze,humanoidmaze}}-{{medium,large,giant}}[-{{navigate,stitch}}][-v0], e.g. antmaze-medium-navigate-v0"
     )]
     BadId(String),
+    /// An env id of no family the harness knows ([`crate::registry::FAMILIES`]).
+    #[error(
+        "unknown env id '{id}': expected an id of one of the families {known} (`sim-harness envs` lists every id)"
+    )]
+    UnknownFamily {
+        /// The id given.
+        id: String,
+        /// The families, comma-separated.
+        known: String,
+    },
     /// The agent XML cannot be read.
     #[error("cannot read agent XML {path}: {source} (run scripts/setup-mujoco.sh first)")]
     Xml {
@@ -170,6 +180,8 @@ pub enum EnvError {
 impl EnvSpec {
     /// Parses an OGBench env id; `-v0` and the dataset kind are optional.
     pub fn parse(id: &str) -> Result<Self, EnvError> {
+        // An id of no known family is named as such; a maze id spelt wrong, by the maze grammar.
+        crate::registry::family_of(id)?;
         let bad = || EnvError::BadId(id.to_string());
         let s = id.strip_suffix("-v0").unwrap_or(id);
         let mut parts = s.split('-');

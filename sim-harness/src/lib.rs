@@ -17,6 +17,7 @@ pub mod maze;
 pub mod mjcf;
 pub mod plot;
 pub mod policy;
+pub mod registry;
 pub mod replay;
 pub mod valueplot;
 pub mod values;

@@ -7,6 +7,7 @@ use clap::{Parser, Subcommand};
 mod commands;
 
 use commands::curves::{PlotCurvesArgs, run_plot_curves};
+use commands::envs::run_envs;
 use commands::eval::{EvalArgs, run_eval};
 use commands::generate::{GenArgs, run_generate};
 use commands::replay::{ReplayArgs, run_replay};
@@ -50,6 +51,8 @@ enum Command {
     Kendall(KendallArgs),
     /// Plot training curves: success of evaluated checkpoints and logged losses, one line per run.
     PlotCurves(PlotCurvesArgs),
+    /// List every env id the harness knows, by family.
+    Envs,
 }
 
 fn main() -> anyhow::Result<()> {
@@ -64,6 +67,7 @@ fn main() -> anyhow::Result<()> {
         Some(Command::Trajectories(a)) => run_trajectories(a),
         Some(Command::Kendall(a)) => run_kendall(a),
         Some(Command::PlotCurves(a)) => run_plot_curves(a),
+        Some(Command::Envs) => run_envs(),
         None => run_eval(cli.eval),
     }
 }

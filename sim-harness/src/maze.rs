@@ -183,45 +183,41 @@ impl Maze {
     /// BFS distances (in cell steps) from `from` over free cells, 4-neighbourhood; -1 where
     /// unreached. Like OGBench, the start cell gets 0 even if it is a wall.
     pub fn bfs(&self, from: Cell) -> Vec<Vec<i32>> {
-        let mut dist = vec![vec![-1i32; self.cols()]; self.rows()];
-        if from.0 >= self.rows() || from.1 >= self.cols() {
-            return dist;
-        }
-        dist[from.0][from.1] = 0;
-        let mut queue = std::collections::VecDeque::from([from]);
-        while let Some((i, j)) = queue.pop_front() {
-            for (di, dj) in NEIGHBOURS {
-                let (ni, nj) = (i as i64 + di, j as i64 + dj);
-                if self.is_free(ni, nj) && dist[ni as usize][nj as usize] == -1 {
-                    dist[ni as usize][nj as usize] = dist[i][j] + 1;
-                    queue.push_back((ni as usize, nj as usize));
-                }
-            }
-        }
-        dist
+        self.bfs_discovery(from).0
     }
 
     /// Cells at BFS distance exactly `d` from `from`, in BFS discovery order (the stitch goal
     /// candidates of `generate_locomaze.py`, which appends them as they are discovered).
     pub fn cells_at_distance(&self, from: Cell, d: i32) -> Vec<Cell> {
+        let (dist, order) = self.bfs_discovery(from);
+        order
+            .into_iter()
+            .filter(|&(i, j)| dist[i][j] == d)
+            .collect()
+    }
+
+    /// Breadth-first search over free cells from `from`: every cell's distance (-1 where
+    /// unreachable) and the cells in the order they were discovered (`from` not among them).
+    fn bfs_discovery(&self, from: Cell) -> (Vec<Vec<i32>>, Vec<Cell>) {
         let mut dist = vec![vec![-1i32; self.cols()]; self.rows()];
-        let mut out = Vec::new();
+        let mut order = Vec::new();
+        if from.0 >= self.rows() || from.1 >= self.cols() {
+            return (dist, order);
+        }
         dist[from.0][from.1] = 0;
         let mut queue = std::collections::VecDeque::from([from]);
         while let Some((i, j)) = queue.pop_front() {
             for (di, dj) in NEIGHBOURS {
                 let (ni, nj) = (i as i64 + di, j as i64 + dj);
                 if self.is_free(ni, nj) && dist[ni as usize][nj as usize] == -1 {
-                    let nd = dist[i][j] + 1;
-                    dist[ni as usize][nj as usize] = nd;
-                    queue.push_back((ni as usize, nj as usize));
-                    if nd == d {
-                        out.push((ni as usize, nj as usize));
-                    }
+                    let cell = (ni as usize, nj as usize);
+                    dist[cell.0][cell.1] = dist[i][j] + 1;
+                    queue.push_back(cell);
+                    order.push(cell);
                 }
             }
         }
-        out
+        (dist, order)
     }
 
     /// The oracle subgoal (`get_oracle_subgoal`): centre of the neighbour of the agent's cell with
@@ -277,29 +273,20 @@ impl Maze {
 
     /// The five evaluation tasks `(init cell, goal cell)` (`set_tasks`).
     pub fn tasks(&self) -> [(Cell, Cell); 5] {
-        match self.size {
-            MazeSize::Medium => [
-                ((1, 1), (6, 6)),
-                ((6, 1), (1, 6)),
-                ((5, 3), (4, 2)),
-                ((6, 5), (6, 1)),
-                ((2, 6), (1, 1)),
-            ],
-            MazeSize::Large => [
-                ((1, 1), (7, 10)),
-                ((5, 4), (7, 1)),
-                ((7, 4), (1, 10)),
-                ((3, 8), (5, 4)),
-                ((1, 1), (5, 4)),
-            ],
-            MazeSize::Giant => [
-                ((1, 1), (10, 14)),
-                ((1, 14), (10, 1)),
-                ((8, 14), (1, 1)),
-                ((8, 3), (5, 12)),
-                ((5, 9), (3, 8)),
-            ],
-        }
+        #[rustfmt::skip]
+        const TASKS: [[(Cell, Cell); 5]; 3] = [
+            // medium
+            [((1, 1), (6, 6)), ((6, 1), (1, 6)), ((5, 3), (4, 2)), ((6, 5), (6, 1)), ((2, 6), (1, 1))],
+            // large
+            [((1, 1), (7, 10)), ((5, 4), (7, 1)), ((7, 4), (1, 10)), ((3, 8), (5, 4)), ((1, 1), (5, 4))],
+            // giant
+            [((1, 1), (10, 14)), ((1, 14), (10, 1)), ((8, 14), (1, 1)), ((8, 3), (5, 12)), ((5, 9), (3, 8))],
+        ];
+        TASKS[match self.size {
+            MazeSize::Medium => 0,
+            MazeSize::Large => 1,
+            MazeSize::Giant => 2,
+        }]
     }
 
     /// Wall boxes in row-major order (the order of `update_tree`, which fixes MuJoCo's geom order).

@@ -39,6 +39,24 @@ pub enum MismatchError {
     },
 }
 
+/// [`check_model`] for a loaded model's metadata, the env's dataset kind counting when its id
+/// names one.
+pub fn check_model_meta(
+    meta: &lavl_runtime::Meta<'_>,
+    env: &EnvSpec,
+    any_maze: bool,
+) -> Result<(), MismatchError> {
+    check_model(
+        meta.env_id(),
+        meta.obs_dim,
+        meta.goal_dim,
+        meta.action_dim,
+        env,
+        env.kind.is_some(),
+        any_maze,
+    )
+}
+
 /// Checks that a model with `meta` can drive `env`: same agent and maze (and dataset kind when
 /// both name one), and obs/action dimensions equal to the env's, goal dimension the observation's
 /// or [`XY_GOAL_DIM`]. With `any_maze`, only the

@@ -10,6 +10,29 @@ fn bin() -> Command {
     Command::new(env!("CARGO_BIN_EXE_sim-harness"))
 }
 
+/// `sim-harness generate` of `episodes` x `steps` rows on `env` with `seed`, quietly, into `out`;
+/// callers add options.
+fn generate(env: &str, episodes: usize, steps: usize, seed: u64, out: &Path) -> Command {
+    let mut c = bin();
+    c.args(["generate", "--env", env, "--quiet"])
+        .args([
+            "--episodes",
+            &episodes.to_string(),
+            "--max-steps",
+            &steps.to_string(),
+        ])
+        .args(["--seed", &seed.to_string(), "--out"])
+        .arg(out);
+    c
+}
+
+/// Runs `cmd`, which must fail; returns its stderr.
+fn run_err(cmd: &mut Command) -> String {
+    let out = cmd.output().expect("spawn sim-harness");
+    assert!(!out.status.success(), "{cmd:?} succeeded");
+    String::from_utf8_lossy(&out.stderr).into_owned()
+}
+
 fn run_ok(cmd: &mut Command) -> String {
     let out = cmd.output().expect("spawn sim-harness");
     let stdout = String::from_utf8_lossy(&out.stdout).into_owned();
@@ -30,20 +53,7 @@ fn arrays(p: &Path) -> Vec<(String, npy::Array)> {
 fn generate_then_evaluate_random_policy() {
     let dir = tempfile::tempdir().unwrap();
     let data = dir.path().join("pm.npz");
-    run_ok(
-        bin()
-            .args([
-                "generate",
-                "--env",
-                "pointmaze-medium",
-                "--kind",
-                "navigate",
-                "--episodes",
-                "10",
-            ])
-            .args(["--max-steps", "40", "--seed", "3", "--quiet", "--out"])
-            .arg(&data),
-    );
+    run_ok(generate("pointmaze-medium", 10, 40, 3, &data).args(["--kind", "navigate"]));
     let a = arrays(&data);
     let names: Vec<&str> = a.iter().map(|(n, _)| n.as_str()).collect();
     assert_eq!(
@@ -80,20 +90,7 @@ fn generate_then_evaluate_random_policy() {
 
     // Same seed -> same data (episodes are seeded individually, whatever the thread count).
     let again = dir.path().join("again.npz");
-    run_ok(
-        bin()
-            .args([
-                "generate",
-                "--env",
-                "pointmaze-medium",
-                "--episodes",
-                "10",
-                "--max-steps",
-                "40",
-            ])
-            .args(["--seed", "3", "--threads", "1", "--quiet", "--out"])
-            .arg(&again),
-    );
+    run_ok(generate("pointmaze-medium", 10, 40, 3, &again).args(["--threads", "1"]));
     assert_eq!(
         arrays(&again),
         a,
@@ -148,14 +145,12 @@ fn generate_then_evaluate_random_policy() {
     assert!(stdout.contains("deadline misses in 5 steps"), "{stdout}");
 
     // Wrong env for this blob: refused with a message naming both ids.
-    let out = bin()
-        .arg("--policy")
-        .arg(&policy)
-        .args(["--env", "antmaze-medium", "--episodes", "1"])
-        .output()
-        .unwrap();
-    assert!(!out.status.success());
-    let err = String::from_utf8_lossy(&out.stderr);
+    let err = run_err(bin().arg("--policy").arg(&policy).args([
+        "--env",
+        "antmaze-medium",
+        "--episodes",
+        "1",
+    ]));
     assert!(
         err.contains("pointmaze-medium-navigate-v0") && err.contains("antmaze-medium"),
         "{err}"
@@ -164,9 +159,8 @@ fn generate_then_evaluate_random_policy() {
     // Garbage blob: a clear load error, no panic.
     let junk = dir.path().join("junk.bin");
     std::fs::write(&junk, b"not a model").unwrap();
-    let out = bin().arg("--policy").arg(&junk).output().unwrap();
-    assert!(!out.status.success());
-    assert!(!String::from_utf8_lossy(&out.stderr).contains("panicked"));
+    let err = run_err(bin().arg("--policy").arg(&junk));
+    assert!(!err.contains("panicked"), "{err}");
 }
 
 #[test]
@@ -175,12 +169,7 @@ fn fewer_than_ten_episodes_write_no_empty_validation_file() {
     // trainer refuse the dataset), and the summary says so.
     let dir = tempfile::tempdir().unwrap();
     let data = dir.path().join("small.npz");
-    let out = run_ok(
-        bin()
-            .args(["generate", "--env", "pointmaze-medium", "--episodes", "3"])
-            .args(["--max-steps", "20", "--seed", "1", "--quiet", "--out"])
-            .arg(&data),
-    );
+    let out = run_ok(&mut generate("pointmaze-medium", 3, 20, 1, &data));
     assert!(data.exists());
     assert!(!dir.path().join("small-val.npz").exists());
     assert!(out.contains("no validation file"), "{out}");
@@ -190,20 +179,7 @@ fn fewer_than_ten_episodes_write_no_empty_validation_file() {
 fn ant_generate_has_gait_phase_and_replays() {
     let dir = tempfile::tempdir().unwrap();
     let data = dir.path().join("ant.npz");
-    run_ok(
-        bin()
-            .args([
-                "generate",
-                "--env",
-                "antmaze-medium-stitch-v0",
-                "--episodes",
-                "2",
-                "--max-steps",
-                "30",
-            ])
-            .args(["--seed", "5", "--quiet", "--out"])
-            .arg(&data),
-    );
+    run_ok(&mut generate("antmaze-medium-stitch-v0", 2, 30, 5, &data));
     let a = arrays(&data);
     let phase = npy::get(&data, &a, "gait_phase").unwrap();
     assert_eq!(phase.shape, vec![60]);
@@ -338,15 +314,13 @@ fn paper_sized_blobs_drive_ant_and_humanoid() {
     // The large-maze blob on the medium maze: refused, unless --any-maze.
     let policy = dir.path().join("ant-large.bin");
     let args = ["--env", "antmaze-medium", "--episodes", "1", "--tasks", "3"];
-    let out = bin()
-        .arg("--policy")
-        .arg(&policy)
-        .args(args)
-        .args(["--max-steps", "2"])
-        .output()
-        .unwrap();
-    assert!(!out.status.success());
-    let err = String::from_utf8_lossy(&out.stderr);
+    let err = run_err(
+        bin()
+            .arg("--policy")
+            .arg(&policy)
+            .args(args)
+            .args(["--max-steps", "2"]),
+    );
     assert!(
         err.contains("antmaze-large-navigate-v0") && err.contains("--any-maze"),
         "{err}"
@@ -363,14 +337,12 @@ fn paper_sized_blobs_drive_ant_and_humanoid() {
     );
     // A humanoid blob on the ant env is refused (env id and dimensions differ) before running.
     let policy = dir.path().join("humanoid.bin");
-    let out = bin()
-        .arg("--policy")
-        .arg(&policy)
-        .args(["--env", "antmaze-medium", "--episodes", "1"])
-        .output()
-        .unwrap();
-    assert!(!out.status.success());
-    let err = String::from_utf8_lossy(&out.stderr);
+    let err = run_err(bin().arg("--policy").arg(&policy).args([
+        "--env",
+        "antmaze-medium",
+        "--episodes",
+        "1",
+    ]));
     assert!(err.contains("refusing to run this policy"), "{err}");
 }
 
@@ -470,27 +442,12 @@ fn expert_action_labels_record_the_noise_free_action_of_the_same_episodes() {
     let dir = tempfile::tempdir().unwrap();
     let gen_file = |label: &str| {
         let data = dir.path().join(format!("{label}.npz"));
-        run_ok(
-            bin()
-                .args([
-                    "generate",
-                    "--env",
-                    "antmaze-medium-navigate",
-                    "--episodes",
-                    "2",
-                ])
-                .args([
-                    "--max-steps",
-                    "40",
-                    "--seed",
-                    "3",
-                    "--sigma",
-                    "0.8",
-                    "--quiet",
-                ])
-                .args(["--action-label", label, "--out"])
-                .arg(&data),
-        );
+        run_ok(generate("antmaze-medium-navigate", 2, 40, 3, &data).args([
+            "--sigma",
+            "0.8",
+            "--action-label",
+            label,
+        ]));
         data
     };
     let (exec, dart) = (gen_file("executed"), gen_file("expert"));

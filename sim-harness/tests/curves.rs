@@ -11,6 +11,20 @@ fn write(p: &Path, s: &str) {
     std::fs::write(p, s).unwrap();
 }
 
+/// A run folder whose `metrics.jsonl` is `metrics` and whose `curve/` holds `reports`
+/// (`(step, success rate)`), read back as run "X".
+fn read_run(metrics: &str, reports: &[(u64, f64)]) -> Result<RunCurves, CurvesError> {
+    let t = tempfile::tempdir().unwrap();
+    write(&t.path().join("metrics.jsonl"), metrics);
+    for &(step, sr) in reports {
+        write(
+            &t.path().join(format!("curve/step{step}.eval.json")),
+            &report(sr),
+        );
+    }
+    RunCurves::read("X", t.path(), None)
+}
+
 fn report(sr: f64) -> String {
     format!("{{\"env\": \"pointmaze-medium-navigate-v0\", \"success_rate\": {sr}, \"tasks\": []}}")
 }
@@ -55,24 +69,22 @@ fn reads_a_resumed_run_last_line_per_step_wins() {
 
 #[test]
 fn flat_agent_actor_loss_falls_back_to_actor_loss() {
-    let t = tempfile::tempdir().unwrap();
-    write(
-        &t.path().join("metrics.jsonl"),
+    let r = read_run(
         "{\"step\": 10, \"value/loss\": 0.5, \"actor/loss\": 4.0}\n",
-    );
-    let r = RunCurves::read("GCIVL", t.path(), None).unwrap();
+        &[],
+    )
+    .unwrap();
     assert_eq!(r.actor_loss, vec![(10.0, 4.0)]);
     assert!(r.success.is_empty());
 }
 
 #[test]
 fn rejects_a_metrics_line_that_is_not_json() {
-    let t = tempfile::tempdir().unwrap();
-    write(
-        &t.path().join("metrics.jsonl"),
+    let e = read_run(
         "{\"step\": 10, \"value/loss\": 0.5}\n{\"step\": 20, \"val\n",
-    );
-    let e = RunCurves::read("X", t.path(), None).unwrap_err();
+        &[],
+    )
+    .unwrap_err();
     assert!(matches!(e, CurvesError::Parse { .. }));
     let msg = e.to_string();
     assert!(msg.contains("metrics.jsonl line 2"), "{msg}");
@@ -80,9 +92,7 @@ fn rejects_a_metrics_line_that_is_not_json() {
 
 #[test]
 fn rejects_a_metrics_line_without_a_step() {
-    let t = tempfile::tempdir().unwrap();
-    write(&t.path().join("metrics.jsonl"), "{\"value/loss\": 0.5}\n");
-    let msg = RunCurves::read("X", t.path(), None)
+    let msg = read_run("{\"value/loss\": 0.5}\n", &[])
         .unwrap_err()
         .to_string();
     assert!(msg.contains("line 1") && msg.contains("`step`"), "{msg}");
@@ -90,10 +100,7 @@ fn rejects_a_metrics_line_without_a_step() {
 
 #[test]
 fn rejects_a_report_without_a_success_rate_in_range() {
-    let t = tempfile::tempdir().unwrap();
-    write(&t.path().join("metrics.jsonl"), "{\"step\": 10}\n");
-    write(&t.path().join("curve/step10.eval.json"), &report(1.5));
-    let msg = RunCurves::read("X", t.path(), None)
+    let msg = read_run("{\"step\": 10}\n", &[(10, 1.5)])
         .unwrap_err()
         .to_string();
     assert!(

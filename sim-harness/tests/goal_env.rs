@@ -123,3 +123,39 @@ fn evaluates_an_env_without_a_maze() {
     let e = evaluate(&mut env, &mut Towards, "towards", &bad, &mut |_, _| ()).unwrap_err();
     assert_eq!(e.to_string(), "task id 6 out of range: expected 1..=5");
 }
+
+#[test]
+fn the_registry_lists_every_maze_id_and_opens_each_family() {
+    use sim_harness::registry::{FAMILIES, all_ids, family_of, open};
+    let ids = all_ids();
+    // 3 bodies x 3 mazes x 2 dataset kinds.
+    assert_eq!(ids.len(), 18);
+    assert!(ids.contains(&"antmaze-medium-navigate-v0".to_string()));
+    assert!(ids.contains(&"humanoidmaze-giant-stitch-v0".to_string()));
+    for id in &ids {
+        assert_eq!(sim_harness::env::EnvSpec::parse(id).unwrap().id(), *id);
+    }
+    let assets = sim_harness::env::default_assets_dir();
+    for (f, dims) in FAMILIES.iter().zip([(2, 2), (29, 8), (69, 21)]) {
+        let id = (f.ids)()[0].clone();
+        assert_eq!(family_of(&id).unwrap().name, f.name);
+        let env = open(&id, &assets).unwrap();
+        assert_eq!((env.obs_dim(), env.action_dim()), dims, "{id}");
+        assert_eq!(env.id(), id);
+        assert_eq!(env.task_count(), 5);
+    }
+}
+
+#[test]
+fn an_id_of_no_family_is_named_with_the_families() {
+    let e = sim_harness::registry::open("cube-single-play-v0", std::path::Path::new("."))
+        .err()
+        .unwrap();
+    assert_eq!(
+        e.to_string(),
+        "unknown env id 'cube-single-play-v0': expected an id of one of the families pointmaze, antmaze, humanoidmaze (`sim-harness envs` lists every id)"
+    );
+    // A maze id spelt wrong keeps the maze grammar's message.
+    let e = sim_harness::env::EnvSpec::parse("antmaze-huge").unwrap_err();
+    assert!(e.to_string().contains("{medium,large,giant}"), "{e}");
+}

@@ -6,137 +6,39 @@ fn lavl(name: &str) -> Config {
     Config::preset(AgentKind::Lavl, name, false).unwrap()
 }
 
-/// (dataset, discount, w_c, beta_h, beta_l, k, kappa, lr, rep grads).
-type TaskRow = (&'static str, f64, f64, f64, f64, usize, f64, f64, bool);
+/// The paper's per-task LAVL settings (its hyperparameter table, as docs/lavl.md 7 copies it), one
+/// dataset a row: discount, w_c, beta_h, beta_l, k, kappa, learning rate, representation grads.
+const LAVL_TABLE: &str = "
+    pointmaze-medium-navigate    0.999 10.0 2.0  3.0 25  0.9 1e-4 true
+    pointmaze-giant-navigate     0.999 10.0 1.0  3.0 25  0.9 1e-4 true
+    pointmaze-large-stitch       0.999 10.0 0.5  3.0 25  0.9 1e-4 true
+    antmaze-large-navigate       0.999 10.0 1.0  3.0 25  0.9 3e-4 true
+    antmaze-giant-stitch         0.999 10.0 1.0  3.0 25  0.9 3e-4 true
+    humanoidmaze-medium-stitch   0.999 0.0  2.0  3.0 100 0.9 3e-4 true
+    humanoidmaze-giant-navigate  0.999 0.0  1.0  3.0 100 0.9 3e-4 true
+    cube-single-play             0.99  0.0  0.5 10.0 10  0.7 3e-4 false
+    cube-double-play             0.99  0.0  1.0 10.0 10  0.7 3e-4 false
+    cube-triple-play             0.99  0.0  0.5 10.0 10  0.7 3e-4 false
+    scene-play                   0.998 10.0 1.0  3.0 10  0.7 3e-4 false
+    pointmaze-large-navigate-v0  0.999 10.0 1.0  3.0 25  0.9 1e-4 true
+";
 
 #[test]
 fn lavl_presets_follow_the_task_table() {
-    // (dataset, discount, w_c, beta_h, beta_l, k, kappa, lr, rep grads)
-    let rows: [TaskRow; 12] = [
-        (
-            "pointmaze-medium-navigate",
-            0.999,
-            10.0,
-            2.0,
-            3.0,
-            25,
-            0.9,
-            1e-4,
-            true,
-        ),
-        (
-            "pointmaze-giant-navigate",
-            0.999,
-            10.0,
-            1.0,
-            3.0,
-            25,
-            0.9,
-            1e-4,
-            true,
-        ),
-        (
-            "pointmaze-large-stitch",
-            0.999,
-            10.0,
-            0.5,
-            3.0,
-            25,
-            0.9,
-            1e-4,
-            true,
-        ),
-        (
-            "antmaze-large-navigate",
-            0.999,
-            10.0,
-            1.0,
-            3.0,
-            25,
-            0.9,
-            3e-4,
-            true,
-        ),
-        (
-            "antmaze-giant-stitch",
-            0.999,
-            10.0,
-            1.0,
-            3.0,
-            25,
-            0.9,
-            3e-4,
-            true,
-        ),
-        (
-            "humanoidmaze-medium-stitch",
-            0.999,
-            0.0,
-            2.0,
-            3.0,
-            100,
-            0.9,
-            3e-4,
-            true,
-        ),
-        (
-            "humanoidmaze-giant-navigate",
-            0.999,
-            0.0,
-            1.0,
-            3.0,
-            100,
-            0.9,
-            3e-4,
-            true,
-        ),
-        (
-            "cube-single-play",
-            0.99,
-            0.0,
-            0.5,
-            10.0,
-            10,
-            0.7,
-            3e-4,
-            false,
-        ),
-        (
-            "cube-double-play",
-            0.99,
-            0.0,
-            1.0,
-            10.0,
-            10,
-            0.7,
-            3e-4,
-            false,
-        ),
-        (
-            "cube-triple-play",
-            0.99,
-            0.0,
-            0.5,
-            10.0,
-            10,
-            0.7,
-            3e-4,
-            false,
-        ),
-        ("scene-play", 0.998, 10.0, 1.0, 3.0, 10, 0.7, 3e-4, false),
-        (
-            "pointmaze-large-navigate-v0",
-            0.999,
-            10.0,
-            1.0,
-            3.0,
-            25,
-            0.9,
-            1e-4,
-            true,
-        ),
-    ];
-    for (name, gamma, wc, bh, bl, k, kappa, lr, grads) in rows {
+    let rows: Vec<Vec<&str>> = LAVL_TABLE
+        .lines()
+        .map(|l| l.split_whitespace().collect::<Vec<_>>())
+        .filter(|r| !r.is_empty())
+        .collect();
+    assert_eq!(rows.len(), 12);
+    for row in rows {
+        let [name, gamma, wc, bh, bl, k, kappa, lr, grads] = row[..] else {
+            panic!("a row of 9 columns: {row:?}")
+        };
+        let f = |x: &str| x.parse::<f64>().unwrap();
+        let (gamma, wc, bh, bl, kappa, lr) = (f(gamma), f(wc), f(bh), f(bl), f(kappa), f(lr));
+        let k: usize = k.parse().unwrap();
+        let grads: bool = grads.parse().unwrap();
         let c = lavl(name);
         assert_eq!(
             (

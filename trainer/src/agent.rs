@@ -166,6 +166,35 @@ fn mean_std_min_max(x: &Tensor<2>) -> [Tensor<1>; 4] {
     [mean, var.sqrt(), x.clone().min(), x.clone().max()]
 }
 
+/// The batch statistics of V: `value/v_mean`, `value/v_std`, `value/v_min`, `value/v_max`.
+fn value_stats(v: &Tensor<2>) -> [(&'static str, Tensor<1>); 4] {
+    let [m, s, lo, hi] = mean_std_min_max(v);
+    [
+        ("value/v_mean", m),
+        ("value/v_std", s),
+        ("value/v_min", lo),
+        ("value/v_max", hi),
+    ]
+}
+
+/// An actor's metrics: its loss and the mean and std of its advantages, named `names`.
+fn actor_metrics(
+    names: [&'static str; 3],
+    loss: Tensor<1>,
+    adv: &Tensor<2>,
+) -> [(&'static str, Tensor<1>); 3] {
+    let [m, s, _, _] = mean_std_min_max(adv);
+    [(names[0], loss), (names[1], m), (names[2], s)]
+}
+
+const HIGH_ACTOR: [&str; 3] = [
+    "high_actor/loss",
+    "high_actor/adv_mean",
+    "high_actor/adv_std",
+];
+const LOW_ACTOR: [&str; 3] = ["low_actor/loss", "low_actor/adv_mean", "low_actor/adv_std"];
+const FLAT_ACTOR: [&str; 3] = ["actor/loss", "actor/adv_mean", "actor/adv_std"];
+
 /// Which parameter set a value computation reads: the online layout (with online or plain
 /// parameters) or the EMA targets.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -662,27 +691,17 @@ impl Agent {
             .neg();
 
         let total = value_loss.clone() + high_loss.clone() + low_loss.clone();
-        let [vm, vstd, vmin, vmax] = mean_std_min_max(&v_plain);
-        let [ahm, ahs, _, _] = mean_std_min_max(&adv_high);
-        let [alm, als, _, _] = mean_std_min_max(&adv_low);
-        let metrics = vec![
+        let mut metrics = vec![
             ("total_loss", total.clone().inner()),
             ("value/loss", value_loss.inner()),
             ("value/ivl_loss", ivl.inner()),
             ("value/continuity_loss", continuity.inner()),
             ("value/delta", delta),
             ("value/ema_v", ema_v.clone()),
-            ("value/v_mean", vm),
-            ("value/v_std", vstd),
-            ("value/v_min", vmin),
-            ("value/v_max", vmax),
-            ("high_actor/loss", high_loss.inner()),
-            ("high_actor/adv_mean", ahm),
-            ("high_actor/adv_std", ahs),
-            ("low_actor/loss", low_loss.inner()),
-            ("low_actor/adv_mean", alm),
-            ("low_actor/adv_std", als),
         ];
+        metrics.extend(value_stats(&v_plain));
+        metrics.extend(actor_metrics(HIGH_ACTOR, high_loss.inner(), &adv_high));
+        metrics.extend(actor_metrics(LOW_ACTOR, low_loss.inner(), &adv_low));
         LossOut {
             total,
             metrics,
@@ -816,27 +835,19 @@ impl Agent {
         let high_loss = (e_h * unit_gaussian_log_prob(mean_h, tgt_rep)).mean().neg();
 
         let total = value_loss.clone() + low_loss.clone() + high_loss.clone();
-        let v_plain = v_avg.inner();
-        let [vm, vstd, vmin, vmax] = mean_std_min_max(&v_plain);
-        let [ahm, ahs, _, _] = mean_std_min_max(&adv_high);
-        let [alm, als, _, _] = mean_std_min_max(&adv_low);
+        let stats = value_stats(&v_avg.inner());
+        let v_mean = stats[0].1.clone();
+        let mut metrics = vec![
+            ("total_loss", total.clone().inner()),
+            ("value/loss", value_loss.inner()),
+        ];
+        metrics.extend(stats);
+        metrics.extend(actor_metrics(HIGH_ACTOR, high_loss.inner(), &adv_high));
+        metrics.extend(actor_metrics(LOW_ACTOR, low_loss.inner(), &adv_low));
         LossOut {
-            metrics: vec![
-                ("total_loss", total.clone().inner()),
-                ("value/loss", value_loss.inner()),
-                ("value/v_mean", vm.clone()),
-                ("value/v_std", vstd),
-                ("value/v_min", vmin),
-                ("value/v_max", vmax),
-                ("high_actor/loss", high_loss.inner()),
-                ("high_actor/adv_mean", ahm),
-                ("high_actor/adv_std", ahs),
-                ("low_actor/loss", low_loss.inner()),
-                ("low_actor/adv_mean", alm),
-                ("low_actor/adv_std", als),
-            ],
+            metrics,
             total,
-            v_mean: vm,
+            v_mean,
         }
     }
 
@@ -880,23 +891,18 @@ impl Agent {
             .mean()
             .neg();
         let total = value_loss.clone() + actor_loss.clone();
-        let v_plain = v_avg.inner();
-        let [vm, vstd, vmin, vmax] = mean_std_min_max(&v_plain);
-        let [am, astd, _, _] = mean_std_min_max(&adv);
+        let stats = value_stats(&v_avg.inner());
+        let v_mean = stats[0].1.clone();
+        let mut metrics = vec![
+            ("total_loss", total.clone().inner()),
+            ("value/loss", value_loss.inner()),
+        ];
+        metrics.extend(stats);
+        metrics.extend(actor_metrics(FLAT_ACTOR, actor_loss.inner(), &adv));
         LossOut {
-            metrics: vec![
-                ("total_loss", total.clone().inner()),
-                ("value/loss", value_loss.inner()),
-                ("value/v_mean", vm.clone()),
-                ("value/v_std", vstd),
-                ("value/v_min", vmin),
-                ("value/v_max", vmax),
-                ("actor/loss", actor_loss.inner()),
-                ("actor/adv_mean", am),
-                ("actor/adv_std", astd),
-            ],
+            metrics,
             total,
-            v_mean: vm,
+            v_mean,
         }
     }
 

@@ -110,13 +110,7 @@ impl Trainer {
             .config
             .normalize_obs
             .then(|| ObsNorm::of(&data, agent.config.subgoals == SubgoalSpace::XyDirection));
-        Ok(Trainer {
-            agent,
-            data,
-            val,
-            device,
-            state,
-        })
+        Ok(Trainer::with_state(agent, data, val, device, state))
     }
 
     /// Restores a trainer from a checkpoint. `config` replaces the stored config when given (it
@@ -146,13 +140,23 @@ impl Trainer {
         config.goal_dim(obs_dim)?;
         let agent = Agent::new(config, obs_dim, action_dim);
         let state = ck.train_state(path, &agent, &device)?;
-        Ok(Trainer {
+        Ok(Trainer::with_state(agent, data, val, device, state))
+    }
+
+    fn with_state(
+        agent: Agent,
+        data: Dataset,
+        val: Option<Dataset>,
+        device: Device,
+        state: TrainState,
+    ) -> Trainer {
+        Trainer {
             agent,
             data,
             val,
             device,
             state,
-        })
+        }
     }
 
     /// One gradient step; returns its metrics (not yet read back).

@@ -2,10 +2,9 @@
 
 mod common;
 
-use std::path::PathBuf;
 use std::process::Command;
 
-use common::{logged_steps, write_line_dataset};
+use common::{fresh_dir, logged_steps, write_line_dataset, write_small_config};
 use lavl_trainer::checkpoint::Checkpoint;
 
 fn train(args: &[&str]) -> std::process::Output {
@@ -23,24 +22,14 @@ fn train(args: &[&str]) -> std::process::Output {
 
 #[test]
 fn config_file_run_folder_and_resume() {
-    let root: PathBuf = std::env::temp_dir().join(format!("lavl-cli-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&root);
-    std::fs::create_dir_all(&root).unwrap();
+    let root = fresh_dir("cli");
     let data = root.join("line.npz");
     write_line_dataset(&data, 8, 1);
     write_line_dataset(&root.join("line-val.npz"), 2, 2);
     let out = root.join("run");
     let config = root.join("config.toml");
-    std::fs::write(
-        &config,
-        format!(
-            "preset = \"pointmaze-medium-navigate\"\ndataset = \"{}\"\nvalue_hidden = [16, 16]\n\
-             actor_hidden = [16]\nbatch_size = 32\nval_batch_size = 16\nlog_interval = 5\n\
-             checkpoint_interval = 10\nseed = 3\n",
-            data.display()
-        ),
-    )
-    .unwrap();
+    let extra = "val_batch_size = 16\nlog_interval = 5\ncheckpoint_interval = 10\nseed = 3\n";
+    write_small_config(&config, &data, extra);
     let out_s = out.to_str().unwrap();
     let config_s = config.to_str().unwrap();
     train(&[
@@ -145,9 +134,7 @@ fn backends_this_build_lacks_are_refused_by_name() {
 
 #[test]
 fn config_errors_name_the_field_what_was_expected_and_found() {
-    let root: PathBuf = std::env::temp_dir().join(format!("lavl-cfg-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&root);
-    std::fs::create_dir_all(&root).unwrap();
+    let root = fresh_dir("cfg");
     let data = root.join("d.npz");
     write_line_dataset(&data, 4, 1);
     let run = |config: &str, name: &str| {

@@ -9,7 +9,7 @@ use std::path::{Path, PathBuf};
 use std::process::Command;
 use std::time::Duration;
 
-use common::{logged_steps, write_line_dataset};
+use common::{fresh_dir, logged_steps, write_line_dataset, write_small_config};
 use lavl_tests::{
     ReadOnlyFolder, fails_naming, kill_after_each, limit_file_size, obey_permissions, run_ok,
     scattered, temp_files_in,
@@ -18,28 +18,13 @@ use lavl_trainer::checkpoint::Checkpoint;
 
 const STEPS: u64 = 600;
 
-fn fresh_dir(name: &str) -> PathBuf {
-    let root = std::env::temp_dir().join(format!("lavl-crash-{name}-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&root);
-    std::fs::create_dir_all(&root).unwrap();
-    root
-}
-
 /// A tiny dataset and a config that checkpoints after every step.
 fn setup(root: &Path) -> PathBuf {
     let data = root.join("line.npz");
     write_line_dataset(&data, 8, 1);
     let config = root.join("config.toml");
-    std::fs::write(
-        &config,
-        format!(
-            "preset = \"pointmaze-medium-navigate\"\ndataset = \"{}\"\nvalue_hidden = [16, 16]\n\
-             actor_hidden = [16]\nbatch_size = 32\nlog_interval = 1\ncheckpoint_interval = 1\n\
-             seed = 5\nsteps = {STEPS}\n",
-            data.display()
-        ),
-    )
-    .unwrap();
+    let extra = format!("log_interval = 1\ncheckpoint_interval = 1\nseed = 5\nsteps = {STEPS}\n");
+    write_small_config(&config, &data, &extra);
     config
 }
 
@@ -63,7 +48,7 @@ fn step_of(ck: &Checkpoint) -> u64 {
 
 #[test]
 fn sigkill_at_any_moment_then_resume_ends_where_an_uninterrupted_run_does() {
-    let root = fresh_dir("kill");
+    let root = fresh_dir("crash-kill");
     let config = setup(&root);
 
     let reference = root.join("reference");
@@ -128,7 +113,7 @@ fn sigkill_at_any_moment_then_resume_ends_where_an_uninterrupted_run_does() {
 /// one into a folder without write permission.
 #[test]
 fn a_failed_checkpoint_write_is_named_and_keeps_the_previous_checkpoint() {
-    let root = fresh_dir("full");
+    let root = fresh_dir("crash-full");
     let config = setup(&root);
     let run = root.join("run");
     run_ok(command(&config, &run).args(["--steps", "10"]));

@@ -197,13 +197,7 @@ fn check_lavl(continuity: Continuity, high_alpha: f64, normalize_adv: bool, sub:
     let (params, target) = lavl_state(&agent);
     let ema_v = -7.0;
     let r = rows();
-    let out = agent.loss(
-        &params,
-        &params,
-        &target,
-        &Tensor::from_floats([ema_v as f32], &default_device()),
-        &batch(&r),
-    );
+    let out = loss_of(&agent, &params, &target, ema_v, &r);
 
     let l = &agent.layout;
     let tl = &agent.target_layout;
@@ -390,24 +384,37 @@ fn two_head_loss(c: &Config, r: &Rows, v: &HeadValue<'_>, vt: &HeadValue<'_>) ->
     total
 }
 
-#[test]
-fn gcivl_losses() {
-    let c = tiny_config(AgentKind::Gcivl);
+/// A baseline agent's parameters, and targets that differ from them (initialised from
+/// `target_seed`), so that the losses tell online and target networks apart.
+fn baseline_state(c: &Config, target_seed: u64) -> (Agent, Vec<Tensor<2>>, Vec<Tensor<2>>) {
     let agent = Agent::new(c.clone(), OD, AD);
     let d = default_device();
     let params = TrainState::new(&agent, &d).params;
     let mut oc = c.clone();
-    oc.seed = 3;
+    oc.seed = target_seed;
     let other = Agent::new(oc, OD, AD);
     let target = other.initial_targets(&TrainState::new(&other, &d).params);
+    (agent, params, target)
+}
+
+/// The agent's losses on the fixed batch `r` (online parameters for both online arguments).
+fn loss_of(
+    agent: &Agent,
+    params: &[Tensor<2>],
+    target: &[Tensor<2>],
+    ema_v: f64,
+    r: &Rows,
+) -> LossOut {
+    let ema = Tensor::from_floats([ema_v as f32], &default_device());
+    agent.loss(params, params, target, &ema, &batch(r))
+}
+
+#[test]
+fn gcivl_losses() {
+    let c = tiny_config(AgentKind::Gcivl);
+    let (agent, params, target) = baseline_state(&c, 3);
     let r = rows();
-    let out = agent.loss(
-        &params,
-        &params,
-        &target,
-        &Tensor::from_floats([0.0], &d),
-        &batch(&r),
-    );
+    let out = loss_of(&agent, &params, &target, 0.0, &r);
     let heads = [
         ref_net(&agent.layout, &params, NetId::TrainOnly("value.0")),
         ref_net(&agent.layout, &params, NetId::TrainOnly("value.1")),
@@ -459,21 +466,9 @@ fn hiql_losses_with_xy_direction_subgoals() {
 fn check_hiql(sub: SubgoalSpace) {
     let c = with_subgoals(tiny_config(AgentKind::Hiql), sub);
     let xy = sub == SubgoalSpace::XyDirection;
-    let agent = Agent::new(c.clone(), OD, AD);
-    let d = default_device();
-    let params = TrainState::new(&agent, &d).params;
-    let mut oc = c.clone();
-    oc.seed = 4;
-    let other = Agent::new(oc, OD, AD);
-    let target = other.initial_targets(&TrainState::new(&other, &d).params);
+    let (agent, params, target) = baseline_state(&c, 4);
     let r = rows();
-    let out = agent.loss(
-        &params,
-        &params,
-        &target,
-        &Tensor::from_floats([0.0], &d),
-        &batch(&r),
-    );
+    let out = loss_of(&agent, &params, &target, 0.0, &r);
     let l = &agent.layout;
     let goal_rep = ref_net(l, &params, NetId::TrainOnly("goal_rep"));
     let heads = [

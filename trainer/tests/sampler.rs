@@ -28,13 +28,37 @@ fn episodes(lengths: &[usize]) -> Dataset {
 
 const N: usize = 100_000;
 
+fn sampler(d: &Dataset) -> GoalSampler<'_> {
+    GoalSampler {
+        data: d,
+        discount: 0.99,
+    }
+}
+
+/// How often `draw` gives each row in `N` draws.
+fn histogram<const K: usize>(mut draw: impl FnMut() -> usize) -> [usize; K] {
+    let mut counts = [0; K];
+    for _ in 0..N {
+        counts[draw()] += 1;
+    }
+    counts
+}
+
+/// The mean row of a histogram.
+fn mean_row(counts: &[usize]) -> f64 {
+    let total: usize = counts.iter().sum();
+    let weighted: f64 = counts
+        .iter()
+        .enumerate()
+        .map(|(i, &c)| i as f64 * c as f64)
+        .sum();
+    weighted / total as f64
+}
+
 #[test]
 fn geometric_future_has_mean_one_over_p_and_stops_at_the_last_valid_row() {
     let d = episodes(&[5001]);
-    let s = GoalSampler {
-        data: &d,
-        discount: 0.99,
-    };
+    let s = sampler(&d);
     let mut rng = Rng::new(1);
     let mean = (0..N)
         .map(|_| s.geometric_future(0, &mut rng) as f64)
@@ -52,24 +76,13 @@ fn geometric_future_has_mean_one_over_p_and_stops_at_the_last_valid_row() {
 #[test]
 fn uniform_future_is_uniform_on_idx_plus_one_to_final() {
     let d = episodes(&[11, 21]);
-    let s = GoalSampler {
-        data: &d,
-        discount: 0.99,
-    };
+    let s = sampler(&d);
     let mut rng = Rng::new(2);
     // Row 12 (second episode, F = 30): goals uniform on 13..=30, with the rounding halving ends.
-    let mut counts = [0usize; 32];
-    for _ in 0..N {
-        counts[s.uniform_future(12, &mut rng)] += 1;
-    }
+    let counts: [usize; 32] = histogram(|| s.uniform_future(12, &mut rng));
     assert_eq!(counts[..13].iter().sum::<usize>(), 0);
     assert_eq!(counts[31], 0, "the invalid last row is never a goal");
-    let mean: f64 = counts
-        .iter()
-        .enumerate()
-        .map(|(i, &c)| i as f64 * c as f64)
-        .sum::<f64>()
-        / N as f64;
+    let mean = mean_row(&counts);
     assert!((mean - 21.5).abs() < 0.1, "mean {mean}");
     // Interior values are equally likely (each ~ 1/17 of the mass).
     for &c in &counts[14..30] {
@@ -83,15 +96,9 @@ fn uniform_future_is_uniform_on_idx_plus_one_to_final() {
 #[test]
 fn random_goals_are_uniform_over_valid_rows() {
     let d = episodes(&[3, 4]);
-    let s = GoalSampler {
-        data: &d,
-        discount: 0.99,
-    };
+    let s = sampler(&d);
     let mut rng = Rng::new(3);
-    let mut counts = [0usize; 7];
-    for _ in 0..N {
-        counts[s.random(&mut rng)] += 1;
-    }
+    let counts: [usize; 7] = histogram(|| s.random(&mut rng));
     assert_eq!(counts[2] + counts[6], 0, "invalid rows are never drawn");
     for &i in &[0, 1, 3, 4, 5] {
         let f = counts[i] as f64 / N as f64;
@@ -102,10 +109,7 @@ fn random_goals_are_uniform_over_valid_rows() {
 #[test]
 fn mixture_matches_its_probabilities() {
     let d = episodes(&[2001, 2001]);
-    let s = GoalSampler {
-        data: &d,
-        discount: 0.99,
-    };
+    let s = sampler(&d);
     let mut rng = Rng::new(4);
     let mix = GoalMix {
         p_cur: 0.2,

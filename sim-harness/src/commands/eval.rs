@@ -10,7 +10,7 @@ use sim_harness::env::{Env, EnvSpec, default_assets_dir};
 use sim_harness::eval::{self, Controller, EvalConfig, Report};
 use sim_harness::expert::{AntGait, Expert};
 use sim_harness::plot;
-use sim_harness::policy::{RuntimeController, Subgoals, check_model};
+use sim_harness::policy::{RuntimeController, Subgoals, check_model_meta};
 
 use super::common::{PolicyFile, bar};
 
@@ -116,15 +116,7 @@ pub(crate) fn run_eval(a: EvalArgs) -> Result<()> {
     let spec = EnvSpec::parse(&env_id)?;
     if let Some(m) = &model {
         let meta = m.meta();
-        check_model(
-            meta.env_id(),
-            meta.obs_dim,
-            meta.goal_dim,
-            meta.action_dim,
-            &spec,
-            spec.kind.is_some(),
-            a.any_maze,
-        )
+        check_model_meta(&meta, &spec, a.any_maze)
         .with_context(|| {
             // The --any-maze hint only helps when the blob is for this agent.
             let same_agent = EnvSpec::parse(meta.env_id()).is_ok_and(|m| m.body == spec.body);

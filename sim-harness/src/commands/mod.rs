@@ -2,6 +2,7 @@
 
 pub(crate) mod common;
 pub(crate) mod curves;
+pub(crate) mod envs;
 pub(crate) mod eval;
 pub(crate) mod generate;
 pub(crate) mod replay;

@@ -10,16 +10,14 @@ use lavl_datafiles::npy;
 use sim_harness::env::{Env, EnvSpec, default_assets_dir};
 use sim_harness::expert::AntGait;
 use sim_harness::maze::Maze;
-use sim_harness::policy::check_model;
+use sim_harness::policy::check_model_meta;
 use sim_harness::{valueplot, values};
 
 use super::common::{PolicyFile, bar};
 
+/// The states a value is evaluated at: a grid over the maze's free cells, for one task's goal.
 #[derive(Args, Debug)]
-pub(crate) struct ValueStatesArgs {
-    /// Env id, e.g. antmaze-large or pointmaze-medium-navigate-v0.
-    #[arg(long)]
-    env: String,
+pub(crate) struct GridArgs {
     /// Evaluation task (1..=5) whose goal cell is the fixed goal.
     #[arg(long, default_value_t = 1)]
     task: usize,
@@ -29,6 +27,15 @@ pub(crate) struct ValueStatesArgs {
     /// Seed of the goal observation's reset noise and random actions.
     #[arg(long, default_value_t = 0)]
     seed: u64,
+}
+
+#[derive(Args, Debug)]
+pub(crate) struct ValueStatesArgs {
+    /// Env id, e.g. antmaze-large or pointmaze-medium-navigate-v0.
+    #[arg(long)]
+    env: String,
+    #[command(flatten)]
+    grid: GridArgs,
     /// Output .npz.
     #[arg(long)]
     out: PathBuf,
@@ -67,15 +74,8 @@ pub(crate) struct ValueMapArgs {
     /// Accept a blob trained on another maze of the same agent.
     #[arg(long)]
     any_maze: bool,
-    /// Evaluation task (1..=5) whose goal cell is the fixed goal.
-    #[arg(long, default_value_t = 1)]
-    task: usize,
-    /// Grid points per world unit.
-    #[arg(long, default_value_t = 2.0)]
-    resolution: f64,
-    /// Seed of the goal observation.
-    #[arg(long, default_value_t = 0)]
-    seed: u64,
+    #[command(flatten)]
+    grid: GridArgs,
     /// Panel title.
     #[arg(long, default_value = "LAVL")]
     label: String,
@@ -158,7 +158,7 @@ pub(crate) struct KendallArgs {
 pub(crate) fn run_value_states(a: ValueStatesArgs) -> Result<()> {
     let spec = EnvSpec::parse(&a.env)?;
     let mut env = Env::new(spec, &a.assets.unwrap_or_else(default_assets_dir))?;
-    let vs = values::value_states(&mut env, a.task, a.resolution, a.seed)?;
+    let vs = values::value_states(&mut env, a.grid.task, a.grid.resolution, a.grid.seed)?;
     vs.write_npz(&a.out)?;
     println!(
         "{} task {}: {} states on a {} x {} grid ({} per unit), goal xy ({}, {}) -> {}",
@@ -238,26 +238,12 @@ pub(crate) fn run_value_map(a: ValueMapArgs) -> Result<()> {
     let mut file = PolicyFile::read(&a.policy)?;
     let model = file.model()?;
     let meta = model.meta();
-    if !meta.has_value {
-        bail!(
-            "policy {} has no value networks: export the LAVL checkpoint with `lavl-export --with-value` (HIQL/GCIVL values come from `lavl-train value` and `plot-values`)",
-            a.policy.display()
-        );
-    }
+    require_value(&meta, &a.policy)?;
     let env_id = a.env.clone().unwrap_or_else(|| meta.env_id().to_string());
     let spec = EnvSpec::parse(&env_id)?;
-    check_model(
-        meta.env_id(),
-        meta.obs_dim,
-        meta.goal_dim,
-        meta.action_dim,
-        &spec,
-        spec.kind.is_some(),
-        a.any_maze,
-    )
-    .context("refusing to map this policy's value")?;
+    check_model_meta(&meta, &spec, a.any_maze).context("refusing to map this policy's value")?;
     let mut env = Env::new(spec, &a.assets.clone().unwrap_or_else(default_assets_dir))?;
-    let vs = values::value_states(&mut env, a.task, a.resolution, a.seed)?;
+    let vs = values::value_states(&mut env, a.grid.task, a.grid.resolution, a.grid.seed)?;
     let mut policy = lavl_runtime::Policy::new(&model);
     // A model of xy goals reads the goal observation's first coordinates.
     let goal: Vec<f32> = vs.goal[..meta.goal_dim].iter().map(|&x| x as f32).collect();
@@ -308,12 +294,7 @@ pub(crate) fn run_value(a: ValueArgs) -> Result<()> {
     let mut file = PolicyFile::read(&a.policy)?;
     let model = file.model()?;
     let meta = model.meta();
-    if !meta.has_value {
-        bail!(
-            "policy {} has no value networks: export the LAVL checkpoint with `lavl-export --with-value`",
-            a.policy.display()
-        );
-    }
+    require_value(&meta, &a.policy)?;
     // The files hold goal observations; a model of xy goals reads their first coordinates.
     let rows = lavl_datafiles::rows::RowsWithGoals::read(&a.states, meta.obs_dim)?;
     let mut policy = lavl_runtime::Policy::new(&model);
@@ -388,5 +369,16 @@ pub(crate) fn run_kendall(a: KendallArgs) -> Result<()> {
         k.episodes,
         a.out.display()
     );
+    Ok(())
+}
+
+/// Refuses a policy blob exported without its value networks.
+fn require_value(meta: &lavl_runtime::Meta<'_>, policy: &std::path::Path) -> Result<()> {
+    if !meta.has_value {
+        bail!(
+            "policy {} has no value networks: export the LAVL checkpoint with `lavl-export --with-value` (HIQL/GCIVL values come from `lavl-train value` and `plot-values`)",
+            policy.display()
+        );
+    }
     Ok(())
 }

@@ -14,6 +14,25 @@ pub enum Arr<'a> {
     U8(&'a str, Vec<u64>, Vec<u8>),
 }
 
+/// An empty folder of the system's temporary folder, `lavl-TAG-PID` (emptied if it exists).
+pub fn fresh_dir(tag: &str) -> std::path::PathBuf {
+    let root = std::env::temp_dir().join(format!("lavl-{tag}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&root);
+    std::fs::create_dir_all(&root).unwrap();
+    root
+}
+
+/// Writes a TOML config at `path` for quick runs on `data`: the pointmaze-medium preset with
+/// 2 x 16 value and 1 x 16 actor networks, batch 32, plus the TOML lines `extra`.
+pub fn write_small_config(path: &Path, data: &Path, extra: &str) {
+    let text = format!(
+        "preset = \"pointmaze-medium-navigate\"\ndataset = \"{}\"\nvalue_hidden = [16, 16]\n\
+         actor_hidden = [16]\nbatch_size = 32\n{extra}",
+        data.display()
+    );
+    std::fs::write(path, text).unwrap();
+}
+
 /// Rows per episode of [`write_line_dataset`].
 pub const LINE_ROWS_PER_EPISODE: usize = 41;
 
@@ -48,57 +67,43 @@ pub fn logged_steps(run: &Path) -> Vec<u64> {
         .collect()
 }
 
+impl Arr<'_> {
+    /// The array's name in the archive.
+    pub fn name(&self) -> &str {
+        match self {
+            Arr::F32(n, ..) | Arr::F64(n, ..) | Arr::Bool(n, ..) | Arr::U8(n, ..) => n,
+        }
+    }
+}
+
 pub fn write_npz(path: &Path, arrays: Vec<Arr<'_>>) {
     let mut npz = npyz::npz::NpzWriter::create(path).unwrap();
     for a in arrays {
         match a {
-            Arr::F32(name, shape, data) => {
-                let mut w = npz
-                    .array::<f32>(name, Default::default())
-                    .unwrap()
-                    .default_dtype()
-                    .shape(&shape)
-                    .begin_nd()
-                    .unwrap();
-                w.extend(data).unwrap();
-                w.finish().unwrap();
-            }
-            Arr::F64(name, shape, data) => {
-                let mut w = npz
-                    .array::<f64>(name, Default::default())
-                    .unwrap()
-                    .default_dtype()
-                    .shape(&shape)
-                    .begin_nd()
-                    .unwrap();
-                w.extend(data).unwrap();
-                w.finish().unwrap();
-            }
-            Arr::Bool(name, shape, data) => {
-                let mut w = npz
-                    .array::<bool>(name, Default::default())
-                    .unwrap()
-                    .default_dtype()
-                    .shape(&shape)
-                    .begin_nd()
-                    .unwrap();
-                w.extend(data).unwrap();
-                w.finish().unwrap();
-            }
-            Arr::U8(name, shape, data) => {
-                let mut w = npz
-                    .array::<u8>(name, Default::default())
-                    .unwrap()
-                    .default_dtype()
-                    .shape(&shape)
-                    .begin_nd()
-                    .unwrap();
-                w.extend(data).unwrap();
-                w.finish().unwrap();
-            }
+            Arr::F32(name, shape, data) => put(&mut npz, name, &shape, data),
+            Arr::F64(name, shape, data) => put(&mut npz, name, &shape, data),
+            Arr::Bool(name, shape, data) => put(&mut npz, name, &shape, data),
+            Arr::U8(name, shape, data) => put(&mut npz, name, &shape, data),
         }
     }
     npz.zip_writer().finish().unwrap();
+}
+
+fn put<W: std::io::Write + std::io::Seek, T: npyz::AutoSerialize>(
+    npz: &mut npyz::npz::NpzWriter<W>,
+    name: &str,
+    shape: &[u64],
+    data: Vec<T>,
+) {
+    let mut w = npz
+        .array::<T>(name, Default::default())
+        .unwrap()
+        .default_dtype()
+        .shape(shape)
+        .begin_nd()
+        .unwrap();
+    w.extend(data).unwrap();
+    w.finish().unwrap();
 }
 
 /// tanh-approximate GELU.
