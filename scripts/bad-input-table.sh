@@ -53,6 +53,9 @@ head -c 2000 "$work/run/checkpoint.safetensors" > "$work/truncated.safetensors"
 head -c 300 "$work/ok.bin" > "$work/truncated.bin"
 printf 'batch_sizee = 4\n' > "$work/unknown-field.toml"
 printf 'batch_size = "big"\n' > "$work/wrong-type.toml"
+printf 'agent = "sac"\n' > "$work/unknown-agent.toml"
+printf 'lr = = 1\n' > "$work/not-toml.toml"
+printf '[1, 2]\n' > "$work/not-an-object.json"
 
 echo "| CLI | input | exit | error | test |"
 echo "| --- | --- | --- | --- | --- |"
@@ -79,6 +82,9 @@ lavl-train|one action row fewer than observations|trainer/tests/npz.rs rejects_a
 lavl-train|a truncated .npz|trainer/tests/npz.rs rejects_a_truncated_npz|train $work/truncated.npz
 lavl-train|a config with an unknown field|trainer/tests/cli.rs config_errors_name_the_field_what_was_expected_and_found|train $work/ok.npz --config $work/unknown-field.toml
 lavl-train|a config field of the wrong type|trainer/tests/cli.rs config_errors_name_the_field_what_was_expected_and_found|train $work/ok.npz --config $work/wrong-type.toml
+lavl-train|a config naming an unknown agent|train-config/tests/file.rs rejects_an_unknown_agent|train $work/ok.npz --config $work/unknown-agent.toml
+lavl-train|a config that is not TOML|train-config/tests/file.rs rejects_malformed_toml_and_json_naming_the_file|train $work/ok.npz --config $work/not-toml.toml
+lavl-train|a JSON config that is not an object|train-config/tests/file.rs rejects_a_top_level_that_is_not_a_table|train $work/ok.npz --config $work/not-an-object.json
 lavl-export|a truncated checkpoint|exporter/tests/rejects.rs rejects_bytes_that_are_not_safetensors|$EXPORT $work/truncated.safetensors --out $work/x.bin
 lavl-export|a dataset instead of a checkpoint|exporter/tests/cli.rs export_errors_name_the_problem_and_leave_no_file|$EXPORT $work/ok.npz --out $work/x.bin
 lavl-export inspect|a truncated blob|exporter/tests/cli.rs inspect_names_the_error_of_malformed_blobs|$EXPORT inspect $work/truncated.bin
