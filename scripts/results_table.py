@@ -72,12 +72,32 @@ def fail(msg):
     sys.exit(f"results_table.py: error: {msg}")
 
 
+def write_atomic(path, text):
+    """The project's atomic write (lavl-datafiles' `write_atomic`, here for the scripts): a
+    temporary file in the same folder, synced, renamed over `path`, then the folder synced; on
+    error the temporary file is removed and the previous file stays."""
+    folder = os.path.dirname(os.path.abspath(path))
+    os.makedirs(folder, exist_ok=True)
+    tmp = os.path.join(folder, f".{os.path.basename(path)}.tmp-{os.getpid()}")
+    try:
+        with open(tmp, "w") as f:
+            f.write(text)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.remove(tmp)
+        raise
+    fd = os.open(folder, os.O_RDONLY)
+    try:
+        os.fsync(fd)
+    finally:
+        os.close(fd)
+
+
 def write_json(path, obj):
-    tmp = path + ".tmp"
-    with open(tmp, "w") as f:
-        json.dump(obj, f, indent=2, sort_keys=True)
-        f.write("\n")
-    os.replace(tmp, path)
+    write_atomic(path, json.dumps(obj, indent=2, sort_keys=True) + "\n")
 
 
 def cmd_record(a):
@@ -208,11 +228,7 @@ def cmd_table(a):
             text = old[:old.index(BEGIN)] + block + old[old.index(END) + len(END):]
         else:
             text = old.rstrip("\n") + "\n\n" + block + "\n"
-    os.makedirs(os.path.dirname(os.path.abspath(a.out)), exist_ok=True)
-    tmp = f"{a.out}.{os.getpid()}.tmp"
-    with open(tmp, "w") as f:
-        f.write(text)
-    os.replace(tmp, a.out)
+    write_atomic(a.out, text)
     print(f"{a.out}: {len(groups)} rows from {len(recs)} records")
 
 

@@ -56,6 +56,8 @@ cargo run --quiet --release --locked -p lavl-python --example reference -- "$ref
 LAVL_REFERENCE_DIR="$reference" LAVL_SIM_HARNESS="${LAVL_SIM_HARNESS:-${CARGO_TARGET_DIR:-target}/release/sim-harness}" \
     "${LAVL_VENV:-.venv}/bin/python" -m pytest -p no:cacheprovider python/tests
 rm -rf "$reference"
+# The results bookkeeping of scripts/results.sh on synthetic records.
+python3 scripts/results_table.py selftest
 
 step "no_std build: lavl-runtime for thumbv7em-none-eabihf"
 thumb=no

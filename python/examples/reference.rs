@@ -14,6 +14,11 @@ use lavl_runtime::blob::{self, DType, Header};
 use lavl_runtime::random::{RandomArch, SplitMix64};
 use lavl_runtime::{Kernels, LoadError, Model, Policy, StepError};
 
+// The Python exceptions' `kind`, computed by the module's own code.
+#[path = "../src/variant.rs"]
+mod variant;
+use variant::variant;
+
 /// Rows of inputs per case.
 const ROWS: usize = 64;
 
@@ -55,16 +60,6 @@ fn js(s: &str) -> String {
     }
     o.push('"');
     o
-}
-
-/// The variant name of an error (`Debug` up to the first non-identifier character), as the
-/// Python exceptions' `kind`.
-fn variant(debug: String) -> String {
-    debug
-        .split(|c: char| !c.is_ascii_alphanumeric())
-        .next()
-        .unwrap_or_default()
-        .to_string()
 }
 
 fn random_rows(rng: &mut SplitMix64, rows: usize, cols: usize, scale: f32) -> Vec<f32> {
@@ -233,7 +228,7 @@ fn case(
                     "{}: {{\"error\": {}, \"kind\": {}}}",
                     js(call),
                     js(&e.to_string()),
-                    js(&variant(format!("{e:?}")))
+                    js(&variant(&e))
                 )),
             }
         }
@@ -386,7 +381,7 @@ fn rejects(dir: &Path) -> Result<Vec<String>, Box<dyn std::error::Error>> {
             "{{\"name\": {}, \"blob\": {}, \"kind\": {}, \"message\": {}}}",
             js(name),
             js(&file),
-            js(&variant(format!("{e:?}"))),
+            js(&variant(&e)),
             js(&e.to_string())
         ));
     }

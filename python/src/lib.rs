@@ -39,27 +39,21 @@ pyo3::create_exception!(
      the variant, `row` the batch row (None for a single call)."
 );
 
-/// The name of an error's variant: its `Debug` text up to the first non-identifier character.
-fn variant(debug: String) -> String {
-    debug
-        .split(|c: char| !c.is_ascii_alphanumeric())
-        .next()
-        .unwrap_or_default()
-        .to_string()
-}
+mod variant;
+use variant::variant;
 
 fn load_error(py: Python<'_>, e: RtLoadError) -> PyErr {
     let err = LoadError::new_err(e.to_string());
     // Setting an attribute on a fresh exception instance cannot fail in practice; if it did, the
     // exception would still carry the message.
-    let _ = err.value(py).setattr("kind", variant(format!("{e:?}")));
+    let _ = err.value(py).setattr("kind", variant(&e));
     err
 }
 
 fn step_error(py: Python<'_>, e: RtStepError, row: Option<usize>) -> PyErr {
     let err = StepError::new_err(e.to_string());
     let value = err.value(py);
-    let _ = value.setattr("kind", variant(format!("{e:?}")));
+    let _ = value.setattr("kind", variant(&e));
     let _ = value.setattr("row", row);
     // The message stays exactly the runtime's; a note (shown in tracebacks, Python 3.11+) names
     // the batch row.
@@ -260,6 +254,19 @@ fn same_rows(a: (&str, &In<'_>), b: (&str, &In<'_>)) -> PyResult<usize> {
         )));
     }
     Ok(a.1.rows())
+}
+
+/// One call's output: `out` (or a new array) of `n` values, written by `f`; on error `out` is
+/// untouched.
+fn single<'py>(
+    py: Python<'py>,
+    out: Option<&Bound<'py, PyAny>>,
+    n: usize,
+    f: impl FnOnce(&mut [f32]) -> Result<(), RtStepError>,
+) -> PyResult<Bound<'py, PyArrayDyn<f32>>> {
+    let out = output(py, out, &[n])?;
+    write_into(&out, |dst| f(dst).map_err(|e| step_error(py, e, None)))?;
+    Ok(out)
 }
 
 /// Runs `f(row of x, row of y, row of out)` for every row with the GIL released; the first
@@ -504,14 +511,8 @@ impl Policy {
     ) -> PyResult<Bound<'py, PyArrayDyn<f32>>> {
         let (o, g) = (In::new("obs", obs, 1)?, In::new("goal", goal, 1)?);
         let n = self.inner.model().header().action_dim as usize;
-        let out = output(py, out, &[n])?;
         let policy = &mut self.inner.policy;
-        write_into(&out, |dst| {
-            policy
-                .step(o.slice(), g.slice(), dst)
-                .map_err(|e| step_error(py, e, None))
-        })?;
-        Ok(out)
+        single(py, out, n, |dst| policy.step(o.slice(), g.slice(), dst))
     }
 
     /// The high-level policy's subgoal (`subgoal_dim`, length `sqrt(subgoal_dim)`) for
@@ -526,14 +527,8 @@ impl Policy {
     ) -> PyResult<Bound<'py, PyArrayDyn<f32>>> {
         let (o, g) = (In::new("obs", obs, 1)?, In::new("goal", goal, 1)?);
         let n = self.inner.model().header().subgoal_dim as usize;
-        let out = output(py, out, &[n])?;
         let policy = &mut self.inner.policy;
-        write_into(&out, |dst| {
-            policy
-                .subgoal(o.slice(), g.slice(), dst)
-                .map_err(|e| step_error(py, e, None))
-        })?;
-        Ok(out)
+        single(py, out, n, |dst| policy.subgoal(o.slice(), g.slice(), dst))
     }
 
     /// The low-level policy's action (`action_dim`, clipped to the blob's bounds) towards
@@ -548,14 +543,8 @@ impl Policy {
     ) -> PyResult<Bound<'py, PyArrayDyn<f32>>> {
         let (o, s) = (In::new("obs", obs, 1)?, In::new("subgoal", subgoal, 1)?);
         let n = self.inner.model().header().action_dim as usize;
-        let out = output(py, out, &[n])?;
         let policy = &mut self.inner.policy;
-        write_into(&out, |dst| {
-            policy
-                .action(o.slice(), s.slice(), dst)
-                .map_err(|e| step_error(py, e, None))
-        })?;
-        Ok(out)
+        single(py, out, n, |dst| policy.action(o.slice(), s.slice(), dst))
     }
 
     /// The LAN value `V(s, g)` (minus a steps-to-goal estimate); `StepError` when the blob has
@@ -583,14 +572,8 @@ impl Policy {
     ) -> PyResult<Bound<'py, PyArrayDyn<f32>>> {
         let g = In::new("goal", goal, 1)?;
         let n = self.inner.model().header().subgoal_dim as usize;
-        let out = output(py, out, &[n])?;
         let policy = &mut self.inner.policy;
-        write_into(&out, |dst| {
-            policy
-                .encode_goal(g.slice(), dst)
-                .map_err(|e| step_error(py, e, None))
-        })?;
-        Ok(out)
+        single(py, out, n, |dst| policy.encode_goal(g.slice(), dst))
     }
 
     /// `step` for every row of `obs` (N x obs_dim) and `goals` (N x goal_dim): N x action_dim.

@@ -5,6 +5,27 @@
 
 use crate::blob::MAX_WIDTH;
 
+/// A detection token's safe methods, each a call of one `#[target_feature]` kernel with the
+/// method's arguments. Defined before the kernel modules, which invoke it.
+#[cfg(any(target_arch = "x86_64", target_arch = "aarch64"))]
+macro_rules! token_kernels {
+    ($token:ident { $($(#[$doc:meta])* fn $m:ident($($a:ident: $t:ty),*) => $kernel:ident;)* }) => {
+        impl $token {
+            $(
+                $(#[$doc])*
+                pub(crate) fn $m(self, $($a: $t),*) {
+                    #[allow(unsafe_code)]
+                    // SAFETY: only `detect` makes a token, after finding the features the
+                    // kernels are compiled for (the invocation's SAFETY note names them).
+                    unsafe {
+                        $kernel($($a),*)
+                    }
+                }
+            )*
+        }
+    };
+}
+
 #[cfg(target_arch = "x86_64")]
 mod avx2;
 #[cfg(target_arch = "x86_64")]
@@ -39,58 +60,51 @@ pub(crate) enum Simd {
     Neon(Neon),
 }
 
-/// The token type of a kernel set that this architecture cannot run: an uninhabited enum with
-/// the set's methods, so the dispatch in `crate::model` compiles everywhere and its arms for
-/// other architectures are unreachable.
+/// The token types of kernel sets that this architecture cannot run: uninhabited enums with
+/// every set's methods (each set's dispatch calls only its own, hence `dead_code`), so the
+/// dispatch in `crate::model` compiles everywhere and its arms for other architectures are
+/// unreachable.
 macro_rules! absent_kernels {
-    ($name:ident { $(fn $m:ident($($t:ty),*) $(-> $r:ty)?;)* }) => {
+    ($($name:ident),+) => {$(
         #[doc = concat!("No ", stringify!($name), " on this architecture: the token cannot be made.")]
         #[derive(Clone, Copy, Debug, PartialEq, Eq)]
         pub(crate) enum $name {}
 
+        #[allow(dead_code)]
         impl $name {
             pub(crate) fn detect() -> Option<$name> {
                 None
             }
-            $(pub(crate) fn $m(self, $(_: $t),*) $(-> $r)? {
+            pub(crate) fn avx2(self) -> Avx2 {
                 match self {}
-            })*
+            }
+            pub(crate) fn dense(self, _: &[f32], _: &[f32], _: &[f32], _: &mut [f32]) {
+                match self {}
+            }
+            pub(crate) fn dense_f16(self, _: &[u16], _: &[f32], _: &[f32], _: &mut [f32]) {
+                match self {}
+            }
+            pub(crate) fn dense_bf16(self, _: &[u16], _: &[f32], _: &[f32], _: &mut [f32]) {
+                match self {}
+            }
+            pub(crate) fn dense_bf16_grouped(self, _: &[u16], _: &[f32], _: &[f32], _: &mut [f32]) {
+                match self {}
+            }
+            pub(crate) fn dense_i8(self, _: &[i8], _: &[f32], _: &[f32], _: &[f32], _: &mut [f32]) {
+                match self {}
+            }
+            pub(crate) fn gelu_in_place(self, _: &mut [f32]) {
+                match self {}
+            }
         }
-    };
+    )+};
 }
 
 #[cfg(not(target_arch = "aarch64"))]
-absent_kernels!(Neon {
-    fn dense(&[f32], &[f32], &[f32], &mut [f32]);
-    fn dense_f16(&[u16], &[f32], &[f32], &mut [f32]);
-    fn dense_bf16(&[u16], &[f32], &[f32], &mut [f32]);
-    fn dense_i8(&[i8], &[f32], &[f32], &[f32], &mut [f32]);
-});
+absent_kernels!(Neon);
 
 #[cfg(not(target_arch = "x86_64"))]
-absent_kernels!(Avx2 {
-    fn dense(&[f32], &[f32], &[f32], &mut [f32]);
-    fn dense_f16(&[u16], &[f32], &[f32], &mut [f32]);
-    fn dense_bf16(&[u16], &[f32], &[f32], &mut [f32]);
-    fn dense_bf16_grouped(&[u16], &[f32], &[f32], &mut [f32]);
-    fn dense_i8(&[i8], &[f32], &[f32], &[f32], &mut [f32]);
-});
-
-#[cfg(not(target_arch = "x86_64"))]
-absent_kernels!(AvxVnni {
-    fn avx2() -> Avx2;
-    fn dense_i8(&[i8], &[f32], &[f32], &[f32], &mut [f32]);
-});
-
-#[cfg(not(target_arch = "x86_64"))]
-absent_kernels!(Avx512 {
-    fn dense(&[f32], &[f32], &[f32], &mut [f32]);
-    fn dense_f16(&[u16], &[f32], &[f32], &mut [f32]);
-    fn dense_bf16(&[u16], &[f32], &[f32], &mut [f32]);
-    fn dense_bf16_grouped(&[u16], &[f32], &[f32], &mut [f32]);
-    fn dense_i8(&[i8], &[f32], &[f32], &[f32], &mut [f32]);
-    fn gelu_in_place(&mut [f32]);
-});
+absent_kernels!(Avx2, AvxVnni, Avx512);
 
 /// LayerNorm epsilon (flax default).
 pub const LN_EPS: f32 = 1e-6;
@@ -704,18 +718,22 @@ mod tests {
         }
     }
 
-    #[test]
-    fn f16_conversion_is_exact_for_every_finite_value() {
+    /// `convert` gives `half`'s f32 for every bit pattern of the half type `H` that is finite.
+    fn exact_for_every_finite_value<H>(from_bits: fn(u16) -> H, convert: fn(u16) -> f32)
+    where
+        f32: From<H>,
+    {
         for h in 0..=u16::MAX {
-            let want = half::f16::from_bits(h);
+            let want = f32::from(from_bits(h));
             if want.is_finite() {
-                assert_eq!(
-                    f16_to_f32(h).to_bits(),
-                    f32::from(want).to_bits(),
-                    "bits {h:#06x}"
-                );
+                assert_eq!(convert(h).to_bits(), want.to_bits(), "bits {h:#06x}");
             }
         }
+    }
+
+    #[test]
+    fn f16_conversion_is_exact_for_every_finite_value() {
+        exact_for_every_finite_value(half::f16::from_bits, f16_to_f32);
     }
 
     #[test]
@@ -734,16 +752,7 @@ mod tests {
 
     #[test]
     fn bf16_conversion_is_exact_for_every_finite_value() {
-        for h in 0..=u16::MAX {
-            let want = half::bf16::from_bits(h);
-            if want.is_finite() {
-                assert_eq!(
-                    bf16_to_f32(h).to_bits(),
-                    f32::from(want).to_bits(),
-                    "bits {h:#06x}"
-                );
-            }
-        }
+        exact_for_every_finite_value(half::bf16::from_bits, bf16_to_f32);
     }
 
     #[test]
@@ -754,29 +763,39 @@ mod tests {
         assert_eq!(first_all_ones(&[0x7f80u16], 0x7f80), Some(0));
     }
 
-    use crate::model::Weights;
+    use crate::model::{Kernels, Weights};
 
-    /// Every kernel set this CPU runs: the generic one, and AVX-512 and AVX-VNNI where cpuid
-    /// has them.
+    /// Every kernel set this CPU runs: the generic one, and those of [`Kernels::ALL`] that
+    /// detection finds.
     fn kernel_sets() -> std::vec::Vec<Option<Simd>> {
-        let mut sets = std::vec![None];
-        match Avx512::detect() {
-            Some(k) => sets.push(Some(Simd::Avx512(k))),
-            None => std::eprintln!("no AVX-512 on this CPU: its kernels are not tested"),
+        Kernels::ALL
+            .into_iter()
+            .filter_map(|k| {
+                let simd = k.simd();
+                if simd.is_none() {
+                    std::eprintln!("no {k:?} on this CPU: its kernels are not tested");
+                }
+                simd
+            })
+            .collect()
+    }
+
+    /// `w` rounded to f16 and to bf16 bits.
+    fn halves(w: &[f32]) -> (std::vec::Vec<u16>, std::vec::Vec<u16>) {
+        let f16 = w.iter().map(|&v| half::f16::from_f32(v).to_bits());
+        let bf16 = w.iter().map(|&v| half::bf16::from_f32(v).to_bits());
+        (f16.collect(), bf16.collect())
+    }
+
+    /// `b + w . x` in f64, and the sum of its terms' magnitudes (what the tolerance scales
+    /// with).
+    fn f64_dot(b: f32, w: impl Iterator<Item = f64>, x: &[f32]) -> (f64, f64) {
+        let (mut r, mut mag) = (b as f64, b.abs() as f64);
+        for (wi, &xi) in w.zip(x) {
+            r += wi * xi as f64;
+            mag += (wi * xi as f64).abs();
         }
-        match AvxVnni::detect() {
-            Some(k) => sets.push(Some(Simd::AvxVnni(k))),
-            None => std::eprintln!("no AVX-VNNI on this CPU: its kernel is not tested"),
-        }
-        match Avx2::detect() {
-            Some(k) => sets.push(Some(Simd::Avx2(k))),
-            None => std::eprintln!("no AVX2 on this CPU: its kernels are not tested"),
-        }
-        match Neon::detect() {
-            Some(k) => sets.push(Some(Simd::Neon(k))),
-            None => std::eprintln!("no NEON on this CPU: its kernels are not tested"),
-        }
-        sets
+        (r, mag)
     }
 
     /// Shapes and values for the dense tests: `n` up to 140 covers rows shorter than one block,
@@ -890,8 +909,7 @@ mod tests {
         fn neon_kernels_give_the_portable_bits((n, m, w, b, x) in dense_case()) {
             // Bit for bit, every dtype: the NEON kernels do the portable arithmetic per row.
             let neon = Some(Simd::Neon(Neon::detect().expect("aarch64 Linux builds target NEON")));
-            let f16: std::vec::Vec<u16> = w.iter().map(|&v| half::f16::from_f32(v).to_bits()).collect();
-            let bf16: std::vec::Vec<u16> = w.iter().map(|&v| half::bf16::from_f32(v).to_bits()).collect();
+            let (f16, bf16) = halves(&w);
             let (q, scale) = int8_rows(&w, m);
             let _ = n;
             for weights in [
@@ -910,48 +928,24 @@ mod tests {
         }
 
         #[test]
-        fn dense_matches_f64((n, m, w, b, x) in dense_case()) {
+        fn dense_matches_f64_on_the_stored_values((n, m, w, b, x) in dense_case()) {
+            // Each float kernel against an f64 dot over the values its dtype actually stores.
+            let (f16, bf16) = halves(&w);
+            // Widened by `half`, not by the conversions under test.
+            let exact: std::vec::Vec<f64> = w.iter().map(|&v| v as f64).collect();
+            let f16_values: std::vec::Vec<f64> = f16.iter().map(|&h| f32::from(half::f16::from_bits(h)) as f64).collect();
+            let bf16_values: std::vec::Vec<f64> = bf16.iter().map(|&h| f32::from(half::bf16::from_bits(h)) as f64).collect();
             for k in kernel_sets() {
-                let mut y = [0.0f32; 20];
-                Weights::F32(&w).dense(k, &b, &x, &mut y[..m]);
-                for o in 0..m {
-                    let mut r = b[o] as f64;
-                    let mut scale = b[o].abs() as f64;
-                    for i in 0..n {
-                        r += w[o * n + i] as f64 * x[i] as f64;
-                        scale += (w[o * n + i] as f64 * x[i] as f64).abs();
-                    }
-                    prop_assert!((y[o] as f64 - r).abs() <= TOL * scale.max(1.0), "{k:?} row {o}: {} vs {r}", y[o]);
-                }
-            }
-        }
-
-        #[test]
-        fn half_width_dense_matches_f64_on_the_stored_values((n, m, w, b, x) in dense_case()) {
-            // Each kernel against an f64 dot over the values its dtype actually stores.
-            let f16: std::vec::Vec<u16> = w.iter().map(|&v| half::f16::from_f32(v).to_bits()).collect();
-            let bf16: std::vec::Vec<u16> = w.iter().map(|&v| half::bf16::from_f32(v).to_bits()).collect();
-            let stored = |o: usize, i: usize, is_bf16: bool| -> f64 {
-                let k = o * n + i;
-                if is_bf16 {
-                    f32::from(half::bf16::from_bits(bf16[k])) as f64
-                } else {
-                    f32::from(half::f16::from_bits(f16[k])) as f64
-                }
-            };
-            for k in kernel_sets() {
-                for is_bf16 in [false, true] {
+                for (dtype, weights, values) in [
+                    ("f32", Weights::F32(&w), &exact),
+                    ("f16", Weights::F16(&f16), &f16_values),
+                    ("bf16", Weights::Bf16(&bf16), &bf16_values),
+                ] {
                     let mut y = [0.0f32; 20];
-                    let weights = if is_bf16 { Weights::Bf16(&bf16) } else { Weights::F16(&f16) };
                     weights.dense(k, &b, &x, &mut y[..m]);
                     for o in 0..m {
-                        let mut r = b[o] as f64;
-                        let mut mag = b[o].abs() as f64;
-                        for (i, &xi) in x.iter().enumerate() {
-                            r += stored(o, i, is_bf16) * xi as f64;
-                            mag += (stored(o, i, is_bf16) * xi as f64).abs();
-                        }
-                        prop_assert!((y[o] as f64 - r).abs() <= TOL * mag.max(1.0), "{k:?} bf16 {is_bf16} row {o}: {} vs {r}", y[o]);
+                        let (r, mag) = f64_dot(b[o], values[o * n..(o + 1) * n].iter().copied(), &x);
+                        prop_assert!((y[o] as f64 - r).abs() <= TOL * mag.max(1.0), "{k:?} {dtype} row {o}: {} vs {r}", y[o]);
                     }
                 }
             }
@@ -986,15 +980,9 @@ mod tests {
                 let mut y = [0.0f32; 20];
                 Weights::I8 { q: &q, scale: &scale }.dense(k, &b, &x, &mut y[..m]);
                 for o in 0..m {
-                    let mut r = b[o] as f64;
-                    let mut mag = b[o].abs() as f64;
-                    let mut wsum = 0.0f64;
-                    for (i, &xi) in x.iter().enumerate() {
-                        let wi = scale[o] as f64 * q[o * n + i] as f64;
-                        r += wi * xi as f64;
-                        mag += (wi * xi as f64).abs();
-                        wsum += wi.abs();
-                    }
+                    let row = || q[o * n..(o + 1) * n].iter().map(|&c| scale[o] as f64 * c as f64);
+                    let (r, mag) = f64_dot(b[o], row(), &x);
+                    let wsum: f64 = row().map(f64::abs).sum();
                     let bound = TOL * mag.max(1.0) + wsum * step * 0.533;
                     prop_assert!((y[o] as f64 - r).abs() <= bound, "{k:?} row {o}: {} vs {r} (bound {bound})", y[o]);
                 }

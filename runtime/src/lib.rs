@@ -42,9 +42,10 @@
 // `unsafe` lives only in `kernels`, each use with a SAFETY note: the F16C conversion and the FMA
 // multiply-add (compiled only for builds that target them); the XGETBV read of run-time
 // detection (`kernels/cpu.rs`); in `kernels/avx512.rs`, `kernels/avx_vnni.rs`,
-// `kernels/avx2.rs` and `kernels/neon.rs` the calls into `#[target_feature]` kernels behind the tokens that detection
-// hands out; one `vpdpbusd` each in `asm!` (AVX-512, AVX-VNNI); and the masked load of a row's
-// last partial block in `kernels/avx512.rs`.
+// `kernels/avx2.rs` and `kernels/neon.rs` the calls into `#[target_feature]` kernels behind the
+// tokens that detection hands out (most of them written once, by `token_kernels!` in
+// `kernels.rs`); one `vpdpbusd` each in `asm!` (AVX-512, AVX-VNNI); and the masked load of a
+// row's last partial block in `kernels/avx512.rs`.
 #![deny(unsafe_code)]
 #![warn(missing_docs)]
 

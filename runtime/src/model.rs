@@ -185,20 +185,15 @@ pub enum Kernels {
 impl Kernels {
     /// The fastest set this CPU runs (cpuid; call once, not per step: in a VM cpuid traps).
     pub fn best() -> Kernels {
-        if Avx512::detect().is_some() {
-            Kernels::Avx512
-        } else if AvxVnni::detect().is_some() {
-            Kernels::AvxVnni
-        } else if Avx2::detect().is_some() {
-            Kernels::Avx2
-        } else if Neon::detect().is_some() {
-            Kernels::Neon
-        } else {
-            Kernels::Generic
-        }
+        Kernels::ALL[1..]
+            .iter()
+            .copied()
+            .find(|k| k.available())
+            .unwrap_or(Kernels::Generic)
     }
 
-    /// Every kernel set, whether or not this CPU runs it.
+    /// Every kernel set, whether or not this CPU runs it: the generic one, then the run-time
+    /// ones fastest first (the order [`Kernels::best`] tries them in).
     pub const ALL: [Kernels; 5] = [
         Kernels::Generic,
         Kernels::Avx512,
@@ -220,13 +215,19 @@ impl Kernels {
 
     /// Whether this CPU runs the set (cpuid; the generic set runs everywhere).
     pub fn available(self) -> bool {
-        match self {
-            Kernels::Generic => true,
-            Kernels::Avx512 => Avx512::detect().is_some(),
-            Kernels::AvxVnni => AvxVnni::detect().is_some(),
-            Kernels::Avx2 => Avx2::detect().is_some(),
-            Kernels::Neon => Neon::detect().is_some(),
-        }
+        self.simd().is_some()
+    }
+
+    /// The set's token from detection (`Some(None)` for the generic set, which needs none);
+    /// `None` when this CPU cannot run it.
+    pub(crate) fn simd(self) -> Option<Option<Simd>> {
+        Some(match self {
+            Kernels::Generic => None,
+            Kernels::Avx512 => Some(Simd::Avx512(Avx512::detect()?)),
+            Kernels::AvxVnni => Some(Simd::AvxVnni(AvxVnni::detect()?)),
+            Kernels::Avx2 => Some(Simd::Avx2(Avx2::detect()?)),
+            Kernels::Neon => Some(Simd::Neon(Neon::detect()?)),
+        })
     }
 }
 
@@ -580,169 +581,13 @@ impl<'a> Model<'a> {
     /// returns `false` and changes nothing when this CPU cannot run it.
     #[must_use]
     pub fn use_kernels(&mut self, kernels: Kernels) -> bool {
-        let simd = match kernels {
-            Kernels::Generic => None,
-            Kernels::Avx512 => match Avx512::detect() {
-                Some(t) => Some(Simd::Avx512(t)),
-                None => return false,
-            },
-            Kernels::AvxVnni => match AvxVnni::detect() {
-                Some(t) => Some(Simd::AvxVnni(t)),
-                None => return false,
-            },
-            Kernels::Avx2 => match Avx2::detect() {
-                Some(t) => Some(Simd::Avx2(t)),
-                None => return false,
-            },
-            Kernels::Neon => match Neon::detect() {
-                Some(t) => Some(Simd::Neon(t)),
-                None => return false,
-            },
+        let Some(simd) = kernels.simd() else {
+            return false;
         };
         for net in self.nets.iter_mut().flatten() {
             net.simd = simd;
         }
         true
-    }
-
-    /// Checks a tensor's size, alignment and bounds; returns the f32 words that hold it.
-    fn span(
-        net: Net,
-        layer: usize,
-        param: Param,
-        t: &TensorRef,
-        expected_len: usize,
-        data: &'a [f32],
-        data_len: usize,
-    ) -> Result<&'a [f32], LoadError> {
-        let layer_u8 = layer as u8;
-        if t.len as usize != expected_len {
-            return Err(LoadError::TensorSize {
-                net,
-                layer: layer_u8,
-                param,
-                expected: expected_len as u32,
-                found: t.len,
-            });
-        }
-        if !(t.offset as usize).is_multiple_of(blob::TENSOR_ALIGN) {
-            return Err(LoadError::MisalignedTensor {
-                net,
-                layer: layer_u8,
-                param,
-                offset: t.offset,
-            });
-        }
-        let start = t.offset as usize;
-        let end = start + expected_len * t.dtype.size();
-        if end > data_len {
-            return Err(LoadError::TensorOutOfBounds {
-                net,
-                layer: layer_u8,
-                param,
-                end,
-                data_len,
-            });
-        }
-        Ok(&data[start / 4..end.div_ceil(4)])
-    }
-
-    /// An f32 tensor (bias, LayerNorm, scales, or an f32 weight), checked finite.
-    fn tensor(
-        net: Net,
-        layer: usize,
-        param: Param,
-        t: &TensorRef,
-        expected_len: usize,
-        data: &'a [f32],
-        data_len: usize,
-    ) -> Result<&'a [f32], LoadError> {
-        if t.dtype != DType::F32 {
-            return Err(LoadError::UnsupportedDtype {
-                net,
-                layer: layer as u8,
-                param,
-                expected: "F32",
-                found: t.dtype,
-            });
-        }
-        let values = Self::span(net, layer, param, t, expected_len, data, data_len)?;
-        if let Some(index) = kernels::first_non_finite(values) {
-            return Err(LoadError::NonFiniteWeight {
-                net,
-                layer: layer as u8,
-                param,
-                index: index as u32,
-            });
-        }
-        Ok(values)
-    }
-
-    /// A weight matrix in any dtype, checked finite, with its scales when it is `I8`.
-    fn weights(
-        net: Net,
-        layer: usize,
-        spec: &LayerSpec,
-        expected_len: usize,
-        data: &'a [f32],
-        data_len: usize,
-    ) -> Result<Weights<'a>, LoadError> {
-        let t = &spec.weight;
-        let bad_scale = |expected| LoadError::BadField {
-            field: "weight_scale",
-            expected,
-        };
-        if t.dtype != DType::I8 && spec.weight_scale.is_some() {
-            return Err(bad_scale("absent unless the weight is I8"));
-        }
-        if t.dtype != DType::F32 && cfg!(target_endian = "big") {
-            return Err(LoadError::UnsupportedDtype {
-                net,
-                layer: layer as u8,
-                param: Param::Weight,
-                expected: "F32 on a big-endian target",
-                found: t.dtype,
-            });
-        }
-        let non_finite = |index: usize| LoadError::NonFiniteWeight {
-            net,
-            layer: layer as u8,
-            param: Param::Weight,
-            index: index as u32,
-        };
-        match t.dtype {
-            DType::F32 => Self::tensor(net, layer, Param::Weight, t, expected_len, data, data_len)
-                .map(Weights::F32),
-            DType::F16 | DType::BF16 => {
-                let words = Self::span(net, layer, Param::Weight, t, expected_len, data, data_len)?;
-                let bits: &'a [u16] = &bytemuck::cast_slice(words)[..expected_len];
-                // All-ones exponent = infinity or NaN.
-                let exp_mask = if t.dtype == DType::F16 {
-                    0x7c00
-                } else {
-                    0x7f80
-                };
-                if let Some(i) = kernels::first_all_ones(bits, exp_mask) {
-                    return Err(non_finite(i));
-                }
-                Ok(if t.dtype == DType::F16 {
-                    Weights::F16(bits)
-                } else {
-                    Weights::Bf16(bits)
-                })
-            }
-            DType::I8 => {
-                let words = Self::span(net, layer, Param::Weight, t, expected_len, data, data_len)?;
-                let q: &'a [i8] = &bytemuck::cast_slice(words)[..expected_len];
-                let s = spec
-                    .weight_scale
-                    .as_ref()
-                    .ok_or(bad_scale("present for an I8 weight"))?;
-                let out = spec.out_dim as usize;
-                let scale = Self::tensor(net, layer, Param::WeightScale, s, out, data, data_len)?;
-                Ok(Weights::I8 { q, scale })
-            }
-        }
     }
 
     fn network(
@@ -781,8 +626,15 @@ impl<'a> Model<'a> {
                 });
             }
             let last = i + 1 == specs.len();
-            let weight = Self::weights(net, i, s, out * in_dim, data, data_len)?;
-            let bias = Self::tensor(net, i, Param::Bias, &s.bias, out, data, data_len)?;
+            // `specs` holds at most MAX_LAYERS (a header capacity), so `i` fits a u8.
+            let at = LayerAt {
+                net,
+                layer: i as u8,
+                data,
+                data_len,
+            };
+            let weight = at.weights(s, out * in_dim)?;
+            let bias = at.tensor(Param::Bias, &s.bias, out)?;
             let layer_norm = match &s.layer_norm {
                 Some(_) if last => {
                     return Err(LoadError::BadField {
@@ -791,8 +643,8 @@ impl<'a> Model<'a> {
                     });
                 }
                 Some(ln) => Some((
-                    Self::tensor(net, i, Param::LnGamma, &ln.gamma, out, data, data_len)?,
-                    Self::tensor(net, i, Param::LnBeta, &ln.beta, out, data, data_len)?,
+                    at.tensor(Param::LnGamma, &ln.gamma, out)?,
+                    at.tensor(Param::LnBeta, &ln.beta, out)?,
                 )),
                 None => None,
             };
@@ -884,6 +736,137 @@ impl<'a> Model<'a> {
     pub fn layer_widths(&self, net: Net) -> Option<Vec<usize, MAX_LAYERS>> {
         self.net(net)
             .map(|n| n.layers.iter().map(|l| l.out_dim).collect())
+    }
+}
+
+/// One layer of one network being loaded, and the blob's weight section that its tensor
+/// references point into (`data` its f32 words, `data_len` its length in bytes): what every
+/// check of the layer's tensors reads, and what their errors name.
+#[derive(Clone, Copy)]
+struct LayerAt<'a> {
+    net: Net,
+    layer: u8,
+    data: &'a [f32],
+    data_len: usize,
+}
+
+impl<'a> LayerAt<'a> {
+    /// Checks a tensor's size, alignment and bounds; returns the f32 words that hold it.
+    fn span(self, param: Param, t: &TensorRef, len: usize) -> Result<&'a [f32], LoadError> {
+        let (net, layer) = (self.net, self.layer);
+        if t.len as usize != len {
+            return Err(LoadError::TensorSize {
+                net,
+                layer,
+                param,
+                expected: len as u32,
+                found: t.len,
+            });
+        }
+        if !(t.offset as usize).is_multiple_of(blob::TENSOR_ALIGN) {
+            return Err(LoadError::MisalignedTensor {
+                net,
+                layer,
+                param,
+                offset: t.offset,
+            });
+        }
+        let start = t.offset as usize;
+        let end = start + len * t.dtype.size();
+        if end > self.data_len {
+            return Err(LoadError::TensorOutOfBounds {
+                net,
+                layer,
+                param,
+                end,
+                data_len: self.data_len,
+            });
+        }
+        Ok(&self.data[start / 4..end.div_ceil(4)])
+    }
+
+    /// An f32 tensor (bias, LayerNorm, scales, or an f32 weight), checked finite.
+    fn tensor(self, param: Param, t: &TensorRef, len: usize) -> Result<&'a [f32], LoadError> {
+        let (net, layer) = (self.net, self.layer);
+        if t.dtype != DType::F32 {
+            return Err(LoadError::UnsupportedDtype {
+                net,
+                layer,
+                param,
+                expected: "F32",
+                found: t.dtype,
+            });
+        }
+        let values = self.span(param, t, len)?;
+        if let Some(index) = kernels::first_non_finite(values) {
+            return Err(LoadError::NonFiniteWeight {
+                net,
+                layer,
+                param,
+                index: index as u32,
+            });
+        }
+        Ok(values)
+    }
+
+    /// A weight matrix in any dtype, checked finite, with its scales when it is `I8`.
+    fn weights(self, spec: &LayerSpec, len: usize) -> Result<Weights<'a>, LoadError> {
+        let (net, layer) = (self.net, self.layer);
+        let t = &spec.weight;
+        let bad_scale = |expected| LoadError::BadField {
+            field: "weight_scale",
+            expected,
+        };
+        if t.dtype != DType::I8 && spec.weight_scale.is_some() {
+            return Err(bad_scale("absent unless the weight is I8"));
+        }
+        if t.dtype != DType::F32 && cfg!(target_endian = "big") {
+            return Err(LoadError::UnsupportedDtype {
+                net,
+                layer,
+                param: Param::Weight,
+                expected: "F32 on a big-endian target",
+                found: t.dtype,
+            });
+        }
+        let non_finite = |index: usize| LoadError::NonFiniteWeight {
+            net,
+            layer,
+            param: Param::Weight,
+            index: index as u32,
+        };
+        match t.dtype {
+            DType::F32 => self.tensor(Param::Weight, t, len).map(Weights::F32),
+            DType::F16 | DType::BF16 => {
+                let words = self.span(Param::Weight, t, len)?;
+                let bits: &'a [u16] = &bytemuck::cast_slice(words)[..len];
+                // All-ones exponent = infinity or NaN.
+                let exp_mask = if t.dtype == DType::F16 {
+                    0x7c00
+                } else {
+                    0x7f80
+                };
+                if let Some(i) = kernels::first_all_ones(bits, exp_mask) {
+                    return Err(non_finite(i));
+                }
+                Ok(if t.dtype == DType::F16 {
+                    Weights::F16(bits)
+                } else {
+                    Weights::Bf16(bits)
+                })
+            }
+            DType::I8 => {
+                let words = self.span(Param::Weight, t, len)?;
+                let q: &'a [i8] = &bytemuck::cast_slice(words)[..len];
+                let s = spec
+                    .weight_scale
+                    .as_ref()
+                    .ok_or(bad_scale("present for an I8 weight"))?;
+                let out = spec.out_dim as usize;
+                let scale = self.tensor(Param::WeightScale, s, out)?;
+                Ok(Weights::I8 { q, scale })
+            }
+        }
     }
 }
 

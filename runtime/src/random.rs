@@ -124,6 +124,17 @@ impl RandomArch {
             },
             nets: heapless::Vec::new(),
         };
+        let mut w = BlobWriter::new(header).with_dtype(self.dtype);
+        for (net, input, output, ln) in self.nets() {
+            let params = random_mlp(&mut rng, input, &self.hidden, output, ln);
+            w.add_net(net, input, &layer_views(&params))?;
+        }
+        w.finish()
+    }
+
+    /// `(network, input width, output width, LayerNorm on its hidden layers)` of every network
+    /// the blob holds, in the order it writes them (and draws their weights).
+    pub fn nets(&self) -> Vec<(Net, usize, usize, bool)> {
         let (o, a, s, l) = (
             self.obs_dim,
             self.action_dim,
@@ -142,21 +153,20 @@ impl RandomArch {
             nets.push((Net::ValueState, o, l, true));
             nets.push((Net::ValueGoal, s, l, true));
         }
-        let mut w = BlobWriter::new(header).with_dtype(self.dtype);
-        for (net, input, output, ln) in nets {
-            let params = random_mlp(&mut rng, input, &self.hidden, output, ln);
-            let layers: Vec<LayerF32<'_>> = params
-                .iter()
-                .map(|p| LayerF32 {
-                    weight: &p.0,
-                    bias: &p.1,
-                    layer_norm: p.2.as_ref().map(|(g, b)| (g.as_slice(), b.as_slice())),
-                })
-                .collect();
-            w.add_net(net, input, &layers)?;
-        }
-        w.finish()
+        nets
     }
+}
+
+/// The layers as the [`BlobWriter`] takes them (borrowed, no copy).
+pub fn layer_views(layers: &[RandomLayer]) -> Vec<LayerF32<'_>> {
+    layers
+        .iter()
+        .map(|p| LayerF32 {
+            weight: &p.0,
+            bias: &p.1,
+            layer_norm: p.2.as_ref().map(|(g, b)| (g.as_slice(), b.as_slice())),
+        })
+        .collect()
 }
 
 /// `(weight [out][in], bias, layer norm)` per layer.

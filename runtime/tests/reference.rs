@@ -321,18 +321,7 @@ fn step_params_and_bytes_count_the_actors() {
 /// switched to the generic kernels included.
 #[test]
 fn grouped_bf16_storage_acts_like_the_blob_read_in_place() {
-    use lavl_runtime::blob::DType;
-    // Widths 96 and 64 group (multiples of 8 rows and 32 inputs); the first layers (14, 17, 7
-    // and 10 inputs) and the 10- and 3-row outputs stay row-major, the 16-row latent outputs
-    // of the value networks group.
-    let arch = lavl_runtime::random::RandomArch {
-        obs_dim: 7,
-        action_dim: 3,
-        hidden: vec![96, 64, 64],
-        dtype: DType::BF16,
-        ..lavl_runtime::random::RandomArch::pointmaze_small()
-    };
-    let blob = arch.blob(3).unwrap();
+    let blob = grouping_arch().blob(3).unwrap();
     let words = aligned(&blob);
     let mut in_place = Model::from_bytes(as_bytes(&words, blob.len())).unwrap();
     let mut plain_storage = vec![0.0f32; Model::weights_len(&blob).unwrap()];
@@ -346,26 +335,49 @@ fn grouped_bf16_storage_acts_like_the_blob_read_in_place() {
     let mut storage = vec![0.0f32; Model::weights_len(&blob).unwrap()];
     let mut copied = Model::load_into_grouping(&blob, &mut storage, true).unwrap();
     assert_eq!(copied.grouped_matrices(), all);
-    let mut rng = SplitMix64(9);
+    assert_same_policies(&mut in_place, &mut copied, 9, 8);
+}
+
+/// The bf16 architecture of the grouping tests. Widths 96 and 64 group (multiples of 8 rows
+/// and 32 inputs); the first layers (14, 17, 7 and 10 inputs) and the 10- and 3-row outputs
+/// stay row-major, the 16-row latent outputs of the value networks group.
+fn grouping_arch() -> lavl_runtime::random::RandomArch {
+    lavl_runtime::random::RandomArch {
+        obs_dim: 7,
+        action_dim: 3,
+        hidden: vec![96, 64, 64],
+        dtype: lavl_runtime::blob::DType::BF16,
+        ..lavl_runtime::random::RandomArch::pointmaze_small()
+    }
+}
+
+/// `a` and `b` (the same blob, loaded two ways) give the same actions, subgoals and values bit
+/// for bit on every kernel set this CPU runs, for `steps` random inputs from `seed`.
+fn assert_same_policies(a: &mut Model<'_>, b: &mut Model<'_>, seed: u64, steps: usize) {
+    let (obs_dim, action_dim) = (a.meta().obs_dim, a.meta().action_dim);
+    let mut rng = SplitMix64(seed);
     for kernels in Kernels::ALL {
-        if !in_place.use_kernels(kernels) || !copied.use_kernels(kernels) {
+        if !a.use_kernels(kernels) || !b.use_kernels(kernels) {
             continue;
         }
-        let (mut a, mut b) = (Policy::new(&in_place), Policy::new(&copied));
-        for _ in 0..8 {
-            let obs = random_vec(&mut rng, 7, 2.0);
-            let goal = random_vec(&mut rng, 7, 2.0);
-            let (mut want, mut got) = ([0.0f32; 3], [0.0f32; 3]);
-            a.step(&obs, &goal, &mut want).unwrap();
-            b.step(&obs, &goal, &mut got).unwrap();
+        let (mut pa, mut pb) = (Policy::new(a), Policy::new(b));
+        for _ in 0..steps {
+            let obs = random_vec(&mut rng, obs_dim, 2.0);
+            let goal = random_vec(&mut rng, obs_dim, 2.0);
+            let (mut want, mut got) = (vec![0.0f32; action_dim], vec![0.0f32; action_dim]);
+            pa.step(&obs, &goal, &mut want).unwrap();
+            pb.step(&obs, &goal, &mut got).unwrap();
             let bits = |v: &[f32]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
             assert_eq!(bits(&got), bits(&want), "{kernels:?} action");
             assert_eq!(
-                bits(b.current_subgoal()),
-                bits(a.current_subgoal()),
+                bits(pb.current_subgoal()),
+                bits(pa.current_subgoal()),
                 "{kernels:?} subgoal"
             );
-            let (va, vb) = (a.value(&obs, &goal).unwrap(), b.value(&obs, &goal).unwrap());
+            let (va, vb) = (
+                pa.value(&obs, &goal).unwrap(),
+                pb.value(&obs, &goal).unwrap(),
+            );
             assert_eq!(vb.to_bits(), va.to_bits(), "{kernels:?} value");
         }
     }
@@ -376,15 +388,8 @@ fn grouped_bf16_storage_acts_like_the_blob_read_in_place() {
 /// row-major, so rewriting it cannot change the other tensor.
 #[test]
 fn a_matrix_sharing_bytes_with_another_tensor_stays_row_major() {
-    use lavl_runtime::blob::{self, DType, write::assemble};
-    let arch = lavl_runtime::random::RandomArch {
-        obs_dim: 7,
-        action_dim: 3,
-        hidden: vec![96, 64, 64],
-        dtype: DType::BF16,
-        ..lavl_runtime::random::RandomArch::pointmaze_small()
-    };
-    let plain = arch.blob(3).unwrap();
+    use lavl_runtime::blob::{self, write::assemble};
+    let plain = grouping_arch().blob(3).unwrap();
     let raw = blob::parse(&plain).unwrap();
     let mut header = raw.header.clone();
     let high = header
@@ -402,21 +407,7 @@ fn a_matrix_sharing_bytes_with_another_tensor_stays_row_major() {
     let mut copied = Model::load_into_grouping(&blob, &mut storage, true).unwrap();
     // 12 matrices group in this architecture (see the test above); the shared one does not.
     assert_eq!(copied.grouped_matrices(), 11);
-    let mut rng = SplitMix64(4);
-    for kernels in Kernels::ALL {
-        if !in_place.use_kernels(kernels) || !copied.use_kernels(kernels) {
-            continue;
-        }
-        let (mut a, mut b) = (Policy::new(&in_place), Policy::new(&copied));
-        for _ in 0..4 {
-            let obs = random_vec(&mut rng, 7, 2.0);
-            let goal = random_vec(&mut rng, 7, 2.0);
-            let (mut want, mut got) = ([0.0f32; 3], [0.0f32; 3]);
-            a.step(&obs, &goal, &mut want).unwrap();
-            b.step(&obs, &goal, &mut got).unwrap();
-            assert_eq!(want.map(f32::to_bits), got.map(f32::to_bits), "{kernels:?}");
-        }
-    }
+    assert_same_policies(&mut in_place, &mut copied, 4, 4);
 }
 
 #[test]

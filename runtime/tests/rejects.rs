@@ -2,7 +2,7 @@
 
 mod common;
 
-use common::{aligned, as_bytes, build, build_as};
+use common::{aligned, as_bytes, build};
 use lavl_runtime::blob::write::{assemble, assemble_raw, reseal};
 use lavl_runtime::blob::{self, DType, Header, MAX_BLOB_BYTES, MAX_DIM, PRELUDE_LEN};
 use lavl_runtime::names::{Net, Param};
@@ -302,7 +302,7 @@ fn rejects_scales_on_a_float_weight() {
 
 #[test]
 fn rejects_wrong_length_i8_scales() {
-    let good = build_as(DType::I8, 21, 4, 2, &[16, 16], false, true).blob;
+    let good = build(21, 4, 2, &[16, 16], false, true).blob_as(DType::I8);
     load(&good).unwrap();
     let raw = blob::parse(&good).unwrap();
     let mut h = raw.header.clone();
@@ -323,7 +323,7 @@ fn rejects_wrong_length_i8_scales() {
 #[test]
 fn rejects_non_finite_half_precision_weights() {
     for (dtype, bits) in [(DType::F16, 0x7c00u16), (DType::BF16, 0xffc0u16)] {
-        let mut b = build_as(dtype, 21, 4, 2, &[16, 16], false, true).blob;
+        let mut b = build(21, 4, 2, &[16, 16], false, true).blob_as(dtype);
         load(&b).unwrap();
         let raw = blob::parse(&b).unwrap();
         let w = raw.header.nets[1].layers[0].weight;

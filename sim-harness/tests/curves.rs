@@ -185,16 +185,19 @@ fn plot_curves_command_writes_a_png() {
     let run = t.path().join("run");
     hierarchical_run(&run);
     let out = t.path().join("fig/curves.png");
-    let o = Command::new(env!("CARGO_BIN_EXE_sim-harness"))
-        .args(["plot-curves", "--title", "pointmaze"])
-        .arg("--run")
-        .arg(format!("LAVL={}", run.display()))
-        .arg("--final")
-        .arg(run.join("final.json"))
-        .arg("--out")
-        .arg(&out)
-        .output()
-        .unwrap();
+    let plot_command = |runs: &[&str]| {
+        let mut c = Command::new(env!("CARGO_BIN_EXE_sim-harness"));
+        c.args(["plot-curves", "--title", "pointmaze"]);
+        for label in runs {
+            c.arg("--run").arg(format!("{label}={}", run.display()));
+        }
+        c.arg("--final")
+            .arg(run.join("final.json"))
+            .arg("--out")
+            .arg(&out);
+        c.output().unwrap()
+    };
+    let o = plot_command(&["LAVL"]);
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let png = std::fs::read(&out).unwrap();
     assert_eq!(&png[1..4], b"PNG");
@@ -203,18 +206,7 @@ fn plot_curves_command_writes_a_png() {
     let runs = [RunCurves::read("LAVL", &run, Some(&run.join("final.json"))).unwrap()];
     assert_eq!((w, h), CurvesLayout::new(&runs).canvas());
     // --final must pair with --run.
-    let o = Command::new(env!("CARGO_BIN_EXE_sim-harness"))
-        .arg("plot-curves")
-        .arg("--run")
-        .arg(format!("A={}", run.display()))
-        .arg("--run")
-        .arg(format!("B={}", run.display()))
-        .arg("--final")
-        .arg(run.join("final.json"))
-        .arg("--out")
-        .arg(&out)
-        .output()
-        .unwrap();
+    let o = plot_command(&["A", "B"]);
     assert!(!o.status.success());
     assert!(
         String::from_utf8_lossy(&o.stderr).contains("--final: expected one per --run (2), found 1")

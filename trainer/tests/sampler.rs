@@ -35,11 +35,18 @@ fn sampler(d: &Dataset) -> GoalSampler<'_> {
     }
 }
 
-/// How often `draw` gives each row in `N` draws.
-fn histogram<const K: usize>(mut draw: impl FnMut() -> usize) -> [usize; K] {
+/// How often `draw` gives each row in `N` draws from a sampler over episodes of `lengths`, with
+/// the RNG seeded by `seed`.
+fn histogram<const K: usize>(
+    lengths: &[usize],
+    seed: u64,
+    draw: impl Fn(&GoalSampler<'_>, &mut Rng) -> usize,
+) -> [usize; K] {
+    let d = episodes(lengths);
+    let (s, mut rng) = (sampler(&d), Rng::new(seed));
     let mut counts = [0; K];
     for _ in 0..N {
-        counts[draw()] += 1;
+        counts[draw(&s, &mut rng)] += 1;
     }
     counts
 }
@@ -75,11 +82,8 @@ fn geometric_future_has_mean_one_over_p_and_stops_at_the_last_valid_row() {
 
 #[test]
 fn uniform_future_is_uniform_on_idx_plus_one_to_final() {
-    let d = episodes(&[11, 21]);
-    let s = sampler(&d);
-    let mut rng = Rng::new(2);
     // Row 12 (second episode, F = 30): goals uniform on 13..=30, with the rounding halving ends.
-    let counts: [usize; 32] = histogram(|| s.uniform_future(12, &mut rng));
+    let counts: [usize; 32] = histogram(&[11, 21], 2, |s, rng| s.uniform_future(12, rng));
     assert_eq!(counts[..13].iter().sum::<usize>(), 0);
     assert_eq!(counts[31], 0, "the invalid last row is never a goal");
     let mean = mean_row(&counts);
@@ -90,15 +94,13 @@ fn uniform_future_is_uniform_on_idx_plus_one_to_final() {
         assert!((f - 1.0 / 17.0).abs() < 0.006, "{f}");
     }
     // At the last valid row the goal is the row itself (counts as success).
-    assert_eq!(s.uniform_future(30, &mut rng), 30);
+    let d = episodes(&[11, 21]);
+    assert_eq!(sampler(&d).uniform_future(30, &mut Rng::new(2)), 30);
 }
 
 #[test]
 fn random_goals_are_uniform_over_valid_rows() {
-    let d = episodes(&[3, 4]);
-    let s = sampler(&d);
-    let mut rng = Rng::new(3);
-    let counts: [usize; 7] = histogram(|| s.random(&mut rng));
+    let counts: [usize; 7] = histogram(&[3, 4], 3, |s, rng| s.random(rng));
     assert_eq!(counts[2] + counts[6], 0, "invalid rows are never drawn");
     for &i in &[0, 1, 3, 4, 5] {
         let f = counts[i] as f64 / N as f64;

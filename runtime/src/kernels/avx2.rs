@@ -42,53 +42,22 @@ impl Avx2 {
         let avx2 = __cpuid_count(7, 0).ebx & (1 << 5) != 0;
         avx2.then_some(Avx2(()))
     }
+}
 
+// SAFETY: the token exists only on CPUs with AVX2, FMA and F16C (`detect`).
+token_kernels!(Avx2 {
     /// [`super::dense`] on AVX2.
-    pub(crate) fn dense(self, w: &[f32], b: &[f32], x: &[f32], y: &mut [f32]) {
-        #[allow(unsafe_code)]
-        // SAFETY: the token exists only on CPUs with AVX2, FMA and F16C (`detect`).
-        unsafe {
-            dense_f32(w, b, x, y)
-        }
-    }
-
+    fn dense(w: &[f32], b: &[f32], x: &[f32], y: &mut [f32]) => dense_f32;
     /// [`super::dense_f16`] on AVX2 + F16C.
-    pub(crate) fn dense_f16(self, w: &[u16], b: &[f32], x: &[f32], y: &mut [f32]) {
-        #[allow(unsafe_code)]
-        // SAFETY: as in `dense`.
-        unsafe {
-            dense_f16(w, b, x, y)
-        }
-    }
-
+    fn dense_f16(w: &[u16], b: &[f32], x: &[f32], y: &mut [f32]) => dense_f16;
     /// [`super::dense_bf16`] on AVX2.
-    pub(crate) fn dense_bf16(self, w: &[u16], b: &[f32], x: &[f32], y: &mut [f32]) {
-        #[allow(unsafe_code)]
-        // SAFETY: as in `dense`.
-        unsafe {
-            dense_bf16(w, b, x, y)
-        }
-    }
-
+    fn dense_bf16(w: &[u16], b: &[f32], x: &[f32], y: &mut [f32]) => dense_bf16;
     /// [`super::dense_bf16_grouped`] on AVX2: the same sums as [`Avx2::dense_bf16`] on the
     /// row-major matrix (a model loaded grouped for AVX-512 and switched to these kernels).
-    pub(crate) fn dense_bf16_grouped(self, w: &[u16], b: &[f32], x: &[f32], y: &mut [f32]) {
-        #[allow(unsafe_code)]
-        // SAFETY: as in `dense`.
-        unsafe {
-            dense_bf16_grouped(w, b, x, y)
-        }
-    }
-
+    fn dense_bf16_grouped(w: &[u16], b: &[f32], x: &[f32], y: &mut [f32]) => dense_bf16_grouped;
     /// [`super::dense_i8`] on AVX2.
-    pub(crate) fn dense_i8(self, q: &[i8], scale: &[f32], b: &[f32], x: &[f32], y: &mut [f32]) {
-        #[allow(unsafe_code)]
-        // SAFETY: as in `dense`.
-        unsafe {
-            dense_i8(q, scale, b, x, y)
-        }
-    }
-}
+    fn dense_i8(q: &[i8], scale: &[f32], b: &[f32], x: &[f32], y: &mut [f32]) => dense_i8;
+});
 
 /// A layer input in 16-value blocks as the float kernels read it, the last block zero-padded:
 /// in order for f32 and f16, each block's even values then its odd values for bf16 (whose

@@ -54,54 +54,6 @@ impl Avx512 {
         (f && bw).then_some(Avx512 { vnni })
     }
 
-    /// [`super::dense`] on AVX-512.
-    pub(crate) fn dense(self, w: &[f32], b: &[f32], x: &[f32], y: &mut [f32]) {
-        #[allow(unsafe_code)]
-        // SAFETY: `self` exists only where `detect` found AVX-512 F and BW.
-        unsafe {
-            dense_f32(w, b, x, y)
-        }
-    }
-
-    /// [`super::dense_f16`] on AVX-512.
-    pub(crate) fn dense_f16(self, w: &[u16], b: &[f32], x: &[f32], y: &mut [f32]) {
-        #[allow(unsafe_code)]
-        // SAFETY: as in `dense`.
-        unsafe {
-            dense_f16(w, b, x, y)
-        }
-    }
-
-    /// [`super::dense_bf16`] on AVX-512.
-    pub(crate) fn dense_bf16(self, w: &[u16], b: &[f32], x: &[f32], y: &mut [f32]) {
-        #[allow(unsafe_code)]
-        // SAFETY: as in `dense`.
-        unsafe {
-            dense_bf16(w, b, x, y)
-        }
-    }
-
-    /// [`super::dense_bf16_grouped`] on AVX-512: the same sums as [`Avx512::dense_bf16`] on
-    /// the row-major matrix, read as one sequential stream.
-    pub(crate) fn dense_bf16_grouped(self, w: &[u16], b: &[f32], x: &[f32], y: &mut [f32]) {
-        #[allow(unsafe_code)]
-        // SAFETY: as in `dense`.
-        unsafe {
-            dense_bf16_grouped(w, b, x, y)
-        }
-    }
-
-    /// [`super::gelu_in_place`] in 16-lane registers: the same operations per element (no
-    /// fused multiply-add), so the same bits as the portable loop, which the x86-64-v3 build
-    /// vectorises only 8 lanes wide.
-    pub(crate) fn gelu_in_place(self, x: &mut [f32]) {
-        #[allow(unsafe_code)]
-        // SAFETY: as in `dense`.
-        unsafe {
-            gelu_zmm(x)
-        }
-    }
-
     /// [`super::dense_i8`] with AVX-512 VNNI's `vpdpbusd` (the generic kernel on CPUs without
     /// VNNI, Skylake-SP): the same codes and integer sums, so bit-identical results.
     pub(crate) fn dense_i8(self, q: &[i8], scale: &[f32], b: &[f32], x: &[f32], y: &mut [f32]) {
@@ -109,12 +61,29 @@ impl Avx512 {
             return super::dense_i8(q, scale, b, x, y);
         }
         #[allow(unsafe_code)]
-        // SAFETY: as in `dense`, and `detect` read VNNI from cpuid.
+        // SAFETY: `detect` found AVX-512 F and BW and read VNNI from cpuid.
         unsafe {
             dense_i8_vnni(q, scale, b, x, y)
         }
     }
 }
+
+// SAFETY: the token exists only where `detect` found AVX-512 F and BW.
+token_kernels!(Avx512 {
+    /// [`super::dense`] on AVX-512.
+    fn dense(w: &[f32], b: &[f32], x: &[f32], y: &mut [f32]) => dense_f32;
+    /// [`super::dense_f16`] on AVX-512.
+    fn dense_f16(w: &[u16], b: &[f32], x: &[f32], y: &mut [f32]) => dense_f16;
+    /// [`super::dense_bf16`] on AVX-512.
+    fn dense_bf16(w: &[u16], b: &[f32], x: &[f32], y: &mut [f32]) => dense_bf16;
+    /// [`super::dense_bf16_grouped`] on AVX-512: the same sums as [`Avx512::dense_bf16`] on
+    /// the row-major matrix, read as one sequential stream.
+    fn dense_bf16_grouped(w: &[u16], b: &[f32], x: &[f32], y: &mut [f32]) => dense_bf16_grouped;
+    /// [`super::gelu_in_place`] in 16-lane registers: the same operations per element (no
+    /// fused multiply-add), so the same bits as the portable loop, which the x86-64-v3 build
+    /// vectorises only 8 lanes wide.
+    fn gelu_in_place(x: &mut [f32]) => gelu_zmm;
+});
 
 #[target_feature(enable = "avx512f,avx512bw")]
 fn gelu_zmm(x: &mut [f32]) {

@@ -40,16 +40,13 @@ impl AvxVnni {
     pub(crate) fn avx2(self) -> Avx2 {
         self.0
     }
-
-    /// [`super::dense_i8`] on AVX-VNNI.
-    pub(crate) fn dense_i8(self, q: &[i8], scale: &[f32], b: &[f32], x: &[f32], y: &mut [f32]) {
-        #[allow(unsafe_code)]
-        // SAFETY: the token exists only on CPUs with AVX2, FMA and AVX-VNNI (`detect`).
-        unsafe {
-            dense_i8_vnni(q, scale, b, x, y)
-        }
-    }
 }
+
+// SAFETY: the token exists only on CPUs with AVX2, FMA and AVX-VNNI (`detect`).
+token_kernels!(AvxVnni {
+    /// [`super::dense_i8`] on AVX-VNNI.
+    fn dense_i8(q: &[i8], scale: &[f32], b: &[f32], x: &[f32], y: &mut [f32]) => dense_i8_vnni;
+});
 
 /// `acc + sums of four u8 x i8 products` (`x` unsigned, `w` signed, into i32 lanes, wrapping).
 /// `{vex}` forces the AVX-VNNI encoding: without it the assembler may pick the EVEX (AVX-512)

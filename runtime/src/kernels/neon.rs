@@ -34,43 +34,19 @@ impl Neon {
     pub(crate) fn detect() -> Option<Neon> {
         cfg!(target_feature = "neon").then_some(Neon(()))
     }
-
-    /// [`super::dense`] on NEON.
-    pub(crate) fn dense(self, w: &[f32], b: &[f32], x: &[f32], y: &mut [f32]) {
-        #[allow(unsafe_code)]
-        // SAFETY: the token exists only in builds that target NEON (`detect`).
-        unsafe {
-            dense_f32(w, b, x, y)
-        }
-    }
-
-    /// [`super::dense_f16`] on NEON.
-    pub(crate) fn dense_f16(self, w: &[u16], b: &[f32], x: &[f32], y: &mut [f32]) {
-        #[allow(unsafe_code)]
-        // SAFETY: as in `dense`.
-        unsafe {
-            dense_f16(w, b, x, y)
-        }
-    }
-
-    /// [`super::dense_bf16`] on NEON.
-    pub(crate) fn dense_bf16(self, w: &[u16], b: &[f32], x: &[f32], y: &mut [f32]) {
-        #[allow(unsafe_code)]
-        // SAFETY: as in `dense`.
-        unsafe {
-            dense_bf16(w, b, x, y)
-        }
-    }
-
-    /// [`super::dense_i8`] on NEON.
-    pub(crate) fn dense_i8(self, q: &[i8], scale: &[f32], b: &[f32], x: &[f32], y: &mut [f32]) {
-        #[allow(unsafe_code)]
-        // SAFETY: as in `dense`.
-        unsafe {
-            dense_i8(q, scale, b, x, y)
-        }
-    }
 }
+
+// SAFETY: the token exists only in builds that target NEON (`detect`).
+token_kernels!(Neon {
+    /// [`super::dense`] on NEON.
+    fn dense(w: &[f32], b: &[f32], x: &[f32], y: &mut [f32]) => dense_f32;
+    /// [`super::dense_f16`] on NEON.
+    fn dense_f16(w: &[u16], b: &[f32], x: &[f32], y: &mut [f32]) => dense_f16;
+    /// [`super::dense_bf16`] on NEON.
+    fn dense_bf16(w: &[u16], b: &[f32], x: &[f32], y: &mut [f32]) => dense_bf16;
+    /// [`super::dense_i8`] on NEON.
+    fn dense_i8(q: &[i8], scale: &[f32], b: &[f32], x: &[f32], y: &mut [f32]) => dense_i8;
+});
 
 #[target_feature(enable = "neon")]
 fn dense_f32(w: &[f32], b: &[f32], x: &[f32], y: &mut [f32]) {

@@ -1,10 +1,10 @@
 //! Shared test helpers: an independent f64 forward pass and model builders.
 #![allow(dead_code)]
 
-use lavl_runtime::blob::write::{BlobWriter, LayerF32};
-use lavl_runtime::blob::{Activation, DType, Header, Provenance};
+use lavl_runtime::blob::write::BlobWriter;
+use lavl_runtime::blob::{self, Activation, DType, Header, Provenance};
 use lavl_runtime::names::Net;
-use lavl_runtime::random::{RandomLayer, SplitMix64, random_mlp};
+use lavl_runtime::random::{RandomArch, RandomLayer, SplitMix64, layer_views, random_mlp};
 use nalgebra::{DMatrix, DVector};
 
 /// Naive f64 MLP in nalgebra (an implementation that shares nothing with the kernels): Dense ->
@@ -53,6 +53,18 @@ impl TestModel {
     pub fn params(&self, net: Net) -> &[RandomLayer] {
         &self.nets.iter().find(|(n, _)| *n == net).unwrap().1
     }
+
+    /// The same model with its weight matrices stored as `dtype`: the same header and
+    /// networks, written again.
+    pub fn blob_as(&self, dtype: DType) -> Vec<u8> {
+        let header = blob::parse(&self.blob).unwrap().header;
+        let mut w = BlobWriter::new(header.clone()).with_dtype(dtype);
+        for ((net, layers), spec) in self.nets.iter().zip(&header.nets) {
+            w.add_net(*net, spec.input_dim as usize, &layer_views(layers))
+                .unwrap();
+        }
+        w.finish().unwrap()
+    }
 }
 
 pub fn header(obs: usize, act: usize, sub: usize, lat: usize) -> Header {
@@ -73,6 +85,8 @@ pub fn header(obs: usize, act: usize, sub: usize, lat: usize) -> Header {
     }
 }
 
+/// A model of `random_mlp` networks (f32 weights; [`TestModel::blob_as`] for other dtypes),
+/// with subgoal dimension 10 and latent dimension 16.
 pub fn build(
     seed: u64,
     obs: usize,
@@ -81,42 +95,26 @@ pub fn build(
     flat: bool,
     value: bool,
 ) -> TestModel {
-    build_as(DType::F32, seed, obs, act, hidden, flat, value)
-}
-
-/// [`build`] with weight matrices stored as `dtype`.
-pub fn build_as(
-    dtype: DType,
-    seed: u64,
-    obs: usize,
-    act: usize,
-    hidden: &[usize],
-    flat: bool,
-    value: bool,
-) -> TestModel {
-    let (sub, lat) = (10, 16);
+    let arch = RandomArch {
+        obs_dim: obs,
+        action_dim: act,
+        subgoal_dim: 10,
+        latent_dim: 16,
+        hidden: hidden.to_vec(),
+        value,
+        flat,
+        ..RandomArch::pointmaze_small()
+    };
+    let (sub, lat) = (arch.subgoal_dim, arch.latent_dim);
     let mut rng = SplitMix64(seed);
     let mut nets = vec![];
-    let mut spec = vec![];
-    if flat {
-        spec.push((Net::Actor, 2 * obs, act, false));
-    } else {
-        spec.push((Net::HighActor, 2 * obs, sub, false));
-        spec.push((Net::LowActor, obs + sub, act, false));
-    }
-    if value {
-        spec.push((Net::Rep, obs, sub, true));
-        spec.push((Net::ValueState, obs, lat, true));
-        spec.push((Net::ValueGoal, sub, lat, true));
-    }
     let mut w = BlobWriter::new(header(
         obs,
         act,
         if flat && !value { 0 } else { sub },
         if value { lat } else { 0 },
-    ))
-    .with_dtype(dtype);
-    for (net, input, output, ln) in spec {
+    ));
+    for (net, input, output, ln) in arch.nets() {
         // Scale the output layer up so that action clipping is exercised.
         let mut layers = random_mlp(&mut rng, input, hidden, output, ln);
         if matches!(net, Net::LowActor | Net::Actor) {
@@ -124,15 +122,7 @@ pub fn build_as(
                 *v *= 4.0;
             }
         }
-        let views: Vec<LayerF32<'_>> = layers
-            .iter()
-            .map(|p| LayerF32 {
-                weight: &p.0,
-                bias: &p.1,
-                layer_norm: p.2.as_ref().map(|(g, b)| (g.as_slice(), b.as_slice())),
-            })
-            .collect();
-        w.add_net(net, input, &views).unwrap();
+        w.add_net(net, input, &layer_views(&layers)).unwrap();
         nets.push((net, layers));
     }
     TestModel {
