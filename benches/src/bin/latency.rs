@@ -5,12 +5,15 @@
 //! controller doing other work would, so that the weights are no longer in L1/L2.
 //! `--threads 2 --pin 0,1` times the two-core step (`lavl_runtime::two_core`): the caller on the
 //! first CPU, the helper on the second. `--kernels all` times every kernel set this CPU runs.
+//! `--nalgebra` also times, in the same run, a naive nalgebra forward pass of the same networks
+//! (f32 matrix-vector products into preallocated vectors, bias, GELU; the subgoal normalised and
+//! the action clipped as the step does), the baseline the runtime's f32 kernels are held to.
 
 use std::hint::black_box;
 use std::path::PathBuf;
 use std::time::Instant;
 
-use anyhow::{Result, bail};
+use anyhow::{Context, Result, bail};
 use clap::Parser;
 use lavl_benches::{Subject, Summary, inputs, pin_current};
 use lavl_runtime::blob::{DType, MAX_WIDTH};
@@ -56,6 +59,9 @@ struct Args {
     /// Print one JSON object instead of text.
     #[arg(long)]
     json: bool,
+    /// Also time a naive nalgebra forward pass of the step's networks (f32; after the kernels).
+    #[arg(long)]
+    nalgebra: bool,
 }
 
 /// `--kernels`: one set, or every set this CPU runs.
@@ -126,6 +132,135 @@ fn main() -> Result<()> {
             bail!("--kernels: this CPU cannot run {}", kernels.name());
         }
         time_kernels(&args, &model, obs_dim, action_dim, pins)?;
+    }
+    if args.nalgebra {
+        time_nalgebra(&args, &model)?;
+    }
+    Ok(())
+}
+
+/// One dense layer of the baseline: `y = W x + b`, `W` out x in.
+struct NaLayer {
+    weight: nalgebra::DMatrix<f32>,
+    bias: nalgebra::DVector<f32>,
+    out: nalgebra::DVector<f32>,
+}
+
+/// An MLP of `widths` (input first) with GELU between layers, random weights of Glorot's scale.
+fn na_mlp(widths: &[usize], seed: &mut u64) -> Vec<NaLayer> {
+    let mut next = move || {
+        // SplitMix64's output function, as lavl_runtime::random does.
+        *seed = seed.wrapping_add(0x9e37_79b9_7f4a_7c15);
+        let mut z = *seed;
+        z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
+        z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
+        ((z ^ (z >> 31)) >> 40) as f32 / (1u64 << 24) as f32 - 0.5
+    };
+    widths
+        .windows(2)
+        .map(|w| {
+            let scale = (6.0 / (w[0] + w[1]) as f32).sqrt() * 2.0;
+            NaLayer {
+                weight: nalgebra::DMatrix::from_fn(w[1], w[0], |_, _| scale * next()),
+                bias: nalgebra::DVector::from_fn(w[1], |_, _| 0.01 * next()),
+                out: nalgebra::DVector::zeros(w[1]),
+            }
+        })
+        .collect()
+}
+
+fn gelu(x: f32) -> f32 {
+    let c = (2.0 / std::f32::consts::PI).sqrt();
+    0.5 * x * (1.0 + (c * (x + 0.044715 * x * x * x)).tanh())
+}
+
+/// Runs `layers` on `x` (GELU after every layer but the last); returns the last layer's output.
+fn na_forward<'l>(
+    layers: &'l mut [NaLayer],
+    x: &nalgebra::DVector<f32>,
+) -> &'l nalgebra::DVector<f32> {
+    let n = layers.len();
+    for i in 0..n {
+        let (done, rest) = layers.split_at_mut(i);
+        let input = if i == 0 { x } else { &done[i - 1].out };
+        let l = &mut rest[0];
+        l.out.copy_from(&l.bias);
+        l.out.gemv(1.0, &l.weight, input, 1.0);
+        if i + 1 < n {
+            l.out.apply(|v| *v = gelu(*v));
+        }
+    }
+    &layers[n - 1].out
+}
+
+/// Times the nalgebra baseline of `model`'s step networks and prints its summary.
+fn time_nalgebra(args: &Args, model: &lavl_runtime::Model<'_>) -> Result<()> {
+    use lavl_runtime::PolicyKind;
+    use lavl_runtime::names::Net;
+    let h = model.header();
+    let (od, gd, sd, ad) = (
+        h.obs_dim as usize,
+        h.goal_dim as usize,
+        h.subgoal_dim as usize,
+        h.action_dim as usize,
+    );
+    let widths = |net: Net, input: usize| -> Result<Vec<usize>> {
+        let mut w = vec![input];
+        w.extend(
+            model
+                .layer_widths(net)
+                .context("the step's network")?
+                .iter(),
+        );
+        Ok(w)
+    };
+    let mut seed = 7u64;
+    let (mut first, mut second) = match model.kind() {
+        PolicyKind::Hierarchical => (
+            na_mlp(&widths(Net::HighActor, od + gd)?, &mut seed),
+            Some(na_mlp(&widths(Net::LowActor, od + sd)?, &mut seed)),
+        ),
+        PolicyKind::Flat => (na_mlp(&widths(Net::Actor, od + gd)?, &mut seed), None),
+    };
+    let pairs = inputs(od, 64);
+    let mut x1 = nalgebra::DVector::<f32>::zeros(od + gd);
+    let mut x2 = nalgebra::DVector::<f32>::zeros(od + sd);
+    let mut ns = vec![0u64; args.steps];
+    time_steps(args, &pairs, ad, &mut ns, |o, g, a| {
+        x1.rows_mut(0, od).copy_from_slice(o);
+        x1.rows_mut(od, gd).copy_from_slice(&g[..gd]);
+        let y = na_forward(&mut first, &x1);
+        let out = match &mut second {
+            Some(low) => {
+                // The subgoal is length-normalised to sqrt(subgoal_dim), as the runtime's are.
+                let norm = y.norm().max(1e-6) / (sd as f32).sqrt();
+                x2.rows_mut(0, od).copy_from_slice(o);
+                for (d, s) in x2.rows_mut(od, sd).iter_mut().zip(y.iter()) {
+                    *d = s / norm;
+                }
+                na_forward(low, &x2)
+            }
+            None => y,
+        };
+        for (d, s) in a.iter_mut().zip(out.iter()) {
+            *d = s.clamp(-1.0, 1.0);
+        }
+        Ok(())
+    })?;
+    let s = Summary::of(&mut ns);
+    if args.json {
+        let mut js = serde_json::to_value(s)?;
+        js["kernels"] = "nalgebra".into();
+        println!("{js}");
+    } else {
+        println!(
+            "nalgebra baseline (f32, the same widths), {} steps",
+            s.steps
+        );
+        println!(
+            "median {:.1} us  p99 {:.1} us  p99.9 {:.1} us  max {:.1} us  mean {:.1} us",
+            s.median_us, s.p99_us, s.p999_us, s.max_us, s.mean_us
+        );
     }
     Ok(())
 }
