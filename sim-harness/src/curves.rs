@@ -432,13 +432,10 @@ pub fn plot_curves(path: &Path, title: &str, runs: &[RunCurves]) -> Result<(), C
         path: path.display().to_string(),
         msg,
     };
-    if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
-        std::fs::create_dir_all(dir).map_err(|e| err(e.to_string()))?;
-    }
-    let root = BitMapBackend::new(path, CurvesLayout::new(runs).canvas()).into_drawing_area();
-    render_curves(&root, title, runs).map_err(err)?;
-    root.present().map_err(|e| err(e.to_string()))?;
-    Ok(())
+    crate::png::write_png(path, CurvesLayout::new(runs).canvas(), |root| {
+        render_curves(root, title, runs)
+    })
+    .map_err(err)
 }
 
 #[cfg(test)]

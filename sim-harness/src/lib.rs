@@ -16,6 +16,7 @@ pub mod goal_env;
 pub mod maze;
 pub mod mjcf;
 pub mod plot;
+pub mod png;
 pub mod policy;
 pub mod registry;
 pub mod replay;

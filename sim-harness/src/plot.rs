@@ -37,72 +37,72 @@ pub fn plot_report(
     report: &Report,
     goal_radius: f64,
 ) -> Result<(), PlotError> {
-    let err = |e: &dyn std::fmt::Display| PlotError {
-        path: path.display().to_string(),
-        msg: e.to_string(),
-    };
     let (x0, x1, y0, y1) = maze.bounds();
     let w = ((x1 - x0) * SCALE).round() as u32;
     let h = ((y1 - y0) * SCALE).round() as u32;
-    let root = BitMapBackend::new(path, (w, h)).into_drawing_area();
-    root.fill(&WHITE).map_err(|e| err(&e))?;
-    let mut chart = ChartBuilder::on(&root)
-        .build_cartesian_2d(x0..x1, y0..y1)
-        .map_err(|e| err(&e))?;
-    let wall = RGBColor(90, 90, 90);
-    chart
-        .draw_series(maze.walls().into_iter().map(|wl| {
-            let (cx, cy, hx, hy) = (wl.pos[0], wl.pos[1], wl.half_size[0], wl.half_size[1]);
-            Rectangle::new([(cx - hx, cy - hy), (cx + hx, cy + hy)], wall.filled())
-        }))
-        .map_err(|e| err(&e))?;
-    let r_px = (goal_radius * SCALE).round() as i32;
-    for (k, task) in report.tasks.iter().enumerate() {
-        let colour = TASK_COLOURS[k % TASK_COLOURS.len()];
-        for ep in &task.episodes {
-            // Only envs with a planar position are plotted.
-            let (Some(start), Some(goal), Some(end)) = (ep.start, ep.goal, ep.end) else {
-                continue;
-            };
-            if ep.path.len() > 1 {
+    crate::png::write_png(path, (w, h), |root| {
+        root.fill(&WHITE).map_err(|e| e.to_string())?;
+        let mut chart = ChartBuilder::on(root)
+            .build_cartesian_2d(x0..x1, y0..y1)
+            .map_err(|e| e.to_string())?;
+        let wall = RGBColor(90, 90, 90);
+        chart
+            .draw_series(maze.walls().into_iter().map(|wl| {
+                let (cx, cy, hx, hy) = (wl.pos[0], wl.pos[1], wl.half_size[0], wl.half_size[1]);
+                Rectangle::new([(cx - hx, cy - hy), (cx + hx, cy + hy)], wall.filled())
+            }))
+            .map_err(|e| e.to_string())?;
+        let r_px = (goal_radius * SCALE).round() as i32;
+        for (k, task) in report.tasks.iter().enumerate() {
+            let colour = TASK_COLOURS[k % TASK_COLOURS.len()];
+            for ep in &task.episodes {
+                // Only envs with a planar position are plotted.
+                let (Some(start), Some(goal), Some(end)) = (ep.start, ep.goal, ep.end) else {
+                    continue;
+                };
+                if ep.path.len() > 1 {
+                    chart
+                        .draw_series(LineSeries::new(
+                            ep.path.iter().map(|p| (p[0], p[1])),
+                            colour.mix(0.6).stroke_width(1),
+                        ))
+                        .map_err(|e| e.to_string())?;
+                }
                 chart
-                    .draw_series(LineSeries::new(
-                        ep.path.iter().map(|p| (p[0], p[1])),
-                        colour.mix(0.6).stroke_width(1),
-                    ))
-                    .map_err(|e| err(&e))?;
-            }
-            chart
-                .draw_series(std::iter::once(Circle::new(
-                    (start[0], start[1]),
-                    3,
-                    colour.filled(),
-                )))
-                .map_err(|e| err(&e))?;
-            let style = if ep.success {
-                colour.mix(0.5).filled()
-            } else {
-                colour.stroke_width(2)
-            };
-            if !ep.success {
-                // Where a failed episode ended.
-                chart
-                    .draw_series(std::iter::once(Cross::new(
-                        (end[0], end[1]),
-                        5,
-                        colour.stroke_width(2),
+                    .draw_series(std::iter::once(Circle::new(
+                        (start[0], start[1]),
+                        3,
+                        colour.filled(),
                     )))
-                    .map_err(|e| err(&e))?;
+                    .map_err(|e| e.to_string())?;
+                let style = if ep.success {
+                    colour.mix(0.5).filled()
+                } else {
+                    colour.stroke_width(2)
+                };
+                if !ep.success {
+                    // Where a failed episode ended.
+                    chart
+                        .draw_series(std::iter::once(Cross::new(
+                            (end[0], end[1]),
+                            5,
+                            colour.stroke_width(2),
+                        )))
+                        .map_err(|e| e.to_string())?;
+                }
+                chart
+                    .draw_series(std::iter::once(Circle::new(
+                        (goal[0], goal[1]),
+                        r_px,
+                        style,
+                    )))
+                    .map_err(|e| e.to_string())?;
             }
-            chart
-                .draw_series(std::iter::once(Circle::new(
-                    (goal[0], goal[1]),
-                    r_px,
-                    style,
-                )))
-                .map_err(|e| err(&e))?;
         }
-    }
-    root.present().map_err(|e| err(&e))?;
-    Ok(())
+        Ok(())
+    })
+    .map_err(|msg| PlotError {
+        path: path.display().to_string(),
+        msg,
+    })
 }

@@ -297,12 +297,9 @@ pub fn plot_values(
         path: path.display().to_string(),
         msg,
     };
-    if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
-        std::fs::create_dir_all(dir).map_err(|e| err(e.to_string()))?;
-    }
     let layout = Layout::new(maze, panels.len());
-    let root = BitMapBackend::new(path, layout.canvas()).into_drawing_area();
-    render_values(&root, maze, grid, goal_xy, panels).map_err(err)?;
-    root.present().map_err(|e| err(e.to_string()))?;
-    Ok(())
+    crate::png::write_png(path, layout.canvas(), |root| {
+        render_values(root, maze, grid, goal_xy, panels)
+    })
+    .map_err(err)
 }
