@@ -20,6 +20,15 @@ impl AgentKind {
     /// The names a config may give, for error messages.
     pub const NAMES: &'static str = "one of lavl, hiql, gcivl";
 
+    /// Whether the agent acts through a high actor (a subgoal) and a low actor (the action);
+    /// a flat agent has one actor from observation and goal to action.
+    pub fn hierarchical(self) -> bool {
+        match self {
+            AgentKind::Lavl | AgentKind::Hiql => true,
+            AgentKind::Gcivl => false,
+        }
+    }
+
     /// The name stored in checkpoint metadata.
     pub fn as_str(self) -> &'static str {
         match self {

@@ -282,7 +282,7 @@ impl Agent {
         let mut targets = Vec::new();
         // The hierarchical agents share their actors (first in the layout, so the parameter
         // order of checkpoints is that of the actors, then the agent's value networks).
-        if c.agent != AgentKind::Gcivl {
+        if c.agent.hierarchical() {
             nets.high_actor = layout.add(
                 NetId::Runtime(Net::HighActor),
                 dims(obs_dim + goal_dim, &c.actor_hidden, c.policy_subgoal_dim()),
@@ -427,7 +427,7 @@ impl Agent {
             discount: c.discount,
             subgoal_steps: c.subgoal_steps,
             gc_negative: c.gc_negative,
-            hierarchical: c.agent != AgentKind::Gcivl,
+            hierarchical: c.agent.hierarchical(),
             random_goals: c.agent == AgentKind::Lavl,
         }
     }

@@ -106,7 +106,7 @@ pub fn metadata(
     m.insert(meta::OBS_DIM.into(), agent.obs_dim.to_string());
     m.insert(meta::GOAL_DIM.into(), agent.goal_dim.to_string());
     m.insert(meta::ACTION_DIM.into(), agent.action_dim.to_string());
-    if c.agent != AgentKind::Gcivl {
+    if c.agent.hierarchical() {
         m.insert(meta::SUBGOAL_DIM.into(), c.policy_subgoal_dim().to_string());
     }
     if c.agent == AgentKind::Lavl {
