@@ -4,31 +4,67 @@
 use crate::config::{AgentKind, Config, Continuity, GoalMix, SubgoalSpace, ValueArch};
 use crate::error::{ConfigError, Result};
 
-/// The 22 datasets of the LAVL paper (without the `-v0` suffix).
-pub const DATASETS: [&str; 22] = [
-    "pointmaze-medium-navigate",
-    "pointmaze-large-navigate",
-    "pointmaze-giant-navigate",
-    "pointmaze-medium-stitch",
-    "pointmaze-large-stitch",
-    "pointmaze-giant-stitch",
-    "antmaze-medium-navigate",
-    "antmaze-large-navigate",
-    "antmaze-giant-navigate",
-    "antmaze-medium-stitch",
-    "antmaze-large-stitch",
-    "antmaze-giant-stitch",
-    "humanoidmaze-medium-navigate",
-    "humanoidmaze-large-navigate",
-    "humanoidmaze-giant-navigate",
-    "humanoidmaze-medium-stitch",
-    "humanoidmaze-large-stitch",
-    "humanoidmaze-giant-stitch",
-    "cube-single-play",
-    "cube-double-play",
-    "cube-triple-play",
-    "scene-play",
+/// The published per-dataset settings, one row a dataset of the LAVL paper: LAVL's from the LAVL
+/// repository's `impls/hyperparameters.sh` (docs/lavl.md 7), the baselines' (HIQL, GCIVL) from
+/// OGBench's per-dataset flags (docs/ogbench.md 4.6). Columns: LAVL's discount, continuity
+/// weight w_c, beta_h, beta_l, subgoal steps k, expectile kappa, learning rate, whether the actor
+/// losses train phi, whether its value goals are the stitch mixture (0.2, 0.3, 0.5, uniform
+/// future: the published flags are mis-prefixed, this is the intended mixture); then the
+/// baselines' discount, k, and whether their actor goals are the stitch mixture (0, 0.5, 0.5).
+#[rustfmt::skip]
+const PRESETS: [Preset; 22] = [
+    //   dataset                        gamma   w_c   b_h  b_l    k   kappa  lr    phi   stitch | gamma  k  stitch
+    ("pointmaze-medium-navigate",     0.999, 10.0, 2.0,  3.0,  25, 0.9, 1e-4, true,  false,  0.99,  25, false),
+    ("pointmaze-large-navigate",      0.999, 10.0, 1.0,  3.0,  25, 0.9, 1e-4, true,  false,  0.99,  25, false),
+    ("pointmaze-giant-navigate",      0.999, 10.0, 1.0,  3.0,  25, 0.9, 1e-4, true,  false,  0.995, 25, false),
+    ("pointmaze-medium-stitch",       0.999, 10.0, 0.5,  3.0,  25, 0.9, 1e-4, true,  false,  0.99,  25, true),
+    ("pointmaze-large-stitch",        0.999, 10.0, 0.5,  3.0,  25, 0.9, 1e-4, true,  false,  0.99,  25, true),
+    ("pointmaze-giant-stitch",        0.999, 10.0, 0.5,  3.0,  25, 0.9, 1e-4, true,  false,  0.995, 25, true),
+    ("antmaze-medium-navigate",       0.999, 10.0, 1.0,  3.0,  25, 0.9, 3e-4, true,  false,  0.99,  25, false),
+    ("antmaze-large-navigate",        0.999, 10.0, 1.0,  3.0,  25, 0.9, 3e-4, true,  false,  0.99,  25, false),
+    ("antmaze-giant-navigate",        0.999, 10.0, 1.0,  3.0,  25, 0.9, 3e-4, true,  false,  0.995, 25, false),
+    ("antmaze-medium-stitch",         0.999, 10.0, 1.0,  3.0,  25, 0.9, 3e-4, true,  true,   0.99,  25, true),
+    ("antmaze-large-stitch",          0.999, 10.0, 1.0,  3.0,  25, 0.9, 3e-4, true,  true,   0.99,  25, true),
+    ("antmaze-giant-stitch",          0.999, 10.0, 1.0,  3.0,  25, 0.9, 3e-4, true,  true,   0.995, 25, true),
+    ("humanoidmaze-medium-navigate",  0.999, 0.0,  2.0,  3.0, 100, 0.9, 3e-4, true,  false,  0.995, 100, false),
+    ("humanoidmaze-large-navigate",   0.999, 0.0,  1.0,  3.0, 100, 0.9, 3e-4, true,  false,  0.995, 100, false),
+    ("humanoidmaze-giant-navigate",   0.999, 0.0,  1.0,  3.0, 100, 0.9, 3e-4, true,  false,  0.995, 100, false),
+    ("humanoidmaze-medium-stitch",    0.999, 0.0,  2.0,  3.0, 100, 0.9, 3e-4, true,  true,   0.995, 100, true),
+    ("humanoidmaze-large-stitch",     0.999, 0.0,  1.0,  3.0, 100, 0.9, 3e-4, true,  true,   0.995, 100, true),
+    ("humanoidmaze-giant-stitch",     0.999, 0.0,  1.0,  3.0, 100, 0.9, 3e-4, true,  true,   0.995, 100, true),
+    ("cube-single-play",              0.99,  0.0,  0.5, 10.0,  10, 0.7, 3e-4, false, false,  0.99,  10, false),
+    ("cube-double-play",              0.99,  0.0,  1.0, 10.0,  10, 0.7, 3e-4, false, false,  0.99,  10, false),
+    ("cube-triple-play",              0.99,  0.0,  0.5, 10.0,  10, 0.7, 3e-4, false, false,  0.99,  10, false),
+    ("scene-play",                    0.998, 10.0, 1.0,  3.0,  10, 0.7, 3e-4, false, false,  0.99,  10, false),
 ];
+
+/// One row of [`PRESETS`]: the dataset, then its columns in the order the table names them.
+type Preset = (
+    &'static str,
+    f64,
+    f64,
+    f64,
+    f64,
+    usize,
+    f64,
+    f64,
+    bool,
+    bool,
+    f64,
+    usize,
+    bool,
+);
+
+/// The 22 datasets of the LAVL paper (without the `-v0` suffix), in [`PRESETS`]' order.
+pub const DATASETS: [&str; 22] = {
+    let mut names = [""; 22];
+    let mut i = 0;
+    while i < 22 {
+        names[i] = PRESETS[i].0;
+        i += 1;
+    }
+    names
+};
 
 const fn mix(p_cur: f64, p_traj: f64, p_rand: f64, geom: bool) -> GoalMix {
     GoalMix {
@@ -98,73 +134,43 @@ impl Config {
     /// the paper's "minimal tuning" LAVL variant (beta_h 1, beta_l 3, kappa 0.7).
     pub fn preset(agent: AgentKind, dataset: &str, minimal_tuning: bool) -> Result<Config> {
         let name = dataset.strip_suffix("-v0").unwrap_or(dataset);
-        if !DATASETS.contains(&name) {
+        let Some(&(
+            _,
+            discount,
+            w_c,
+            beta_h,
+            beta_l,
+            k,
+            kappa,
+            lr,
+            phi,
+            stitch_v,
+            base_discount,
+            base_k,
+            stitch_a,
+        )) = PRESETS.iter().find(|r| r.0 == name)
+        else {
             return Err(ConfigError::field(
                 "preset",
                 format!("one of {}", DATASETS.join(", ")),
                 dataset,
             ));
-        }
+        };
         let mut c = Config::defaults(agent);
         c.env_id = format!("{name}-v0");
-        let stitch = name.contains("stitch");
-        let giant = name.contains("giant");
-        let family = name.split('-').next().unwrap_or_default();
         match agent {
             AgentKind::Lavl => {
-                c.discount = 0.999;
-                c.expectile = 0.9;
-                c.low_alpha = 3.0;
-                c.subgoal_steps = 25;
-                match family {
-                    "pointmaze" => {
-                        c.lr = 1e-4;
-                        c.smoothness_weight = 10.0;
-                        c.high_alpha = if stitch {
-                            0.5
-                        } else if name.contains("medium") {
-                            2.0
-                        } else {
-                            1.0
-                        };
-                        c.high_actor_rep_grad = true;
-                        c.low_actor_rep_grad = true;
-                    }
-                    "antmaze" => {
-                        c.smoothness_weight = 10.0;
-                        c.high_alpha = 1.0;
-                        c.high_actor_rep_grad = true;
-                        c.low_actor_rep_grad = true;
-                        if stitch {
-                            // The published flags are mis-prefixed; this is the intended mixture.
-                            c.value_goals = mix(0.2, 0.3, 0.5, false);
-                        }
-                    }
-                    "humanoidmaze" => {
-                        c.smoothness_weight = 0.0;
-                        c.high_alpha = if name.contains("medium") { 2.0 } else { 1.0 };
-                        c.subgoal_steps = 100;
-                        c.high_actor_rep_grad = true;
-                        c.low_actor_rep_grad = true;
-                        if stitch {
-                            c.value_goals = mix(0.2, 0.3, 0.5, false);
-                        }
-                    }
-                    "cube" => {
-                        c.discount = 0.99;
-                        c.expectile = 0.7;
-                        c.high_alpha = if name.contains("double") { 1.0 } else { 0.5 };
-                        c.low_alpha = 10.0;
-                        c.subgoal_steps = 10;
-                    }
-                    _ => {
-                        // scene
-                        c.discount = 0.998;
-                        c.expectile = 0.7;
-                        c.smoothness_weight = 10.0;
-                        c.high_alpha = 1.0;
-                        c.subgoal_steps = 10;
-                    }
+                c.discount = discount;
+                c.smoothness_weight = w_c;
+                c.high_alpha = beta_h;
+                c.low_alpha = beta_l;
+                c.subgoal_steps = k;
+                c.expectile = kappa;
+                c.lr = lr;
+                c.high_actor_rep_grad = phi;
+                c.low_actor_rep_grad = phi;
+                if stitch_v {
+                    c.value_goals = mix(0.2, 0.3, 0.5, false);
                 }
                 if minimal_tuning {
                     c.high_alpha = 1.0;
@@ -173,17 +179,9 @@ impl Config {
                 }
             }
             AgentKind::Hiql | AgentKind::Gcivl => {
-                c.discount = if giant || family == "humanoidmaze" {
-                    0.995
-                } else {
-                    0.99
-                };
-                c.subgoal_steps = match family {
-                    "humanoidmaze" => 100,
-                    "cube" | "scene" => 10,
-                    _ => 25,
-                };
-                if stitch {
+                c.discount = base_discount;
+                c.subgoal_steps = base_k;
+                if stitch_a {
                     c.actor_goals = mix(0.0, 0.5, 0.5, false);
                 }
             }
