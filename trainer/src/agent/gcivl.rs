@@ -1,0 +1,101 @@
+//! GCIVL as OGBench implements it (docs/ogbench.md 4.3): a flat actor by AWR on a two-head
+//! IVL value of `[s; g]`.
+
+use burn::tensor::Tensor;
+
+use super::*;
+
+/// GCIVL's networks: its flat actor, two value heads, and the heads' targets.
+pub(super) fn add_nets(
+    c: &Config,
+    obs_dim: usize,
+    goal_dim: usize,
+    action_dim: usize,
+    layout: &mut Layout,
+    nets: &mut Nets,
+    targets: &mut Vec<usize>,
+) {
+    nets.actor = layout.add(
+        NetId::Runtime(Net::Actor),
+        dims(obs_dim + goal_dim, &c.actor_hidden, action_dim),
+        false,
+        ACTOR_HEAD_SCALE,
+    );
+    for (h, name) in ["value.0", "value.1"].into_iter().enumerate() {
+        nets.value[h] = layout.add(
+            NetId::TrainOnly(name),
+            dims(obs_dim + goal_dim, &c.value_hidden, 1),
+            c.layer_norm,
+            1.0,
+        );
+    }
+    targets.extend(nets.value);
+}
+
+impl Agent {
+    /// GCIVL's V: the mean of its two heads on `[s; g]`.
+    pub(super) fn gcivl_value(
+        &self,
+        params: &[Tensor<2>],
+        obs: Tensor<2>,
+        goals: Tensor<2>,
+    ) -> Tensor<2> {
+        let [v1, v2] = self.heads(&self.layout, self.nets.value, params, cat1(obs, goals));
+        (v1 + v2).mul_scalar(0.5)
+    }
+
+    pub(super) fn gcivl_loss(
+        &self,
+        online: &[Tensor<2>],
+        plain: &[Tensor<2>],
+        target: &[Tensor<2>],
+        batch: &DeviceBatch,
+    ) -> LossOut {
+        let c = &self.config;
+        let b = batch.size;
+        let actor = &self.layout.nets[self.nets.actor];
+        let actor_goals = req(&batch.actor_goals, "actor_goals");
+        let (s, s_n) = (batch.obs.clone(), batch.next_obs.clone());
+        let v = self.heads(
+            &self.layout,
+            self.nets.value,
+            online,
+            cat1(s.clone(), batch.value_goals.clone()),
+        );
+        let t_in = cat1(
+            cat0(vec![s_n.clone(), s.clone()]),
+            cat0(vec![batch.value_goals.clone(), batch.value_goals.clone()]),
+        );
+        let [vt1, vt2] = self.heads(&self.target_layout, [0, 1], target, t_in);
+        let vt_n = [vt1.clone().narrow(0, 0, b), vt2.clone().narrow(0, 0, b)];
+        let vt_s = [vt1.narrow(0, b, b), vt2.narrow(0, b, b)];
+        let (value_loss, v_avg) = self.ivl_two_heads(v, vt_s, vt_n, batch);
+
+        let a_in = cat1(
+            cat0(vec![s_n, s.clone()]),
+            cat0(vec![actor_goals.clone(), actor_goals.clone()]),
+        );
+        let [va1, va2] = self.heads(&self.layout, self.nets.value, plain, a_in);
+        let va = split0((va1 + va2).mul_scalar(0.5), b, 2);
+        let adv = va[0].clone() - va[1].clone();
+        let mean = actor.forward(online, cat1(s, actor_goals));
+        let e = awr_weight(adv.clone(), c.alpha, false);
+        let actor_loss = (e * unit_gaussian_log_prob(mean, batch.actions.clone()))
+            .mean()
+            .neg();
+        let total = value_loss.clone() + actor_loss.clone();
+        let stats = value_stats(&v_avg.inner());
+        let v_mean = stats[0].1.clone();
+        let mut metrics = vec![
+            ("total_loss", total.clone().inner()),
+            ("value/loss", value_loss.inner()),
+        ];
+        metrics.extend(stats);
+        metrics.extend(actor_metrics(FLAT_ACTOR, actor_loss.inner(), &adv));
+        LossOut {
+            metrics,
+            total,
+            v_mean,
+        }
+    }
+}
