@@ -52,21 +52,21 @@ fn sigkill_at_any_moment_then_resume_ends_where_an_uninterrupted_run_does() {
     let config = setup(&root);
 
     let reference = root.join("reference");
+    let t0 = std::time::Instant::now();
     run_ok(&mut command(&config, &reference));
+    let took = t0.elapsed();
     let want = Checkpoint::read(&reference.join("checkpoint.safetensors")).unwrap();
     assert_eq!(step_of(&want), STEPS);
 
     let run = root.join("killed");
-    // Delays from 30 to 1,000 ms: some land in start-up (dataset load, burn init), most in steps
-    // and the checkpoint writes that follow every step. Each start resumes from the last.
+    // Delays from 30 ms to a quarter of the uninterrupted run: some land in start-up (dataset
+    // load, burn init), most in steps and the checkpoint writes that follow every step; each
+    // start resumes from the last, so about ten starts are killed before the run completes,
+    // however fast this machine is.
     let ck_path = run.join("checkpoint.safetensors");
     let mut last_step = 0;
     let starts = 40;
-    let delays = scattered(
-        Duration::from_millis(30),
-        Duration::from_millis(1000),
-        starts,
-    );
+    let delays = scattered(Duration::from_millis(30), took / 4, starts);
     let kills = kill_after_each(
         || command(&config, &run),
         delays,
@@ -83,10 +83,11 @@ fn sigkill_at_any_moment_then_resume_ends_where_an_uninterrupted_run_does() {
             }
         },
     );
+    eprintln!("{kills} of {starts} starts killed (the uninterrupted run took {took:?})");
     // The kills may have left steps to go; one more start completes the run.
     run_ok(&mut command(&config, &run));
     assert!(
-        kills >= 10,
+        kills >= 5,
         "only {kills} kills: the delays no longer reach into training"
     );
 

@@ -28,6 +28,15 @@ fn episodes(lengths: &[usize]) -> Dataset {
 
 const N: usize = 100_000;
 
+fn goal_mix(p_cur: f64, p_traj: f64, p_rand: f64, geom: bool) -> GoalMix {
+    GoalMix {
+        p_cur,
+        p_traj,
+        p_rand,
+        geom,
+    }
+}
+
 fn sampler(d: &Dataset) -> GoalSampler<'_> {
     GoalSampler {
         data: d,
@@ -113,12 +122,7 @@ fn mixture_matches_its_probabilities() {
     let d = episodes(&[2001, 2001]);
     let s = sampler(&d);
     let mut rng = Rng::new(4);
-    let mix = GoalMix {
-        p_cur: 0.2,
-        p_traj: 0.5,
-        p_rand: 0.3,
-        geom: true,
-    };
+    let mix = goal_mix(0.2, 0.5, 0.3, true);
     let (mut cur, mut same_traj, mut other) = (0, 0, 0);
     for _ in 0..N {
         let g = s.mixture(500, &mix, &mut rng);
@@ -143,12 +147,7 @@ fn mixture_matches_its_probabilities() {
         "other {}",
         f(other)
     );
-    let always_cur = GoalMix {
-        p_cur: 1.0,
-        p_traj: 0.0,
-        p_rand: 0.0,
-        geom: false,
-    };
+    let always_cur = goal_mix(1.0, 0.0, 0.0, false);
     assert_eq!(s.mixture(7, &always_cur, &mut rng), 7);
 }
 
@@ -157,18 +156,8 @@ fn hierarchical_batch_targets_rewards_and_random_goals() {
     let d = episodes(&[101, 51, 201]);
     let spec = BatchSpec {
         batch_size: 20_000,
-        value_mix: GoalMix {
-            p_cur: 0.2,
-            p_traj: 0.5,
-            p_rand: 0.3,
-            geom: true,
-        },
-        actor_mix: GoalMix {
-            p_cur: 0.0,
-            p_traj: 0.5,
-            p_rand: 0.5,
-            geom: false,
-        },
+        value_mix: goal_mix(0.2, 0.5, 0.3, true),
+        actor_mix: goal_mix(0.0, 0.5, 0.5, false),
         discount: 0.99,
         subgoal_steps: 25,
         gc_negative: true,
@@ -211,18 +200,8 @@ fn same_seed_same_batch() {
     let d = episodes(&[101, 51]);
     let spec = BatchSpec {
         batch_size: 64,
-        value_mix: GoalMix {
-            p_cur: 0.2,
-            p_traj: 0.5,
-            p_rand: 0.3,
-            geom: true,
-        },
-        actor_mix: GoalMix {
-            p_cur: 0.0,
-            p_traj: 1.0,
-            p_rand: 0.0,
-            geom: false,
-        },
+        value_mix: goal_mix(0.2, 0.5, 0.3, true),
+        actor_mix: goal_mix(0.0, 1.0, 0.0, false),
         discount: 0.99,
         subgoal_steps: 10,
         gc_negative: true,

@@ -6,30 +6,16 @@ use burn::tensor::Tensor;
 use super::*;
 
 /// GCIVL's networks: its flat actor, two value heads, and the heads' targets.
-pub(super) fn add_nets(
-    c: &Config,
-    obs_dim: usize,
-    goal_dim: usize,
-    action_dim: usize,
-    layout: &mut Layout,
-    nets: &mut Nets,
-    targets: &mut Vec<usize>,
-) {
-    nets.actor = layout.add(
+pub(super) fn add_nets(b: &mut NetsBuilder<'_>) {
+    let c = b.c;
+    let input = b.obs_dim + b.goal_dim;
+    b.nets.actor = b.layout.add(
         NetId::Runtime(Net::Actor),
-        dims(obs_dim + goal_dim, &c.actor_hidden, action_dim),
+        dims(input, &c.actor_hidden, b.action_dim),
         false,
         ACTOR_HEAD_SCALE,
     );
-    for (h, name) in ["value.0", "value.1"].into_iter().enumerate() {
-        nets.value[h] = layout.add(
-            NetId::TrainOnly(name),
-            dims(obs_dim + goal_dim, &c.value_hidden, 1),
-            c.layer_norm,
-            1.0,
-        );
-    }
-    targets.extend(nets.value);
+    b.two_value_heads(input);
 }
 
 impl Agent {
@@ -44,13 +30,14 @@ impl Agent {
         (v1 + v2).mul_scalar(0.5)
     }
 
-    pub(super) fn gcivl_loss(
-        &self,
-        online: &[Tensor<2>],
-        plain: &[Tensor<2>],
-        target: &[Tensor<2>],
-        batch: &DeviceBatch,
-    ) -> LossOut {
+    pub(super) fn gcivl_loss(&self, x: LossInputs<'_>) -> LossOut {
+        let LossInputs {
+            online,
+            plain,
+            target,
+            batch,
+            ..
+        } = x;
         let c = &self.config;
         let b = batch.size;
         let actor = &self.layout.nets[self.nets.actor];

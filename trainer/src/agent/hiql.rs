@@ -6,29 +6,11 @@ use burn::tensor::Tensor;
 use super::*;
 
 /// HIQL's networks after the shared actors: `goal_rep`, two value heads, and the heads' targets.
-pub(super) fn add_nets(
-    c: &Config,
-    obs_dim: usize,
-    goal_dim: usize,
-    layout: &mut Layout,
-    nets: &mut Nets,
-    targets: &mut Vec<usize>,
-) {
-    nets.goal_rep = layout.add(
-        NetId::TrainOnly("goal_rep"),
-        dims(obs_dim + goal_dim, &c.value_hidden, c.subgoal_dim),
-        c.layer_norm,
-        1.0,
-    );
-    for (h, name) in ["value.0", "value.1"].into_iter().enumerate() {
-        nets.value[h] = layout.add(
-            NetId::TrainOnly(name),
-            dims(obs_dim + c.subgoal_dim, &c.value_hidden, 1),
-            c.layer_norm,
-            1.0,
-        );
-    }
-    targets.extend(nets.value);
+pub(super) fn add_nets(b: &mut NetsBuilder<'_>) {
+    let c = b.c;
+    let id = NetId::TrainOnly("goal_rep");
+    b.nets.goal_rep = b.value_mlp(id, b.obs_dim + b.goal_dim, c.subgoal_dim);
+    b.two_value_heads(b.obs_dim + c.subgoal_dim);
 }
 
 impl Agent {
@@ -45,13 +27,14 @@ impl Agent {
         (v1 + v2).mul_scalar(0.5)
     }
 
-    pub(super) fn hiql_loss(
-        &self,
-        online: &[Tensor<2>],
-        plain: &[Tensor<2>],
-        target: &[Tensor<2>],
-        batch: &DeviceBatch,
-    ) -> LossOut {
+    pub(super) fn hiql_loss(&self, x: LossInputs<'_>) -> LossOut {
+        let LossInputs {
+            online,
+            plain,
+            target,
+            batch,
+            ..
+        } = x;
         let c = &self.config;
         let b = batch.size;
         let n = &self.layout.nets;

@@ -8,23 +8,9 @@ use super::*;
 
 /// LAVL's networks after the shared actors: `rep`, the value networks of its `value_arch`, and
 /// their EMA targets.
-pub(super) fn add_nets(
-    c: &Config,
-    obs_dim: usize,
-    goal_dim: usize,
-    layout: &mut Layout,
-    nets: &mut Nets,
-    targets: &mut Vec<usize>,
-) {
-    nets.rep = layout.add(
-        NetId::Runtime(Net::Rep),
-        dims(goal_dim, &c.value_hidden, c.subgoal_dim),
-        c.layer_norm,
-        1.0,
-    );
-    let mlp = |layout: &mut Layout, id, input, output| {
-        layout.add(id, dims(input, &c.value_hidden, output), c.layer_norm, 1.0)
-    };
+pub(super) fn add_nets(b: &mut NetsBuilder<'_>) {
+    let (c, obs_dim, latent) = (b.c, b.obs_dim, b.c.latent_dim);
+    b.nets.rep = b.value_mlp(NetId::Runtime(Net::Rep), b.goal_dim, c.subgoal_dim);
     // Only LAN uses the runtime's names: the other variants live under `train.`, so
     // that `lavl-export` (without --with-value) still exports their policies.
     let (state_id, goal_id) = match c.value_arch {
@@ -37,13 +23,12 @@ pub(super) fn add_nets(
             NetId::TrainOnly("value.goal"),
         ),
     };
-    let latent = c.latent_dim;
     match c.value_arch {
         ValueArch::Lan | ValueArch::Dot | ValueArch::Bilinear | ValueArch::Similarity => {
-            nets.value_state = Some(mlp(layout, state_id, obs_dim, latent));
-            nets.value_goal = Some(mlp(layout, goal_id, c.subgoal_dim, latent));
+            b.nets.value_state = Some(b.value_mlp(state_id, obs_dim, latent));
+            b.nets.value_goal = Some(b.value_mlp(goal_id, c.subgoal_dim, latent));
             if c.value_arch == ValueArch::Bilinear {
-                nets.value_head = Some(layout.add_matrix(
+                b.nets.value_head = Some(b.layout.add_matrix(
                     NetId::TrainOnly("value.w"),
                     [latent, latent],
                     MatrixInit::GlorotUniform,
@@ -51,16 +36,16 @@ pub(super) fn add_nets(
             }
             if c.value_arch == ValueArch::Similarity {
                 let id = NetId::TrainOnly("value.similarity");
-                nets.value_head = Some(mlp(layout, id, 2 * latent, 1));
+                b.nets.value_head = Some(b.value_mlp(id, 2 * latent, 1));
             }
         }
         ValueArch::Iqe | ValueArch::Mrn | ValueArch::Hilbert => {
             let psi = NetId::TrainOnly("value.psi");
-            let psi = mlp(layout, psi, c.subgoal_dim, latent);
-            nets.value_state = Some(psi);
-            nets.value_goal = Some(psi);
+            let psi = b.value_mlp(psi, c.subgoal_dim, latent);
+            b.nets.value_state = Some(psi);
+            b.nets.value_goal = Some(psi);
             if c.value_arch == ValueArch::Iqe {
-                nets.value_head = Some(layout.add_matrix(
+                b.nets.value_head = Some(b.layout.add_matrix(
                     NetId::TrainOnly("value.alpha_logit"),
                     [1, 1],
                     MatrixInit::Zeros,
@@ -69,12 +54,12 @@ pub(super) fn add_nets(
         }
         ValueArch::Mlp => {
             let id = NetId::TrainOnly("value.mlp");
-            nets.value_head = Some(mlp(layout, id, obs_dim + c.subgoal_dim, 1));
+            b.nets.value_head = Some(b.value_mlp(id, obs_dim + c.subgoal_dim, 1));
         }
     }
     // EMA targets of rep and of every value network (for LAN: rep, value_state,
     // value_goal, in that order).
-    targets.extend(nets.rep..layout.nets.len());
+    b.targets.extend(b.nets.rep..b.layout.nets.len());
 }
 
 impl Agent {
@@ -138,14 +123,14 @@ impl Agent {
         }
     }
 
-    pub(super) fn lavl_loss(
-        &self,
-        online: &[Tensor<2>],
-        plain: &[Tensor<2>],
-        target: &[Tensor<2>],
-        ema_v: &Tensor<1>,
-        batch: &DeviceBatch,
-    ) -> LossOut {
+    pub(super) fn lavl_loss(&self, x: LossInputs<'_>) -> LossOut {
+        let LossInputs {
+            online,
+            plain,
+            target,
+            ema_v,
+            batch,
+        } = x;
         let c = &self.config;
         let b = batch.size;
         let n = &self.layout.nets;

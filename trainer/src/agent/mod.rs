@@ -142,6 +142,46 @@ struct Nets {
     value: [usize; 2],
 }
 
+/// What an agent's `add_nets` appends its networks to: the online layout, the indices the
+/// agent's losses look its networks up by, and which networks get EMA targets.
+struct NetsBuilder<'a> {
+    c: &'a Config,
+    obs_dim: usize,
+    goal_dim: usize,
+    action_dim: usize,
+    layout: Layout,
+    nets: Nets,
+    targets: Vec<usize>,
+}
+
+impl NetsBuilder<'_> {
+    /// An MLP of the config's `value_hidden` widths (LayerNorm per `layer_norm`, unit head
+    /// scale), as every value and representation network is.
+    fn value_mlp(&mut self, id: NetId, input: usize, output: usize) -> usize {
+        let c = self.c;
+        self.layout
+            .add(id, dims(input, &c.value_hidden, output), c.layer_norm, 1.0)
+    }
+
+    /// The two value heads of HIQL and GCIVL on inputs of `input` coordinates, with targets.
+    fn two_value_heads(&mut self, input: usize) {
+        for (h, name) in ["value.0", "value.1"].into_iter().enumerate() {
+            self.nets.value[h] = self.value_mlp(NetId::TrainOnly(name), input, 1);
+        }
+        self.targets.extend(self.nets.value);
+    }
+}
+
+/// What a loss reads: the parameters (see the module docs), LAVL's EMA of V and the batch.
+#[derive(Clone, Copy)]
+struct LossInputs<'a> {
+    online: &'a [Tensor<2>],
+    plain: &'a [Tensor<2>],
+    target: &'a [Tensor<2>],
+    ema_v: &'a Tensor<1>,
+    batch: &'a DeviceBatch,
+}
+
 /// An agent: config, layouts and which networks have EMA targets.
 #[derive(Clone, Debug)]
 pub struct Agent {
@@ -286,46 +326,43 @@ impl Agent {
         let goal_dim = c
             .goal_dim(obs_dim)
             .expect("goal_dims checked against the observation by the caller");
-        let mut layout = Layout::default();
-        let mut nets = Nets::default();
-        let mut targets = Vec::new();
+        let mut b = NetsBuilder {
+            c,
+            obs_dim,
+            goal_dim,
+            action_dim,
+            layout: Layout::default(),
+            nets: Nets::default(),
+            targets: Vec::new(),
+        };
         // The hierarchical agents share their actors (first in the layout, so the parameter
         // order of checkpoints is that of the actors, then the agent's value networks).
         if c.agent.hierarchical() {
-            nets.high_actor = layout.add(
+            let sub = c.policy_subgoal_dim();
+            b.nets.high_actor = b.layout.add(
                 NetId::Runtime(Net::HighActor),
-                dims(obs_dim + goal_dim, &c.actor_hidden, c.policy_subgoal_dim()),
+                dims(obs_dim + goal_dim, &c.actor_hidden, sub),
                 false,
                 ACTOR_HEAD_SCALE,
             );
-            nets.low_actor = layout.add(
+            b.nets.low_actor = b.layout.add(
                 NetId::Runtime(Net::LowActor),
-                dims(
-                    obs_dim + c.policy_subgoal_dim(),
-                    &c.actor_hidden,
-                    action_dim,
-                ),
+                dims(obs_dim + sub, &c.actor_hidden, action_dim),
                 false,
                 ACTOR_HEAD_SCALE,
             );
         }
         match c.agent {
-            AgentKind::Lavl => {
-                lavl::add_nets(c, obs_dim, goal_dim, &mut layout, &mut nets, &mut targets)
-            }
-            AgentKind::Hiql => {
-                hiql::add_nets(c, obs_dim, goal_dim, &mut layout, &mut nets, &mut targets)
-            }
-            AgentKind::Gcivl => gcivl::add_nets(
-                c,
-                obs_dim,
-                goal_dim,
-                action_dim,
-                &mut layout,
-                &mut nets,
-                &mut targets,
-            ),
+            AgentKind::Lavl => lavl::add_nets(&mut b),
+            AgentKind::Hiql => hiql::add_nets(&mut b),
+            AgentKind::Gcivl => gcivl::add_nets(&mut b),
         }
+        let NetsBuilder {
+            layout,
+            nets,
+            targets,
+            ..
+        } = b;
         let mut target_layout = Layout::default();
         for &src in &targets {
             let n = &layout.nets[src];
@@ -390,10 +427,17 @@ impl Agent {
         ema_v: &Tensor<1>,
         batch: &DeviceBatch,
     ) -> LossOut {
+        let x = LossInputs {
+            online,
+            plain,
+            target,
+            ema_v,
+            batch,
+        };
         match self.config.agent {
-            AgentKind::Lavl => self.lavl_loss(online, plain, target, ema_v, batch),
-            AgentKind::Hiql => self.hiql_loss(online, plain, target, batch),
-            AgentKind::Gcivl => self.gcivl_loss(online, plain, target, batch),
+            AgentKind::Lavl => self.lavl_loss(x),
+            AgentKind::Hiql => self.hiql_loss(x),
+            AgentKind::Gcivl => self.gcivl_loss(x),
         }
     }
 
