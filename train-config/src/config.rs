@@ -63,7 +63,8 @@ pub enum SubgoalSpace {
     XyDirection,
 }
 
-/// Value architecture inside LAVL (the paper's ablations; formulas in [`crate::value_arch`]).
+/// Value architecture inside LAVL (the paper's ablations; formulas in lavl-trainer's
+/// `value_arch`).
 ///
 /// `phi` is LAVL's goal-only representation (length-normalised), `phi_S`/`phi_G` separate
 /// state and goal MLPs to `latent_dim`, `psi` one MLP `subgoal_dim -> latent_dim` shared by both

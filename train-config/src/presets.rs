@@ -55,7 +55,7 @@ type Preset = (
     bool,
 );
 
-/// The 22 datasets of the LAVL paper (without the `-v0` suffix), in [`PRESETS`]' order.
+/// The 22 datasets of the LAVL paper (without the `-v0` suffix), in the preset table's order.
 pub const DATASETS: [&str; 22] = {
     let mut names = [""; 22];
     let mut i = 0;
