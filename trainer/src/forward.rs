@@ -113,30 +113,24 @@ impl ForwardModel {
                 .map(|(i, x)| x.clamp(self.action_low[i], self.action_high[i]))
                 .collect()
         };
-        match self.agent.config.agent {
-            AgentKind::Gcivl => {
-                let a = net(Net::Actor).forward(p, s.cat1(g));
-                Ok(ForwardOut {
-                    subgoal: Vec::new(),
-                    action: clip(to_vec(a)),
-                    value: None,
-                })
-            }
-            AgentKind::Lavl | AgentKind::Hiql => {
-                let w = length_normalize(net(Net::HighActor).forward(p, s.clone().cat1(g.clone())));
-                let a = net(Net::LowActor).forward(p, s.clone().cat1(w.clone()));
-                let value = if self.agent.config.agent == AgentKind::Lavl {
-                    Some(to_vec(self.agent.lavl_value(p, s, g))[0])
-                } else {
-                    None
-                };
-                Ok(ForwardOut {
-                    subgoal: to_vec(w),
-                    action: clip(to_vec(a)),
-                    value,
-                })
-            }
+        if !self.agent.config.agent.hierarchical() {
+            let a = net(Net::Actor).forward(p, s.cat1(g));
+            return Ok(ForwardOut {
+                subgoal: Vec::new(),
+                action: clip(to_vec(a)),
+                value: None,
+            });
         }
+        let w = length_normalize(net(Net::HighActor).forward(p, s.clone().cat1(g.clone())));
+        let a = net(Net::LowActor).forward(p, s.clone().cat1(w.clone()));
+        // The runtime's value is LAVL's (LAN) only.
+        let value = (self.agent.config.agent == AgentKind::Lavl)
+            .then(|| to_vec(self.agent.lavl_value(p, s, g))[0]);
+        Ok(ForwardOut {
+            subgoal: to_vec(w),
+            action: clip(to_vec(a)),
+            value,
+        })
     }
 }
 

@@ -142,6 +142,39 @@ struct Nets {
     value: [usize; 2],
 }
 
+/// What an agent is to the trainer: one unit type per agent, in the agent's own file, listed in
+/// [`AGENTS`].
+trait AgentDefinition: Sync {
+    /// Which agent this is.
+    fn kind(&self) -> AgentKind;
+    /// Appends the agent's networks (after the actors the hierarchical agents share) and says
+    /// which of them have EMA targets.
+    fn add_nets(&self, b: &mut NetsBuilder<'_>);
+    /// The loss of one batch.
+    fn loss(&self, agent: &Agent, x: LossInputs<'_>) -> LossOut;
+    /// V(s, g) of rows of observations and goals.
+    fn value(
+        &self,
+        agent: &Agent,
+        params: &[Tensor<2>],
+        obs: Tensor<2>,
+        goals: Tensor<2>,
+    ) -> Tensor<2>;
+}
+
+/// Every agent. A new one is a file with its [`AgentDefinition`] and a line here, plus its name
+/// in `AgentKind` and its columns in the preset table (lavl-train-config).
+static AGENTS: [&dyn AgentDefinition; 3] = [&lavl::Lavl, &hiql::Hiql, &gcivl::Gcivl];
+
+/// The definition of `kind` (each kind has one: see the test).
+fn definition(kind: AgentKind) -> &'static dyn AgentDefinition {
+    AGENTS
+        .iter()
+        .copied()
+        .find(|a| a.kind() == kind)
+        .expect("every AgentKind is in AGENTS")
+}
+
 /// What an agent's `add_nets` appends its networks to: the online layout, the indices the
 /// agent's losses look its networks up by, and which networks get EMA targets.
 struct NetsBuilder<'a> {
@@ -352,11 +385,7 @@ impl Agent {
                 ACTOR_HEAD_SCALE,
             );
         }
-        match c.agent {
-            AgentKind::Lavl => lavl::add_nets(&mut b),
-            AgentKind::Hiql => hiql::add_nets(&mut b),
-            AgentKind::Gcivl => gcivl::add_nets(&mut b),
-        }
+        definition(c.agent).add_nets(&mut b);
         let NetsBuilder {
             layout,
             nets,
@@ -434,22 +463,14 @@ impl Agent {
             ema_v,
             batch,
         };
-        match self.config.agent {
-            AgentKind::Lavl => self.lavl_loss(x),
-            AgentKind::Hiql => self.hiql_loss(x),
-            AgentKind::Gcivl => self.gcivl_loss(x),
-        }
+        definition(self.config.agent).loss(self, x)
     }
 
     /// V(s, g) for rows of observations and goals: LAVL's value of its `value_arch`; for HIQL
     /// and GCIVL the mean of the two value heads, the value their actor losses take advantages of
     /// (docs/ogbench.md 4.3, 4.4; HIQL with `phi([s; g])`).
     pub fn value(&self, params: &[Tensor<2>], obs: Tensor<2>, goals: Tensor<2>) -> Tensor<2> {
-        match self.config.agent {
-            AgentKind::Lavl => self.lavl_value(params, obs, goals),
-            AgentKind::Hiql => self.hiql_value(params, obs, goals),
-            AgentKind::Gcivl => self.gcivl_value(params, obs, goals),
-        }
+        definition(self.config.agent).value(self, params, obs, goals)
     }
 
     /// Network `online` (an index into [`Agent::layout`]) of the set `set`.
@@ -511,5 +532,20 @@ impl Agent {
             .nets
             .iter()
             .position(|n| n.id == NetId::Runtime(net))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn every_agent_kind_has_one_definition() {
+        use clap::ValueEnum;
+        for &kind in AgentKind::value_variants() {
+            let n = AGENTS.iter().filter(|a| a.kind() == kind).count();
+            assert_eq!(n, 1, "{kind:?}");
+        }
+        assert_eq!(AGENTS.len(), AgentKind::value_variants().len());
     }
 }
