@@ -135,6 +135,11 @@ fn gcivl_checkpoint_matches_runtime() {
     check(AgentKind::Gcivl, 2, 2, 3);
 }
 
+#[test]
+fn gcbc_checkpoint_matches_runtime() {
+    check(AgentKind::Gcbc, 29, 8, 8);
+}
+
 /// Goals of xy only, subgoals of xy direction, standardised observations (`goal_dims = 2`,
 /// `subgoals = "xy_direction"`, `normalize_obs = true`).
 fn xy(c: &mut Config) {

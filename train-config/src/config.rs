@@ -14,18 +14,20 @@ pub enum AgentKind {
     Hiql,
     /// GCIVL as OGBench implements it.
     Gcivl,
+    /// GCBC as OGBench implements it: goal-conditioned behaviour cloning, no value.
+    Gcbc,
 }
 
 impl AgentKind {
     /// The names a config may give, for error messages.
-    pub const NAMES: &'static str = "one of lavl, hiql, gcivl";
+    pub const NAMES: &'static str = "one of lavl, hiql, gcivl, gcbc";
 
     /// Whether the agent acts through a high actor (a subgoal) and a low actor (the action);
     /// a flat agent has one actor from observation and goal to action.
     pub fn hierarchical(self) -> bool {
         match self {
             AgentKind::Lavl | AgentKind::Hiql => true,
-            AgentKind::Gcivl => false,
+            AgentKind::Gcivl | AgentKind::Gcbc => false,
         }
     }
 
@@ -35,6 +37,7 @@ impl AgentKind {
             AgentKind::Lavl => "lavl",
             AgentKind::Hiql => "hiql",
             AgentKind::Gcivl => "gcivl",
+            AgentKind::Gcbc => "gcbc",
         }
     }
 }
@@ -297,7 +300,7 @@ impl Config {
         if self.value_arch != ValueArch::Lan && self.agent != AgentKind::Lavl {
             return Err(ConfigError::field(
                 "value_arch",
-                "`lan` for hiql and gcivl (the variants exist inside lavl only)",
+                "`lan` for every agent but lavl (the variants exist inside lavl only)",
                 self.value_arch.as_str(),
             ));
         }

@@ -126,7 +126,7 @@ impl Config {
                 expectile: 0.7,
                 ..base
             },
-            AgentKind::Gcivl => base,
+            AgentKind::Gcivl | AgentKind::Gcbc => base,
         }
     }
 
@@ -178,6 +178,9 @@ impl Config {
                     c.expectile = 0.7;
                 }
             }
+            // OGBench's GCBC takes no per-dataset flag on state-based datasets (its
+            // hyperparameters.sh sets only image-encoder flags).
+            AgentKind::Gcbc => {}
             AgentKind::Hiql | AgentKind::Gcivl => {
                 c.discount = base_discount;
                 c.subgoal_steps = base_k;

@@ -138,7 +138,7 @@ fn rejects_an_unknown_agent() {
     let msg = message("agent = \"sac\"\n", Format::Toml);
     assert_eq!(
         msg,
-        "config field `agent`: expected one of lavl, hiql, gcivl, found \"sac\""
+        "config field `agent`: expected one of lavl, hiql, gcivl, gcbc, found \"sac\""
     );
 }
 

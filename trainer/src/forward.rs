@@ -152,7 +152,8 @@ impl ForwardModel {
 
     /// V(s, g) for `n` row-major observations and goals (`obs` `[n, obs_dim]`, `goals`
     /// `[n, goal_dim]`), in batches of [`VALUE_BATCH`] rows: LAVL's value of its `value_arch`,
-    /// for HIQL and GCIVL the mean of the two online value heads ([`Agent::value`]).
+    /// for HIQL and GCIVL the mean of the two online value heads ([`Agent::value`]); an error
+    /// for GCBC, which has no value.
     pub fn values(&self, obs: &[f32], goals: &[f32]) -> Result<Vec<f32>> {
         let (d, gd) = (self.agent.obs_dim, self.agent.goal_dim);
         if !obs.len().is_multiple_of(d) {
@@ -178,7 +179,14 @@ impl ForwardModel {
             let rows = o.len() / d;
             let s = tensor2(self.standardised(o, d), [rows, d], &self.device);
             let g = tensor2(self.standardised(g, gd), [rows, gd], &self.device);
-            out.extend(to_vec(self.agent.value(&self.params, s, g)));
+            let Some(v) = self.agent.value(&self.params, s, g) else {
+                return Err(TrainerError::config(
+                    "agent",
+                    "an agent with a value function (lavl, hiql, gcivl)",
+                    self.agent.config.agent.as_str(),
+                ));
+            };
+            out.extend(to_vec(v));
         }
         Ok(out)
     }

@@ -1,4 +1,4 @@
-//! `lavl-train`: train LAVL / HIQL / GCIVL on an OGBench dataset, or benchmark throughput.
+//! `lavl-train`: train LAVL / HIQL / GCIVL / GCBC on an OGBench dataset, or benchmark throughput.
 
 use std::path::PathBuf;
 
@@ -14,7 +14,7 @@ use lavl_trainer::train::{Backend, Trainer, checkpoint_path};
 #[command(
     name = "lavl-train",
     version,
-    about = "Offline GCRL trainer (LAVL, HIQL, GCIVL)"
+    about = "Offline GCRL trainer (LAVL, HIQL, GCIVL, GCBC)"
 )]
 #[command(args_conflicts_with_subcommands = true)]
 struct Cli {

@@ -410,6 +410,40 @@ fn loss_of(
 }
 
 #[test]
+fn gcbc_losses() {
+    // OGBench's GCBC: -mean log N(a; actor(s, g_actor), I), no value, no target.
+    let c = tiny_config(AgentKind::Gcbc);
+    let (agent, params, target) = baseline_state(&c, 5);
+    assert!(target.is_empty(), "GCBC has no EMA targets");
+    let r = rows();
+    let out = loss_of(&agent, &params, &target, 0.0, &r);
+    let actor = ref_net(&agent.layout, &params, NetId::Runtime(Net::Actor));
+    let means: Vec<Vec<f64>> = (0..B)
+        .map(|i| ref_mlp(&actor, &cat(&r.obs[i], &r.high[i])))
+        .collect();
+    let log_p = mean(
+        &(0..B)
+            .map(|i| log_prob(&means[i], &r.act[i]))
+            .collect::<Vec<_>>(),
+    );
+    let mse = mean(
+        &(0..B)
+            .flat_map(|i| means[i].iter().zip(&r.act[i]).map(|(m, a)| (m - a).powi(2)))
+            .collect::<Vec<_>>(),
+    );
+    assert_close("actor/loss", metric(&out, "actor/loss"), -log_p, 2e-4);
+    assert_close(
+        "actor/bc_log_prob",
+        metric(&out, "actor/bc_log_prob"),
+        log_p,
+        2e-4,
+    );
+    assert_close("actor/mse", metric(&out, "actor/mse"), mse, 2e-4);
+    assert_close("total_loss", metric(&out, "total_loss"), -log_p, 2e-4);
+    assert_eq!(agent.layout.nets.len(), 1, "one actor and nothing else");
+}
+
+#[test]
 fn gcivl_losses() {
     let c = tiny_config(AgentKind::Gcivl);
     let (agent, params, target) = baseline_state(&c, 3);

@@ -276,6 +276,37 @@ fn gcivl_trains_and_forward_reads_its_checkpoint() {
 }
 
 #[test]
+fn gcbc_learns_the_datasets_actions_and_forward_reads_its_checkpoint() {
+    let data = point_line(10, 51, 5.0, 4);
+    let mut c = small_config(AgentKind::Gcbc);
+    c.steps = 300;
+    c.log_interval = 10;
+    let dir = tmp("gcbc");
+    let mut t = Trainer::new(c, data, None, default_device()).unwrap();
+    t.run(&dir, false, None).unwrap();
+    // Behaviour cloning: the actions' squared error falls as the actor fits them, and the
+    // actor steers along the line towards the goal, as the data's actions do.
+    let mse = metric_series(&dir, "actor/mse");
+    let (first, last) = (mse[0], mse[mse.len() - 1]);
+    assert!(last < first, "actor/mse {first} -> {last}");
+    for (x, goal, sign) in [(1.0, 4.0, 1.0), (4.0, 0.5, -1.0), (2.5, 4.5, 1.0)] {
+        let out = forward_checkpoint(&checkpoint_path(&dir), &[x, 0.0], &[goal, 0.0]).unwrap();
+        assert!(
+            sign * out.action[0] > 0.3,
+            "x {x}, goal {goal}: action {:?}",
+            out.action
+        );
+    }
+    let out = forward_checkpoint(&checkpoint_path(&dir), &[1.0, 0.0], &[4.0, 0.0]).unwrap();
+    assert!(out.subgoal.is_empty() && out.value.is_none());
+    assert_eq!(out.action.len(), 2);
+    let model = lavl_trainer::ForwardModel::load(&checkpoint_path(&dir)).unwrap();
+    let err = model.values(&[1.0, 0.0], &[4.0, 0.0]).unwrap_err();
+    assert!(err.to_string().contains("gcbc"), "{err}");
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
 fn checkpoint_has_format_names_and_metadata() {
     let data = point_line(5, 31, 5.0, 5);
     let mut c = small_config(AgentKind::Lavl);

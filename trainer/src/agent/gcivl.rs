@@ -24,8 +24,8 @@ impl AgentDefinition for Gcivl {
         params: &[Tensor<2>],
         obs: Tensor<2>,
         goals: Tensor<2>,
-    ) -> Tensor<2> {
-        agent.gcivl_value(params, obs, goals)
+    ) -> Option<Tensor<2>> {
+        Some(agent.gcivl_value(params, obs, goals))
     }
 }
 

@@ -25,8 +25,8 @@ impl AgentDefinition for Lavl {
         params: &[Tensor<2>],
         obs: Tensor<2>,
         goals: Tensor<2>,
-    ) -> Tensor<2> {
-        agent.lavl_value(params, obs, goals)
+    ) -> Option<Tensor<2>> {
+        Some(agent.lavl_value(params, obs, goals))
     }
 }
 

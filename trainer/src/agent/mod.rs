@@ -19,6 +19,7 @@ use crate::sampler::{BatchIndices, BatchSpec, gather_actions, gather_obs};
 use crate::value_arch::{IQE_COMPONENT_DIM, bilinear_value, dot_value, iqe_value, mrn_value};
 use burn::tensor::Device;
 
+mod gcbc;
 mod gcivl;
 mod hiql;
 mod lavl;
@@ -152,19 +153,19 @@ trait AgentDefinition: Sync {
     fn add_nets(&self, b: &mut NetsBuilder<'_>);
     /// The loss of one batch.
     fn loss(&self, agent: &Agent, x: LossInputs<'_>) -> LossOut;
-    /// V(s, g) of rows of observations and goals.
+    /// V(s, g) of rows of observations and goals; `None` for an agent without a value.
     fn value(
         &self,
         agent: &Agent,
         params: &[Tensor<2>],
         obs: Tensor<2>,
         goals: Tensor<2>,
-    ) -> Tensor<2>;
+    ) -> Option<Tensor<2>>;
 }
 
 /// Every agent. A new one is a file with its [`AgentDefinition`] and a line here, plus its name
 /// in `AgentKind` and its columns in the preset table (lavl-train-config).
-static AGENTS: [&dyn AgentDefinition; 3] = [&lavl::Lavl, &hiql::Hiql, &gcivl::Gcivl];
+static AGENTS: [&dyn AgentDefinition; 4] = [&lavl::Lavl, &hiql::Hiql, &gcivl::Gcivl, &gcbc::Gcbc];
 
 /// The definition of `kind` (each kind has one: see the test).
 fn definition(kind: AgentKind) -> &'static dyn AgentDefinition {
@@ -468,8 +469,13 @@ impl Agent {
 
     /// V(s, g) for rows of observations and goals: LAVL's value of its `value_arch`; for HIQL
     /// and GCIVL the mean of the two value heads, the value their actor losses take advantages of
-    /// (docs/ogbench.md 4.3, 4.4; HIQL with `phi([s; g])`).
-    pub fn value(&self, params: &[Tensor<2>], obs: Tensor<2>, goals: Tensor<2>) -> Tensor<2> {
+    /// (docs/ogbench.md 4.3, 4.4; HIQL with `phi([s; g])`); `None` for GCBC, which has none.
+    pub fn value(
+        &self,
+        params: &[Tensor<2>],
+        obs: Tensor<2>,
+        goals: Tensor<2>,
+    ) -> Option<Tensor<2>> {
         definition(self.config.agent).value(self, params, obs, goals)
     }
 
