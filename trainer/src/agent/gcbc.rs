@@ -6,38 +6,19 @@ use burn::tensor::Tensor;
 
 use super::*;
 
-/// GCBC's [`AgentDefinition`].
-pub(super) struct Gcbc;
-
-impl AgentDefinition for Gcbc {
-    fn kind(&self) -> AgentKind {
-        AgentKind::Gcbc
-    }
-    fn add_nets(&self, b: &mut NetsBuilder<'_>) {
-        b.nets.actor = b.layout.add(
-            NetId::Runtime(Net::Actor),
-            dims(b.obs_dim + b.goal_dim, &b.c.actor_hidden, b.action_dim),
-            false,
-            ACTOR_HEAD_SCALE,
-        );
-    }
-    fn loss(&self, agent: &Agent, x: LossInputs<'_>) -> LossOut {
-        agent.gcbc_loss(x)
-    }
-    fn value(
-        &self,
-        _agent: &Agent,
-        _params: &[Tensor<2>],
-        _obs: Tensor<2>,
-        _goals: Tensor<2>,
-    ) -> Option<Tensor<2>> {
-        None
-    }
+/// GCBC's one network: its actor, without targets.
+pub(super) fn add_nets(b: &mut NetsBuilder<'_>) {
+    b.nets.actor = b.layout.add(
+        NetId::Runtime(Net::Actor),
+        dims(b.obs_dim + b.goal_dim, &b.c.actor_hidden, b.action_dim),
+        false,
+        ACTOR_HEAD_SCALE,
+    );
 }
 
 impl Agent {
     /// `-mean log N(a; actor(s, g), I)` over the batch, and the actions' mean squared error.
-    fn gcbc_loss(&self, x: LossInputs<'_>) -> LossOut {
+    pub(super) fn gcbc_loss(&self, x: LossInputs<'_>) -> LossOut {
         let batch = x.batch;
         let actor = &self.layout.nets[self.nets.actor];
         let goals = req(&batch.actor_goals, "actor_goals");

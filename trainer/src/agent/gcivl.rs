@@ -5,32 +5,8 @@ use burn::tensor::Tensor;
 
 use super::*;
 
-/// GCIVL's [`AgentDefinition`].
-pub(super) struct Gcivl;
-
-impl AgentDefinition for Gcivl {
-    fn kind(&self) -> AgentKind {
-        AgentKind::Gcivl
-    }
-    fn add_nets(&self, b: &mut NetsBuilder<'_>) {
-        add_nets(b)
-    }
-    fn loss(&self, agent: &Agent, x: LossInputs<'_>) -> LossOut {
-        agent.gcivl_loss(x)
-    }
-    fn value(
-        &self,
-        agent: &Agent,
-        params: &[Tensor<2>],
-        obs: Tensor<2>,
-        goals: Tensor<2>,
-    ) -> Option<Tensor<2>> {
-        Some(agent.gcivl_value(params, obs, goals))
-    }
-}
-
 /// GCIVL's networks: its flat actor, two value heads, and the heads' targets.
-fn add_nets(b: &mut NetsBuilder<'_>) {
+pub(super) fn add_nets(b: &mut NetsBuilder<'_>) {
     let c = b.c;
     let input = b.obs_dim + b.goal_dim;
     b.nets.actor = b.layout.add(

@@ -5,32 +5,8 @@ use burn::tensor::Tensor;
 
 use super::*;
 
-/// HIQL's [`AgentDefinition`].
-pub(super) struct Hiql;
-
-impl AgentDefinition for Hiql {
-    fn kind(&self) -> AgentKind {
-        AgentKind::Hiql
-    }
-    fn add_nets(&self, b: &mut NetsBuilder<'_>) {
-        add_nets(b)
-    }
-    fn loss(&self, agent: &Agent, x: LossInputs<'_>) -> LossOut {
-        agent.hiql_loss(x)
-    }
-    fn value(
-        &self,
-        agent: &Agent,
-        params: &[Tensor<2>],
-        obs: Tensor<2>,
-        goals: Tensor<2>,
-    ) -> Option<Tensor<2>> {
-        Some(agent.hiql_value(params, obs, goals))
-    }
-}
-
 /// HIQL's networks after the shared actors: `goal_rep`, two value heads, and the heads' targets.
-fn add_nets(b: &mut NetsBuilder<'_>) {
+pub(super) fn add_nets(b: &mut NetsBuilder<'_>) {
     let c = b.c;
     let id = NetId::TrainOnly("goal_rep");
     b.nets.goal_rep = b.value_mlp(id, b.obs_dim + b.goal_dim, c.subgoal_dim);

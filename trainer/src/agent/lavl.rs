@@ -6,33 +6,9 @@ use burn::tensor::Tensor;
 
 use super::*;
 
-/// LAVL's [`AgentDefinition`].
-pub(super) struct Lavl;
-
-impl AgentDefinition for Lavl {
-    fn kind(&self) -> AgentKind {
-        AgentKind::Lavl
-    }
-    fn add_nets(&self, b: &mut NetsBuilder<'_>) {
-        add_nets(b)
-    }
-    fn loss(&self, agent: &Agent, x: LossInputs<'_>) -> LossOut {
-        agent.lavl_loss(x)
-    }
-    fn value(
-        &self,
-        agent: &Agent,
-        params: &[Tensor<2>],
-        obs: Tensor<2>,
-        goals: Tensor<2>,
-    ) -> Option<Tensor<2>> {
-        Some(agent.lavl_value(params, obs, goals))
-    }
-}
-
 /// LAVL's networks after the shared actors: `rep`, the value networks of its `value_arch`, and
 /// their EMA targets.
-fn add_nets(b: &mut NetsBuilder<'_>) {
+pub(super) fn add_nets(b: &mut NetsBuilder<'_>) {
     let (c, obs_dim, latent) = (b.c, b.obs_dim, b.c.latent_dim);
     b.nets.rep = b.value_mlp(NetId::Runtime(Net::Rep), b.goal_dim, c.subgoal_dim);
     // Only LAN uses the runtime's names: the other variants live under `train.`, so

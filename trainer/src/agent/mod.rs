@@ -143,37 +143,26 @@ struct Nets {
     value: [usize; 2],
 }
 
-/// What an agent is to the trainer: one unit type per agent, in the agent's own file, listed in
-/// [`AGENTS`].
-trait AgentDefinition: Sync {
-    /// Which agent this is.
-    fn kind(&self) -> AgentKind;
-    /// Appends the agent's networks (after the actors the hierarchical agents share) and says
-    /// which of them have EMA targets.
-    fn add_nets(&self, b: &mut NetsBuilder<'_>);
-    /// The loss of one batch.
-    fn loss(&self, agent: &Agent, x: LossInputs<'_>) -> LossOut;
-    /// V(s, g) of rows of observations and goals; `None` for an agent without a value.
-    fn value(
-        &self,
-        agent: &Agent,
-        params: &[Tensor<2>],
-        obs: Tensor<2>,
-        goals: Tensor<2>,
-    ) -> Option<Tensor<2>>;
-}
+/// An agent's value: V(s, g) of rows of observations and goals with the given parameters.
+type ValueFn = fn(&Agent, &[Tensor<2>], Tensor<2>, Tensor<2>) -> Tensor<2>;
 
-/// Every agent. A new one is a file with its [`AgentDefinition`] and a line here, plus its name
-/// in `AgentKind` and its columns in the preset table (lavl-train-config).
-static AGENTS: [&dyn AgentDefinition; 4] = [&lavl::Lavl, &hiql::Hiql, &gcivl::Gcivl, &gcbc::Gcbc];
+/// An agent's parts: its networks (appended after the actors the hierarchical agents share,
+/// saying which have EMA targets), its loss of one batch, and its value (`None` without one).
+type Parts = (
+    fn(&mut NetsBuilder<'_>),
+    fn(&Agent, LossInputs<'_>) -> LossOut,
+    Option<ValueFn>,
+);
 
-/// The definition of `kind` (each kind has one: see the test).
-fn definition(kind: AgentKind) -> &'static dyn AgentDefinition {
-    AGENTS
-        .iter()
-        .copied()
-        .find(|a| a.kind() == kind)
-        .expect("every AgentKind is in AGENTS")
+/// Every agent, a line each. A new agent is a file with its parts and a line here (and its name
+/// in `AgentKind` and its preset columns in lavl-train-config).
+fn parts(kind: AgentKind) -> Parts {
+    match kind {
+        AgentKind::Lavl => (lavl::add_nets, Agent::lavl_loss, Some(Agent::lavl_value)),
+        AgentKind::Hiql => (hiql::add_nets, Agent::hiql_loss, Some(Agent::hiql_value)),
+        AgentKind::Gcivl => (gcivl::add_nets, Agent::gcivl_loss, Some(Agent::gcivl_value)),
+        AgentKind::Gcbc => (gcbc::add_nets, Agent::gcbc_loss, None),
+    }
 }
 
 /// What an agent's `add_nets` appends its networks to: the online layout, the indices the
@@ -386,7 +375,7 @@ impl Agent {
                 ACTOR_HEAD_SCALE,
             );
         }
-        definition(c.agent).add_nets(&mut b);
+        (parts(c.agent).0)(&mut b);
         let NetsBuilder {
             layout,
             nets,
@@ -464,7 +453,7 @@ impl Agent {
             ema_v,
             batch,
         };
-        definition(self.config.agent).loss(self, x)
+        (parts(self.config.agent).1)(self, x)
     }
 
     /// V(s, g) for rows of observations and goals: LAVL's value of its `value_arch`; for HIQL
@@ -476,7 +465,9 @@ impl Agent {
         obs: Tensor<2>,
         goals: Tensor<2>,
     ) -> Option<Tensor<2>> {
-        definition(self.config.agent).value(self, params, obs, goals)
+        parts(self.config.agent)
+            .2
+            .map(|v| v(self, params, obs, goals))
     }
 
     /// Network `online` (an index into [`Agent::layout`]) of the set `set`.
@@ -538,20 +529,5 @@ impl Agent {
             .nets
             .iter()
             .position(|n| n.id == NetId::Runtime(net))
-    }
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn every_agent_kind_has_one_definition() {
-        use clap::ValueEnum;
-        for &kind in AgentKind::value_variants() {
-            let n = AGENTS.iter().filter(|a| a.kind() == kind).count();
-            assert_eq!(n, 1, "{kind:?}");
-        }
-        assert_eq!(AGENTS.len(), AgentKind::value_variants().len());
     }
 }
