@@ -26,8 +26,7 @@ impl Agent {
         obs: Tensor<2>,
         goals: Tensor<2>,
     ) -> Tensor<2> {
-        let [v1, v2] = self.heads(&self.layout, self.nets.value, params, cat1(obs, goals));
-        (v1 + v2).mul_scalar(0.5)
+        self.mean_of_heads(params, cat1(obs, goals))
     }
 
     pub(super) fn gcivl_loss(&self, x: LossInputs<'_>) -> LossOut {
@@ -62,8 +61,7 @@ impl Agent {
             cat0(vec![s_n, s.clone()]),
             cat0(vec![actor_goals.clone(), actor_goals.clone()]),
         );
-        let [va1, va2] = self.heads(&self.layout, self.nets.value, plain, a_in);
-        let va = split0((va1 + va2).mul_scalar(0.5), b, 2);
+        let va = split0(self.mean_of_heads(plain, a_in), b, 2);
         let adv = va[0].clone() - va[1].clone();
         let mean = actor.forward(online, cat1(s, actor_goals));
         let e = awr_weight(adv.clone(), c.alpha, false);

@@ -23,8 +23,7 @@ impl Agent {
     ) -> Tensor<2> {
         let goal_rep = &self.layout.nets[self.nets.goal_rep];
         let rep = length_normalize(goal_rep.forward(params, cat1(obs.clone(), goals)));
-        let [v1, v2] = self.heads(&self.layout, self.nets.value, params, cat1(obs, rep));
-        (v1 + v2).mul_scalar(0.5)
+        self.mean_of_heads(params, cat1(obs, rep))
     }
 
     pub(super) fn hiql_loss(&self, x: LossInputs<'_>) -> LossOut {
@@ -87,8 +86,7 @@ impl Agent {
         let vt_s = [vt1.narrow(0, b, b), vt2.narrow(0, b, b)];
         let (value_loss, v_avg) = self.ivl_two_heads(v, vt_s, vt_n, batch);
 
-        let [va1, va2] = self.heads(&self.layout, self.nets.value, plain, adv_in);
-        let va = split0((va1 + va2).mul_scalar(0.5), b, 4);
+        let va = split0(self.mean_of_heads(plain, adv_in), b, 4);
         let adv_low = va[0].clone() - va[1].clone();
         let adv_high = va[2].clone() - va[3].clone();
 

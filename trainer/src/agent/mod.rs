@@ -485,6 +485,12 @@ impl Agent {
         }
     }
 
+    /// The mean of the two online value heads on `x` (HIQL's and GCIVL's V).
+    fn mean_of_heads(&self, params: &[Tensor<2>], x: Tensor<2>) -> Tensor<2> {
+        let [v1, v2] = self.heads(&self.layout, self.nets.value, params, x);
+        (v1 + v2).mul_scalar(0.5)
+    }
+
     /// Two-head value of an MLP critic on `input` with the heads' parameters `params`.
     fn heads(
         &self,
