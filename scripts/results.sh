@@ -30,7 +30,7 @@
 #   --datasets a,b,...   default: antmaze-medium-navigate,pointmaze-giant-stitch,
 #                        antmaze-giant-navigate,pointmaze-medium-navigate (the datasets of
 #                        the first results table, in that order)
-#   --agents a,b,...     default: lavl,hiql,gcivl (also: gcbc)
+#   --agents a,b,...     default: lavl,hiql,gcivl (also: gcbc, gciql, qrl, crl, lavl-hv)
 #   --seeds 0,1,...      training seeds (default 0)
 #   --steps N            gradient steps (default 1000000, the paper's)
 #   --episodes N         evaluation episodes per task (default 50, OGBench's)
@@ -321,8 +321,8 @@ for ds in "${DS_LIST[@]}"; do
             vtraj=$dir/values-traj.npy
             if [[ $agent == lavl && $XY_SUBGOALS == 0 ]]; then
                 value_cmd() { run "$SIM_HARNESS" value --policy "$blob" --states "$1" --out "$2"; }
-            elif [[ $agent == gcbc ]]; then
-                value_cmd() { return 1; } # GCBC has no value: no landscape, no Kendall
+            elif [[ $agent == gcbc || $agent == crl ]]; then
+                value_cmd() { return 1; } # GCBC and CRL have no V: no landscape, no Kendall
             elif [[ $HAVE_TRAIN_VALUE == 1 ]]; then
                 value_cmd() { run "$LAVL_TRAIN" value --checkpoint "$ck" --states "$1" --out "$2"; }
             else

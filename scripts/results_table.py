@@ -33,28 +33,28 @@ END = "<!-- results-table:end -->"
 # The LAVL paper's table "Full benchmark table" (docs/lavl.md 11): success %, mean and +- over
 # 8 seeds, on OGBench's published (SAC-expert) datasets.
 PAPER = {
-    "pointmaze-medium-navigate": {"gcbc": (9, 6), "gcivl": (63, 6), "hiql": (79, 5), "lavl": (92, 1)},
-    "pointmaze-large-navigate": {"gcbc": (29, 6), "gcivl": (45, 5), "hiql": (58, 5), "lavl": (93, 3)},
-    "pointmaze-giant-navigate": {"gcbc": (1, 2), "gcivl": (0, 0), "hiql": (46, 9), "lavl": (91, 4)},
-    "pointmaze-medium-stitch": {"gcbc": (23, 18), "gcivl": (70, 14), "hiql": (74, 6), "lavl": (90, 2)},
-    "pointmaze-large-stitch": {"gcbc": (7, 5), "gcivl": (12, 6), "hiql": (13, 6), "lavl": (87, 8)},
-    "pointmaze-giant-stitch": {"gcbc": (0, 0), "gcivl": (0, 0), "hiql": (0, 0), "lavl": (95, 2)},
-    "antmaze-medium-navigate": {"gcbc": (29, 4), "gcivl": (72, 8), "hiql": (96, 1), "lavl": (97, 1)},
-    "antmaze-large-navigate": {"gcbc": (24, 2), "gcivl": (16, 5), "hiql": (91, 2), "lavl": (93, 1)},
-    "antmaze-giant-navigate": {"gcbc": (0, 0), "gcivl": (0, 0), "hiql": (65, 5), "lavl": (85, 2)},
-    "antmaze-medium-stitch": {"gcbc": (45, 11), "gcivl": (44, 6), "hiql": (94, 1), "lavl": (97, 1)},
-    "antmaze-large-stitch": {"gcbc": (3, 3), "gcivl": (18, 2), "hiql": (67, 5), "lavl": (92, 1)},
-    "antmaze-giant-stitch": {"gcbc": (0, 0), "gcivl": (0, 0), "hiql": (2, 2), "lavl": (82, 2)},
-    "humanoidmaze-medium-navigate": {"gcbc": (8, 2), "gcivl": (24, 2), "hiql": (89, 2), "lavl": (94, 1)},
-    "humanoidmaze-large-navigate": {"gcbc": (1, 0), "gcivl": (2, 1), "hiql": (49, 4), "lavl": (74, 3)},
-    "humanoidmaze-giant-navigate": {"gcbc": (0, 0), "gcivl": (0, 0), "hiql": (12, 4), "lavl": (83, 2)},
-    "humanoidmaze-medium-stitch": {"gcbc": (29, 5), "gcivl": (12, 2), "hiql": (88, 2), "lavl": (93, 2)},
-    "humanoidmaze-large-stitch": {"gcbc": (6, 3), "gcivl": (1, 1), "hiql": (28, 3), "lavl": (72, 3)},
-    "humanoidmaze-giant-stitch": {"gcbc": (0, 0), "gcivl": (0, 0), "hiql": (3, 2), "lavl": (80, 1)},
+    "pointmaze-medium-navigate": {"gcbc": (9, 6), "gcivl": (63, 6), "gciql": (53, 8), "qrl": (82, 5), "crl": (29, 7), "hiql": (79, 5), "lavl": (92, 1)},
+    "pointmaze-large-navigate": {"gcbc": (29, 6), "gcivl": (45, 5), "gciql": (34, 3), "qrl": (86, 9), "crl": (39, 7), "hiql": (58, 5), "lavl": (93, 3)},
+    "pointmaze-giant-navigate": {"gcbc": (1, 2), "gcivl": (0, 0), "gciql": (0, 0), "qrl": (68, 7), "crl": (27, 10), "hiql": (46, 9), "lavl": (91, 4)},
+    "pointmaze-medium-stitch": {"gcbc": (23, 18), "gcivl": (70, 14), "gciql": (21, 9), "qrl": (80, 12), "crl": (0, 1), "hiql": (74, 6), "lavl": (90, 2)},
+    "pointmaze-large-stitch": {"gcbc": (7, 5), "gcivl": (12, 6), "gciql": (31, 2), "qrl": (84, 15), "crl": (0, 0), "hiql": (13, 6), "lavl": (87, 8)},
+    "pointmaze-giant-stitch": {"gcbc": (0, 0), "gcivl": (0, 0), "gciql": (0, 0), "qrl": (50, 8), "crl": (0, 0), "hiql": (0, 0), "lavl": (95, 2)},
+    "antmaze-medium-navigate": {"gcbc": (29, 4), "gcivl": (72, 8), "gciql": (71, 4), "qrl": (88, 3), "crl": (95, 1), "hiql": (96, 1), "lavl": (97, 1)},
+    "antmaze-large-navigate": {"gcbc": (24, 2), "gcivl": (16, 5), "gciql": (34, 4), "qrl": (75, 6), "crl": (83, 4), "hiql": (91, 2), "lavl": (93, 1)},
+    "antmaze-giant-navigate": {"gcbc": (0, 0), "gcivl": (0, 0), "gciql": (0, 0), "qrl": (14, 3), "crl": (16, 3), "hiql": (65, 5), "lavl": (85, 2)},
+    "antmaze-medium-stitch": {"gcbc": (45, 11), "gcivl": (44, 6), "gciql": (29, 6), "qrl": (59, 7), "crl": (53, 6), "hiql": (94, 1), "lavl": (97, 1)},
+    "antmaze-large-stitch": {"gcbc": (3, 3), "gcivl": (18, 2), "gciql": (7, 2), "qrl": (18, 2), "crl": (11, 2), "hiql": (67, 5), "lavl": (92, 1)},
+    "antmaze-giant-stitch": {"gcbc": (0, 0), "gcivl": (0, 0), "gciql": (0, 0), "qrl": (0, 0), "crl": (0, 0), "hiql": (2, 2), "lavl": (82, 2)},
+    "humanoidmaze-medium-navigate": {"gcbc": (8, 2), "gcivl": (24, 2), "gciql": (27, 2), "qrl": (21, 8), "crl": (60, 4), "hiql": (89, 2), "lavl": (94, 1)},
+    "humanoidmaze-large-navigate": {"gcbc": (1, 0), "gcivl": (2, 1), "gciql": (2, 1), "qrl": (5, 1), "crl": (24, 4), "hiql": (49, 4), "lavl": (74, 3)},
+    "humanoidmaze-giant-navigate": {"gcbc": (0, 0), "gcivl": (0, 0), "gciql": (0, 0), "qrl": (1, 0), "crl": (3, 2), "hiql": (12, 4), "lavl": (83, 2)},
+    "humanoidmaze-medium-stitch": {"gcbc": (29, 5), "gcivl": (12, 2), "gciql": (12, 3), "qrl": (18, 2), "crl": (36, 2), "hiql": (88, 2), "lavl": (93, 2)},
+    "humanoidmaze-large-stitch": {"gcbc": (6, 3), "gcivl": (1, 1), "gciql": (0, 0), "qrl": (3, 1), "crl": (4, 1), "hiql": (28, 3), "lavl": (72, 3)},
+    "humanoidmaze-giant-stitch": {"gcbc": (0, 0), "gcivl": (0, 0), "gciql": (0, 0), "qrl": (0, 0), "crl": (0, 0), "hiql": (3, 2), "lavl": (80, 1)},
 }
 # The paper's budget: 1M gradient steps, batch 1024, 512-wide networks.
 PAPER_STEPS, PAPER_BATCH, PAPER_WIDTH = 1_000_000, 1024, 512
-AGENT_ORDER = {"lavl": 0, "hiql": 1, "gcivl": 2}
+AGENT_ORDER = {"lavl": 0, "lavl-hv": 1, "hiql": 2, "gcivl": 3, "gciql": 4, "qrl": 5, "crl": 6, "gcbc": 7}
 
 HEADER = """# Results
 

@@ -673,7 +673,7 @@ fn header_from_metadata(md: &Metadata<'_>, with_value: bool) -> Result<Header, E
         provenance: Provenance {
             agent: to_fixed(
                 meta::AGENT,
-                md.required(meta::AGENT, "the agent's name (lavl, hiql, gcivl, gcbc)")?,
+                md.required(meta::AGENT, "the agent's name (e.g. lavl, hiql, gciql)")?,
             )?,
             dataset: to_fixed(
                 meta::DATASET,

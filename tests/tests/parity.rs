@@ -140,6 +140,26 @@ fn gcbc_checkpoint_matches_runtime() {
     check(AgentKind::Gcbc, 29, 8, 8);
 }
 
+#[test]
+fn gciql_checkpoint_matches_runtime() {
+    check(AgentKind::Gciql, 29, 8, 11);
+}
+
+#[test]
+fn qrl_checkpoint_matches_runtime() {
+    check(AgentKind::Qrl, 29, 8, 12);
+}
+
+#[test]
+fn crl_checkpoint_matches_runtime() {
+    check(AgentKind::Crl, 29, 8, 13);
+}
+
+#[test]
+fn lavl_hv_checkpoint_matches_runtime() {
+    check(AgentKind::LavlHv, 29, 8, 14);
+}
+
 /// Goals of xy only, subgoals of xy direction, standardised observations (`goal_dims = 2`,
 /// `subgoals = "xy_direction"`, `normalize_obs = true`).
 fn xy(c: &mut Config) {

@@ -4,41 +4,66 @@ use serde::{Deserialize, Serialize};
 
 use crate::error::{ConfigError, Result};
 
-/// Which agent to train.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
-#[serde(rename_all = "lowercase")]
-pub enum AgentKind {
+/// Declares [`AgentKind`] from the agent table: a row per agent gives its variant, its name (in
+/// configs, on the command line, in checkpoints) and whether it is hierarchical.
+macro_rules! agent_table {
+    ($($(#[doc = $doc:literal])* $variant:ident = $name:literal, $hierarchical:literal;)*) => {
+        /// Which agent to train (one row of the agent table each).
+        #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
+        pub enum AgentKind {
+            $($(#[doc = $doc])* #[serde(rename = $name)] #[value(name = $name)] $variant,)*
+        }
+
+        impl AgentKind {
+            /// Every agent, in the table's order.
+            pub const ALL: &'static [AgentKind] = &[$(AgentKind::$variant),*];
+
+            /// Whether the agent acts through a high actor (a subgoal) and a low actor (the
+            /// action); a flat agent has one actor from observation and goal to action.
+            pub fn hierarchical(self) -> bool {
+                match self {
+                    $(AgentKind::$variant => $hierarchical,)*
+                }
+            }
+
+            /// The agent's name: in configs, on the command line and in checkpoint metadata.
+            pub fn as_str(self) -> &'static str {
+                match self {
+                    $(AgentKind::$variant => $name,)*
+                }
+            }
+        }
+    };
+}
+
+// The agent table. A new agent is a row here, its file in the trainer's `src/agent/` with its
+// line in `parts`, and its defaults in `Config::defaults` if they differ from the base.
+agent_table! {
     /// LAVL (LAN value, goal-only representation, hierarchical AWR).
-    Lavl,
+    Lavl = "lavl", true;
     /// HIQL as OGBench implements it.
-    Hiql,
+    Hiql = "hiql", true;
     /// GCIVL as OGBench implements it.
-    Gcivl,
+    Gcivl = "gcivl", false;
     /// GCBC as OGBench implements it: goal-conditioned behaviour cloning, no value.
-    Gcbc,
+    Gcbc = "gcbc", false;
+    /// GCIQL as OGBench implements it: IQL's Q and V by expectile, a DDPG+BC actor.
+    Gciql = "gciql", false;
+    /// QRL as OGBench implements it: an IQE quasimetric value with a dual constraint, latent
+    /// dynamics and a DDPG+BC actor.
+    Qrl = "qrl", false;
+    /// CRL as OGBench implements it: a contrastive critic, a DDPG+BC actor.
+    Crl = "crl", false;
+    /// LAVL-HV, the paper's ablation: HIQL with its high-level advantages from a separate LAN
+    /// value trained by LAVL's value loss.
+    LavlHv = "lavl-hv", true;
 }
 
 impl AgentKind {
-    /// The names a config may give, for error messages.
-    pub const NAMES: &'static str = "one of lavl, hiql, gcivl, gcbc";
-
-    /// Whether the agent acts through a high actor (a subgoal) and a low actor (the action);
-    /// a flat agent has one actor from observation and goal to action.
-    pub fn hierarchical(self) -> bool {
-        match self {
-            AgentKind::Lavl | AgentKind::Hiql => true,
-            AgentKind::Gcivl | AgentKind::Gcbc => false,
-        }
-    }
-
-    /// The name stored in checkpoint metadata.
-    pub fn as_str(self) -> &'static str {
-        match self {
-            AgentKind::Lavl => "lavl",
-            AgentKind::Hiql => "hiql",
-            AgentKind::Gcivl => "gcivl",
-            AgentKind::Gcbc => "gcbc",
-        }
+    /// The names a config may give, for error messages: `one of lavl, hiql, ...`.
+    pub fn names() -> String {
+        let names: Vec<&str> = AgentKind::ALL.iter().map(|a| a.as_str()).collect();
+        format!("one of {}", names.join(", "))
     }
 }
 
@@ -163,7 +188,8 @@ pub struct Config {
     pub high_alpha: f64,
     /// Low-actor AWR temperature (LAVL/HIQL).
     pub low_alpha: f64,
-    /// Flat-actor AWR temperature (GCIVL).
+    /// Flat-actor AWR temperature (GCIVL), or the BC coefficient of a DDPG+BC actor (GCIQL,
+    /// QRL, CRL).
     pub alpha: f64,
     /// Continuity weight w_c (LAVL).
     pub smoothness_weight: f64,
@@ -204,6 +230,14 @@ pub struct Config {
     /// deviation (the trainer's `ObsNorm`); OGBench's agents do not.
     #[serde(default)]
     pub normalize_obs: bool,
+    /// QRL's margin `eps` of the dual constraint `E[relu(d(s, s') - 1)^2] <= eps`.
+    #[serde(default = "default_dual_margin")]
+    pub dual_margin: f64,
+}
+
+/// OGBench's QRL `eps`.
+fn default_dual_margin() -> f64 {
+    0.05
 }
 
 /// Coordinates of a maze position: observations and goals start with xy.
@@ -230,6 +264,14 @@ impl Config {
                 ));
             }
         };
+        // QRL's one encoder reads states and goals alike (OGBench's `GCIQEValue`).
+        if self.agent == AgentKind::Qrl && d != obs_dim {
+            return Err(ConfigError::field(
+                "goal_dims",
+                "0 for qrl (its one encoder reads goals as whole observations)",
+                d,
+            ));
+        }
         if self.subgoals == SubgoalSpace::XyDirection && d < XY {
             return Err(ConfigError::field(
                 "subgoals",
@@ -305,14 +347,25 @@ impl Config {
             ));
         }
         let iqe_dim = IQE_COMPONENT_DIM;
-        if self.value_arch == ValueArch::Iqe
-            && (self.latent_dim == 0 || !self.latent_dim.is_multiple_of(iqe_dim))
-        {
+        let iqe = self.value_arch == ValueArch::Iqe || self.agent == AgentKind::Qrl;
+        if iqe && (self.latent_dim == 0 || !self.latent_dim.is_multiple_of(iqe_dim)) {
             return Err(ConfigError::field(
                 "latent_dim",
-                format!("a positive multiple of {iqe_dim} for value_arch iqe"),
+                format!("a positive multiple of {iqe_dim} for an IQE value (qrl, value_arch iqe)"),
                 self.latent_dim,
             ));
+        }
+        if self.agent == AgentKind::Qrl
+            && (!self.dual_margin.is_finite() || self.dual_margin <= 0.0)
+        {
+            return Err(ConfigError::field(
+                "dual_margin",
+                "a positive finite margin",
+                self.dual_margin,
+            ));
+        }
+        if self.agent == AgentKind::Crl && self.latent_dim == 0 {
+            return Err(ConfigError::field("latent_dim", "> 0 for crl", 0));
         }
         if self.value_arch == ValueArch::Mrn && self.latent_dim < 2 {
             return Err(ConfigError::field(

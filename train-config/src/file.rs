@@ -153,7 +153,7 @@ fn resolve_fields(
         None => None,
         Some(v) => Some(
             serde_json::from_value::<AgentKind>(v.clone())
-                .map_err(|_| ConfigError::field("agent", AgentKind::NAMES, short(v)))?,
+                .map_err(|_| ConfigError::field("agent", AgentKind::names(), short(v)))?,
         ),
     };
     let agent = flags.agent.or(file_agent).unwrap_or(AgentKind::Lavl);

@@ -10,32 +10,35 @@ use crate::error::{ConfigError, Result};
 /// weight w_c, beta_h, beta_l, subgoal steps k, expectile kappa, learning rate, whether the actor
 /// losses train phi, whether its value goals are the stitch mixture (0.2, 0.3, 0.5, uniform
 /// future: the published flags are mis-prefixed, this is the intended mixture); then the
-/// baselines' discount, k, and whether their actor goals are the stitch mixture (0, 0.5, 0.5).
+/// baselines' discount, k, and whether their actor goals are the stitch mixture (0, 0.5, 0.5);
+/// then the BC coefficient alpha of the DDPG+BC agents GCIQL, QRL and CRL (OGBench's
+/// `impls/hyperparameters.sh`: one value per environment family; their discount and actor goals
+/// are the baselines' columns).
 #[rustfmt::skip]
 const PRESETS: [Preset; 22] = [
-    //   dataset                        gamma   w_c   b_h  b_l    k   kappa  lr    phi   stitch | gamma  k  stitch
-    ("pointmaze-medium-navigate",     0.999, 10.0, 2.0,  3.0,  25, 0.9, 1e-4, true,  false,  0.99,  25, false),
-    ("pointmaze-large-navigate",      0.999, 10.0, 1.0,  3.0,  25, 0.9, 1e-4, true,  false,  0.99,  25, false),
-    ("pointmaze-giant-navigate",      0.999, 10.0, 1.0,  3.0,  25, 0.9, 1e-4, true,  false,  0.995, 25, false),
-    ("pointmaze-medium-stitch",       0.999, 10.0, 0.5,  3.0,  25, 0.9, 1e-4, true,  false,  0.99,  25, true),
-    ("pointmaze-large-stitch",        0.999, 10.0, 0.5,  3.0,  25, 0.9, 1e-4, true,  false,  0.99,  25, true),
-    ("pointmaze-giant-stitch",        0.999, 10.0, 0.5,  3.0,  25, 0.9, 1e-4, true,  false,  0.995, 25, true),
-    ("antmaze-medium-navigate",       0.999, 10.0, 1.0,  3.0,  25, 0.9, 3e-4, true,  false,  0.99,  25, false),
-    ("antmaze-large-navigate",        0.999, 10.0, 1.0,  3.0,  25, 0.9, 3e-4, true,  false,  0.99,  25, false),
-    ("antmaze-giant-navigate",        0.999, 10.0, 1.0,  3.0,  25, 0.9, 3e-4, true,  false,  0.995, 25, false),
-    ("antmaze-medium-stitch",         0.999, 10.0, 1.0,  3.0,  25, 0.9, 3e-4, true,  true,   0.99,  25, true),
-    ("antmaze-large-stitch",          0.999, 10.0, 1.0,  3.0,  25, 0.9, 3e-4, true,  true,   0.99,  25, true),
-    ("antmaze-giant-stitch",          0.999, 10.0, 1.0,  3.0,  25, 0.9, 3e-4, true,  true,   0.995, 25, true),
-    ("humanoidmaze-medium-navigate",  0.999, 0.0,  2.0,  3.0, 100, 0.9, 3e-4, true,  false,  0.995, 100, false),
-    ("humanoidmaze-large-navigate",   0.999, 0.0,  1.0,  3.0, 100, 0.9, 3e-4, true,  false,  0.995, 100, false),
-    ("humanoidmaze-giant-navigate",   0.999, 0.0,  1.0,  3.0, 100, 0.9, 3e-4, true,  false,  0.995, 100, false),
-    ("humanoidmaze-medium-stitch",    0.999, 0.0,  2.0,  3.0, 100, 0.9, 3e-4, true,  true,   0.995, 100, true),
-    ("humanoidmaze-large-stitch",     0.999, 0.0,  1.0,  3.0, 100, 0.9, 3e-4, true,  true,   0.995, 100, true),
-    ("humanoidmaze-giant-stitch",     0.999, 0.0,  1.0,  3.0, 100, 0.9, 3e-4, true,  true,   0.995, 100, true),
-    ("cube-single-play",              0.99,  0.0,  0.5, 10.0,  10, 0.7, 3e-4, false, false,  0.99,  10, false),
-    ("cube-double-play",              0.99,  0.0,  1.0, 10.0,  10, 0.7, 3e-4, false, false,  0.99,  10, false),
-    ("cube-triple-play",              0.99,  0.0,  0.5, 10.0,  10, 0.7, 3e-4, false, false,  0.99,  10, false),
-    ("scene-play",                    0.998, 10.0, 1.0,  3.0,  10, 0.7, 3e-4, false, false,  0.99,  10, false),
+    //   dataset                        gamma   w_c   b_h  b_l    k   kappa  lr    phi   stitch | gamma  k  stitch | GCIQL  QRL     CRL
+    ("pointmaze-medium-navigate",     0.999, 10.0, 2.0,  3.0,  25, 0.9, 1e-4, true,  false,  0.99,  25, false, 0.003, 0.0003, 0.03),
+    ("pointmaze-large-navigate",      0.999, 10.0, 1.0,  3.0,  25, 0.9, 1e-4, true,  false,  0.99,  25, false, 0.003, 0.0003, 0.03),
+    ("pointmaze-giant-navigate",      0.999, 10.0, 1.0,  3.0,  25, 0.9, 1e-4, true,  false,  0.995, 25, false, 0.003, 0.0003, 0.03),
+    ("pointmaze-medium-stitch",       0.999, 10.0, 0.5,  3.0,  25, 0.9, 1e-4, true,  false,  0.99,  25, true,  0.003, 0.0003, 0.03),
+    ("pointmaze-large-stitch",        0.999, 10.0, 0.5,  3.0,  25, 0.9, 1e-4, true,  false,  0.99,  25, true,  0.003, 0.0003, 0.03),
+    ("pointmaze-giant-stitch",        0.999, 10.0, 0.5,  3.0,  25, 0.9, 1e-4, true,  false,  0.995, 25, true, 0.003, 0.0003, 0.03),
+    ("antmaze-medium-navigate",       0.999, 10.0, 1.0,  3.0,  25, 0.9, 3e-4, true,  false,  0.99,  25, false, 0.3,   0.003,  0.1),
+    ("antmaze-large-navigate",        0.999, 10.0, 1.0,  3.0,  25, 0.9, 3e-4, true,  false,  0.99,  25, false, 0.3,   0.003,  0.1),
+    ("antmaze-giant-navigate",        0.999, 10.0, 1.0,  3.0,  25, 0.9, 3e-4, true,  false,  0.995, 25, false, 0.3,   0.003,  0.1),
+    ("antmaze-medium-stitch",         0.999, 10.0, 1.0,  3.0,  25, 0.9, 3e-4, true,  true,   0.99,  25, true,  0.3,   0.003,  0.1),
+    ("antmaze-large-stitch",          0.999, 10.0, 1.0,  3.0,  25, 0.9, 3e-4, true,  true,   0.99,  25, true,  0.3,   0.003,  0.1),
+    ("antmaze-giant-stitch",          0.999, 10.0, 1.0,  3.0,  25, 0.9, 3e-4, true,  true,   0.995, 25, true, 0.3,   0.003,  0.1),
+    ("humanoidmaze-medium-navigate",  0.999, 0.0,  2.0,  3.0, 100, 0.9, 3e-4, true,  false,  0.995, 100, false, 0.1,   0.001,  0.1),
+    ("humanoidmaze-large-navigate",   0.999, 0.0,  1.0,  3.0, 100, 0.9, 3e-4, true,  false,  0.995, 100, false, 0.1,   0.001,  0.1),
+    ("humanoidmaze-giant-navigate",   0.999, 0.0,  1.0,  3.0, 100, 0.9, 3e-4, true,  false,  0.995, 100, false, 0.1,   0.001,  0.1),
+    ("humanoidmaze-medium-stitch",    0.999, 0.0,  2.0,  3.0, 100, 0.9, 3e-4, true,  true,   0.995, 100, true, 0.1,   0.001,  0.1),
+    ("humanoidmaze-large-stitch",     0.999, 0.0,  1.0,  3.0, 100, 0.9, 3e-4, true,  true,   0.995, 100, true, 0.1,   0.001,  0.1),
+    ("humanoidmaze-giant-stitch",     0.999, 0.0,  1.0,  3.0, 100, 0.9, 3e-4, true,  true,   0.995, 100, true, 0.1,   0.001,  0.1),
+    ("cube-single-play",              0.99,  0.0,  0.5, 10.0,  10, 0.7, 3e-4, false, false,  0.99,  10, false, 1.0,   0.3,    3.0),
+    ("cube-double-play",              0.99,  0.0,  1.0, 10.0,  10, 0.7, 3e-4, false, false,  0.99,  10, false, 1.0,   0.3,    3.0),
+    ("cube-triple-play",              0.99,  0.0,  0.5, 10.0,  10, 0.7, 3e-4, false, false,  0.99,  10, false, 1.0,   0.3,    3.0),
+    ("scene-play",                    0.998, 10.0, 1.0,  3.0,  10, 0.7, 3e-4, false, false,  0.99,  10, false, 1.0,   0.3,    3.0),
 ];
 
 /// One row of [`PRESETS`]: the dataset, then its columns in the order the table names them.
@@ -53,6 +56,9 @@ type Preset = (
     f64,
     usize,
     bool,
+    f64,
+    f64,
+    f64,
 );
 
 /// The 22 datasets of the LAVL paper (without the `-v0` suffix), in the preset table's order.
@@ -113,6 +119,7 @@ impl Config {
             goal_dims: 0,
             subgoals: SubgoalSpace::Representation,
             normalize_obs: false,
+            dual_margin: 0.05,
         };
         match agent {
             AgentKind::Lavl => Config {
@@ -127,6 +134,28 @@ impl Config {
                 ..base
             },
             AgentKind::Gcivl | AgentKind::Gcbc => base,
+            AgentKind::Gciql => Config { alpha: 0.3, ..base },
+            AgentKind::Qrl => Config {
+                alpha: 0.003,
+                latent_dim: 512,
+                value_goals: mix(0.0, 0.0, 1.0, true),
+                gc_negative: false,
+                ..base
+            },
+            AgentKind::Crl => Config {
+                alpha: 0.1,
+                latent_dim: 512,
+                value_goals: mix(0.0, 1.0, 0.0, true),
+                gc_negative: false,
+                ..base
+            },
+            // HIQL's settings (the paper: LAVL-HV "can directly utilize the implementation of
+            // HIQL, including hyperparameters"), LAVL's latent and continuity for its high value.
+            AgentKind::LavlHv => Config {
+                expectile: 0.7,
+                smoothness_weight: 10.0,
+                ..base
+            },
         }
     }
 
@@ -148,6 +177,9 @@ impl Config {
             base_discount,
             base_k,
             stitch_a,
+            alpha_gciql,
+            alpha_qrl,
+            alpha_crl,
         )) = PRESETS.iter().find(|r| r.0 == name)
         else {
             return Err(ConfigError::field(
@@ -181,11 +213,24 @@ impl Config {
             // OGBench's GCBC takes no per-dataset flag on state-based datasets (its
             // hyperparameters.sh sets only image-encoder flags).
             AgentKind::Gcbc => {}
-            AgentKind::Hiql | AgentKind::Gcivl => {
+            AgentKind::Hiql
+            | AgentKind::Gcivl
+            | AgentKind::Gciql
+            | AgentKind::Qrl
+            | AgentKind::Crl
+            | AgentKind::LavlHv => {
                 c.discount = base_discount;
                 c.subgoal_steps = base_k;
                 if stitch_a {
                     c.actor_goals = mix(0.0, 0.5, 0.5, false);
+                }
+                match agent {
+                    AgentKind::Gciql => c.alpha = alpha_gciql,
+                    AgentKind::Qrl => c.alpha = alpha_qrl,
+                    AgentKind::Crl => c.alpha = alpha_crl,
+                    // LAVL's continuity weight of the dataset for the high value.
+                    AgentKind::LavlHv => c.smoothness_weight = w_c,
+                    _ => {}
                 }
             }
         }

@@ -138,7 +138,7 @@ fn rejects_an_unknown_agent() {
     let msg = message("agent = \"sac\"\n", Format::Toml);
     assert_eq!(
         msg,
-        "config field `agent`: expected one of lavl, hiql, gcivl, gcbc, found \"sac\""
+        "config field `agent`: expected one of lavl, hiql, gcivl, gcbc, gciql, qrl, crl, lavl-hv, found \"sac\""
     );
 }
 
@@ -217,4 +217,39 @@ fn long_values_are_shortened_in_errors() {
     let long = "x".repeat(500);
     let msg = message(&format!("out = [\"{long}\"]\n"), Format::Toml);
     assert!(msg.len() < 200 && msg.ends_with("..."), "{msg}");
+}
+
+#[test]
+fn rejects_qrl_goals_of_part_of_the_observation() {
+    // QRL's one encoder reads states and goals alike, so goals must be whole observations.
+    let mut c = Config::defaults(AgentKind::Qrl);
+    c.goal_dims = 2;
+    let msg = c.goal_dim(29).unwrap_err().to_string();
+    assert_eq!(
+        msg,
+        "config field `goal_dims`: expected 0 for qrl (its one encoder reads goals as whole observations), found 2"
+    );
+    c.goal_dims = 0;
+    assert_eq!(c.goal_dim(29).unwrap(), 29);
+}
+
+#[test]
+fn rejects_a_qrl_latent_of_no_whole_iqe_components_and_a_nonpositive_margin() {
+    let mut c = Config::defaults(AgentKind::Qrl);
+    c.latent_dim = 12;
+    let msg = c.validate().unwrap_err().to_string();
+    assert!(
+        msg.starts_with("config field `latent_dim`: expected a positive multiple of 8")
+            && msg.ends_with("found 12"),
+        "{msg}"
+    );
+    c.latent_dim = 16;
+    c.dual_margin = 0.0;
+    let msg = c.validate().unwrap_err().to_string();
+    assert_eq!(
+        msg,
+        "config field `dual_margin`: expected a positive finite margin, found 0"
+    );
+    c.dual_margin = 0.05;
+    c.validate().unwrap();
 }

@@ -147,6 +147,106 @@ fn baseline_presets_follow_ogbench_flags() {
     }
 }
 
+/// OGBench's `impls/hyperparameters.sh` for GCIQL, QRL and CRL, transcribed: (dataset,
+/// `--agent.discount` or the default 0.99, stitch actor goals, alpha of GCIQL, QRL, CRL).
+const DDPG_FLAGS: [(&str, f64, bool, [f64; 3]); 7] = [
+    (
+        "pointmaze-medium-navigate",
+        0.99,
+        false,
+        [0.003, 0.0003, 0.03],
+    ),
+    ("pointmaze-giant-stitch", 0.995, true, [0.003, 0.0003, 0.03]),
+    ("antmaze-large-navigate", 0.99, false, [0.3, 0.003, 0.1]),
+    ("antmaze-giant-stitch", 0.995, true, [0.3, 0.003, 0.1]),
+    ("humanoidmaze-medium-stitch", 0.995, true, [0.1, 0.001, 0.1]),
+    ("cube-double-play", 0.99, false, [1.0, 0.3, 3.0]),
+    ("scene-play", 0.99, false, [1.0, 0.3, 3.0]),
+];
+
+#[test]
+fn ddpg_agent_presets_follow_ogbench_flags_and_defaults() {
+    for (name, gamma, stitch, alphas) in DDPG_FLAGS {
+        for (agent, alpha) in [AgentKind::Gciql, AgentKind::Qrl, AgentKind::Crl]
+            .into_iter()
+            .zip(alphas)
+        {
+            let c = Config::preset(agent, name, false).unwrap();
+            assert_eq!((c.discount, c.alpha), (gamma, alpha), "{agent:?} {name}");
+            let actor = if stitch { (0.5, 0.5) } else { (1.0, 0.0) };
+            assert_eq!(
+                (c.actor_goals.p_traj, c.actor_goals.p_rand),
+                actor,
+                "{agent:?} {name}"
+            );
+            assert_eq!((c.grad_clip, c.lr, c.batch_size), (None, 3e-4, 1024));
+        }
+    }
+    // get_config defaults: GCIQL's expectile 0.9 and the usual value goals; QRL's random value
+    // goals, latent 512, eps 0.05; CRL's geometric trajectory goals, latent 512.
+    let g = Config::defaults(AgentKind::Gciql);
+    assert_eq!((g.expectile, g.alpha, g.gc_negative), (0.9, 0.3, true));
+    assert_eq!(
+        (
+            g.value_goals.p_cur,
+            g.value_goals.p_traj,
+            g.value_goals.p_rand
+        ),
+        (0.2, 0.5, 0.3)
+    );
+    let q = Config::defaults(AgentKind::Qrl);
+    assert_eq!((q.alpha, q.latent_dim, q.dual_margin), (0.003, 512, 0.05));
+    assert_eq!((q.value_goals.p_rand, q.gc_negative), (1.0, false));
+    let r = Config::defaults(AgentKind::Crl);
+    assert_eq!((r.alpha, r.latent_dim), (0.1, 512));
+    assert_eq!((r.value_goals.p_traj, r.value_goals.geom), (1.0, true));
+}
+
+#[test]
+fn lavl_hv_takes_hiqls_settings_and_lavls_continuity_weight() {
+    for name in [
+        "pointmaze-giant-stitch",
+        "antmaze-medium-navigate",
+        "humanoidmaze-large-navigate",
+    ] {
+        let hv = Config::preset(AgentKind::LavlHv, name, false).unwrap();
+        let hiql = Config::preset(AgentKind::Hiql, name, false).unwrap();
+        let lavl = lavl(name);
+        assert_eq!(
+            (
+                hv.discount,
+                hv.expectile,
+                hv.high_alpha,
+                hv.low_alpha,
+                hv.subgoal_steps
+            ),
+            (
+                hiql.discount,
+                hiql.expectile,
+                hiql.high_alpha,
+                hiql.low_alpha,
+                hiql.subgoal_steps
+            ),
+            "{name}"
+        );
+        assert_eq!(
+            (hv.smoothness_weight, hv.latent_dim),
+            (lavl.smoothness_weight, 64),
+            "{name}"
+        );
+    }
+}
+
+#[test]
+fn agent_names_round_trip() {
+    for &agent in AgentKind::ALL {
+        let json = serde_json::to_string(&agent).unwrap();
+        assert_eq!(json, format!("\"{}\"", agent.as_str()));
+        assert_eq!(serde_json::from_str::<AgentKind>(&json).unwrap(), agent);
+    }
+    assert_eq!(AgentKind::LavlHv.as_str(), "lavl-hv");
+}
+
 #[test]
 fn unknown_preset_is_a_config_error_naming_the_field() {
     let err = Config::preset(AgentKind::Lavl, "antmaze-huge-navigate", false).unwrap_err();

@@ -152,8 +152,8 @@ impl ForwardModel {
 
     /// V(s, g) for `n` row-major observations and goals (`obs` `[n, obs_dim]`, `goals`
     /// `[n, goal_dim]`), in batches of [`VALUE_BATCH`] rows: LAVL's value of its `value_arch`,
-    /// for HIQL and GCIVL the mean of the two online value heads ([`Agent::value`]); an error
-    /// for GCBC, which has no value.
+    /// for the others their value of [`Agent::value`]; an error for an agent without one (GCBC,
+    /// CRL).
     pub fn values(&self, obs: &[f32], goals: &[f32]) -> Result<Vec<f32>> {
         let (d, gd) = (self.agent.obs_dim, self.agent.goal_dim);
         if !obs.len().is_multiple_of(d) {
@@ -182,7 +182,7 @@ impl ForwardModel {
             let Some(v) = self.agent.value(&self.params, s, g) else {
                 return Err(TrainerError::config(
                     "agent",
-                    "an agent with a value function (lavl, hiql, gcivl)",
+                    "an agent with a value function (any but gcbc and crl)",
                     self.agent.config.agent.as_str(),
                 ));
             };

@@ -1,4 +1,5 @@
-//! `lavl-train`: train LAVL / HIQL / GCIVL / GCBC on an OGBench dataset, or benchmark throughput.
+//! `lavl-train`: train LAVL or a baseline of the paper's table (HIQL, GCIVL, GCIQL, QRL, CRL, GCBC,
+//! LAVL-HV) on an OGBench dataset, or benchmark throughput.
 
 use std::path::PathBuf;
 
@@ -14,7 +15,7 @@ use lavl_trainer::train::{Backend, Trainer, checkpoint_path};
 #[command(
     name = "lavl-train",
     version,
-    about = "Offline GCRL trainer (LAVL, HIQL, GCIVL, GCBC)"
+    about = "Offline GCRL trainer (LAVL, LAVL-HV, HIQL, GCIVL, GCIQL, QRL, CRL, GCBC)"
 )]
 #[command(args_conflicts_with_subcommands = true)]
 struct Cli {
@@ -236,7 +237,7 @@ fn value(a: ValueArgs) -> anyhow::Result<()> {
         if c.agent == AgentKind::Lavl {
             c.value_arch.as_str()
         } else {
-            "mean of two heads"
+            "the value its actor follows"
         },
         if rows.per_row_goals() {
             "a goal per row"

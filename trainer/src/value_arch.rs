@@ -11,6 +11,8 @@
 use burn::tensor::Tensor;
 use burn::tensor::activation::{relu, sigmoid};
 
+use crate::nn::{tensor2, to_vec};
+
 pub use lavl_train_config::IQE_COMPONENT_DIM;
 
 /// Floor under MRN's squared distance before the square root (OGBench's `GCMRNValue`).
@@ -43,49 +45,73 @@ pub fn mrn_value(x: Tensor<2>, y: Tensor<2>) -> Tensor<2> {
 /// IQE's components `[B, K]`: for component `i`, the total length of the union of the intervals
 /// `[x_ij, max(x_ij, y_ij)]` over its `comp_dim` coordinates `j`.
 ///
-/// Computed as OGBench's sort-based version is differentiated, without a sort: the length is
-/// `sum_p p (c_left(p) - c_right(p))` over the end points `p` of the non-empty intervals, where
-/// `c_left(p)` / `c_right(p)` say whether the union covers the points just left / right of `p`
-/// (piecewise constant, no gradient), so the gradient reaches exactly the end points that bound
-/// the union. End points of equal value share their coefficient (divided by their number), so
-/// ties count once.
+/// The value OGBench's sort-based `GCIQEValue` computes, found as a union is measured: the
+/// non-empty intervals in order of their starts merge into runs, and the length is the sum of
+/// each run's end minus its start. Which points bound a run is piecewise constant, so it is found
+/// on the host without gradient and the result is `sum x c_x + y c_y` with coefficients -1 (a
+/// run's start), +1 (its end) and 0: the gradient reaches exactly the end points that bound the
+/// union (of tied points, the first interval's in the order of coordinates).
 pub fn iqe_components(x: Tensor<2>, y: Tensor<2>, comp_dim: usize) -> Tensor<2> {
     let [b, n] = x.dims();
     let (k, l) = (n / comp_dim, comp_dim);
-    let starts = x.reshape([b, k, l]);
-    let ends = y.reshape([b, k, l]).max_pair(starts.clone());
-    let valid = starts.clone().lower(ends.clone()).float();
-    let valid_points = Tensor::cat(vec![valid.clone(), valid], 2);
-    let points = Tensor::cat(vec![starts.clone(), ends.clone()], 2);
-    let shape = [b, k, 2 * l, l];
-    let p = points.clone().unsqueeze_dim::<4>(3).expand(shape);
-    let s = starts.unsqueeze_dim::<4>(2).expand(shape);
-    let e = ends.unsqueeze_dim::<4>(2).expand(shape);
-    // Interval j covers the point just right of p iff s_j <= p < e_j, just left iff s_j < p <= e_j
-    // (never for an empty interval, s_j = e_j).
-    let right = s.clone().lower_equal(p.clone()).float() * p.clone().lower(e.clone()).float();
-    let left = s.lower(p.clone()).float() * p.lower_equal(e).float();
-    let coef = (left.max_dim(3) - right.max_dim(3)).reshape([b, k, 2 * l]);
-    // How many valid end points share each point's value (>= 1 for a valid point itself).
-    let square = [b, k, 2 * l, 2 * l];
-    let same = points
-        .clone()
-        .unsqueeze_dim::<4>(3)
-        .expand(square)
-        .equal(points.clone().unsqueeze_dim::<4>(2).expand(square))
-        .float()
-        * valid_points.clone().unsqueeze_dim::<4>(2).expand(square);
-    let ties = same.sum_dim(3).reshape([b, k, 2 * l]).clamp_min(1.0);
-    (points * coef * valid_points / ties)
+    let device = x.device();
+    let (xs, ys) = (to_vec(x.clone().inner()), to_vec(y.clone().inner()));
+    let (mut cx, mut cy) = (vec![0f32; b * n], vec![0f32; b * n]);
+    // Keys that sort as (start, coordinate): the start's bits in total order, then its index.
+    let key = |v: f32, i: usize| {
+        let bits = v.to_bits();
+        let ordered = if bits >> 31 == 1 {
+            !bits
+        } else {
+            bits | 1 << 31
+        };
+        (u64::from(ordered) << 32) | i as u64
+    };
+    let mut starts: Vec<u64> = Vec::with_capacity(l);
+    for base in (0..b * k).map(|c| c * l) {
+        starts.clear();
+        starts.extend(
+            (base..base + l)
+                .filter(|&i| xs[i] < ys[i])
+                .map(|i| key(xs[i], i)),
+        );
+        starts.sort_unstable();
+        // The open run: the index bounding its end.
+        let mut run_end: Option<usize> = None;
+        for &kv in &starts {
+            let i = (kv & u64::from(u32::MAX)) as usize;
+            match run_end {
+                Some(e) if xs[i] <= ys[e] => {
+                    if ys[i] > ys[e] {
+                        run_end = Some(i);
+                    }
+                }
+                _ => {
+                    if let Some(e) = run_end {
+                        cy[e] = 1.0;
+                    }
+                    cx[i] = -1.0;
+                    run_end = Some(i);
+                }
+            }
+        }
+        if let Some(e) = run_end {
+            cy[e] = 1.0;
+        }
+    }
+    let (cx, cy) = (tensor2(cx, [b, n], &device), tensor2(cy, [b, n], &device));
+    (x * cx + y * cy)
+        .reshape([b, k, l])
         .sum_dim(2)
         .reshape([b, k])
 }
 
-/// IQE with the maxmean reduction: `-(alpha max_i d_i + (1 - alpha) mean_i d_i)`,
-/// `alpha = sigmoid(alpha_logit)` (`alpha_logit` `[1, 1]`, learnable, initialised at 0).
+/// IQE with the maxmean reduction as OGBench writes it (`GCIQEValue`):
+/// `-(alpha mean_i d_i + (1 - alpha) max_i d_i)`, `alpha = sigmoid(alpha_logit)`
+/// (`alpha_logit` `[1, 1]`, learnable, initialised at 0).
 pub fn iqe_value(x: Tensor<2>, y: Tensor<2>, alpha_logit: Tensor<2>, comp_dim: usize) -> Tensor<2> {
     let d = iqe_components(x, y, comp_dim);
     let alpha = sigmoid(alpha_logit);
     let one_minus = alpha.clone().neg().add_scalar(1.0);
-    (d.clone().max_dim(1) * alpha + d.mean_dim(1) * one_minus).neg()
+    (d.clone().mean_dim(1) * alpha + d.max_dim(1) * one_minus).neg()
 }

@@ -3,12 +3,12 @@
 mod common;
 
 use burn::tensor::Tensor;
-use common::{RefLayer, assert_close, log_prob, normalize, ref_mlp};
+use common::{RefLayer, assert_close, log_prob, normalize, ref_mlp, union_length};
 use lavl_runtime::names::Net;
 use lavl_trainer::agent::{Agent, DeviceBatch, LossOut};
 use lavl_trainer::checkpoint::TrainState;
 use lavl_trainer::config::{AgentKind, Config, Continuity, SubgoalSpace};
-use lavl_trainer::nn::{Layout, NetId, scalar, tensor2, to_vec};
+use lavl_trainer::nn::{Layout, NetId, grads_of, scalar, tensor2, to_vec, with_grad};
 use lavl_trainer::train::default_device;
 
 const B: usize = 3;
@@ -489,20 +489,35 @@ fn gcivl_losses() {
 
 #[test]
 fn hiql_losses() {
-    check_hiql(SubgoalSpace::Representation);
+    check_hiql(AgentKind::Hiql, SubgoalSpace::Representation);
 }
 
 #[test]
 fn hiql_losses_with_xy_direction_subgoals() {
-    check_hiql(SubgoalSpace::XyDirection);
+    check_hiql(AgentKind::Hiql, SubgoalSpace::XyDirection);
 }
 
-fn check_hiql(sub: SubgoalSpace) {
-    let c = with_subgoals(tiny_config(AgentKind::Hiql), sub);
+#[test]
+fn lavl_hv_losses() {
+    check_hiql(AgentKind::LavlHv, SubgoalSpace::Representation);
+}
+
+/// HIQL's losses; for LAVL-HV, HIQL's with the high actor's advantages from the separate LAN
+/// high value `-||phi_S(s) - phi_G(g)||`, itself trained by LAVL's expectile TD and continuity.
+fn check_hiql(kind: AgentKind, sub: SubgoalSpace) {
+    let mut c = with_subgoals(tiny_config(kind), sub);
+    let hv = kind == AgentKind::LavlHv;
+    c.discount = 0.95;
     let xy = sub == SubgoalSpace::XyDirection;
-    let (agent, params, target) = baseline_state(&c, 4);
+    let (agent, mut params, target) = baseline_state(&c, 4);
+    let ema_v = -7.0;
+    if hv {
+        // A scaled phi_S head, so that the continuity term is active.
+        let id = NetId::TrainOnly("high_value.state");
+        edit_last_layer(&agent, &mut params, id, 100.0, None);
+    }
     let r = rows();
-    let out = loss_of(&agent, &params, &target, 0.0, &r);
+    let out = loss_of(&agent, &params, &target, ema_v, &r);
     let l = &agent.layout;
     let goal_rep = ref_net(l, &params, NetId::TrainOnly("goal_rep"));
     let heads = [
@@ -523,9 +538,22 @@ fn check_hiql(sub: SubgoalSpace) {
     let adv_l: Vec<f64> = (0..B)
         .map(|i| vm(&r.next[i], &r.low[i]) - vm(&r.obs[i], &r.low[i]))
         .collect();
-    let adv_h: Vec<f64> = (0..B)
-        .map(|i| vm(&r.tgt[i], &r.high[i]) - vm(&r.obs[i], &r.high[i]))
-        .collect();
+    let adv_h: Vec<f64> = if hv {
+        let high_value = check_high_value(&agent, &params, &target, ema_v, &r, &out);
+        (0..B)
+            .map(|i| high_value(&r.tgt[i], &r.high[i]) - high_value(&r.obs[i], &r.high[i]))
+            .collect()
+    } else {
+        (0..B)
+            .map(|i| vm(&r.tgt[i], &r.high[i]) - vm(&r.obs[i], &r.high[i]))
+            .collect()
+    };
+    assert_close(
+        "high_actor/adv_mean",
+        metric(&out, "high_actor/adv_mean"),
+        mean(&adv_h),
+        2e-4,
+    );
     let e_l = awr(&adv_l, c.low_alpha, false);
     let e_h = awr(&adv_h, c.high_alpha, false);
     let lo = ref_net(l, &params, NetId::Runtime(Net::LowActor));
@@ -560,10 +588,458 @@ fn check_hiql(sub: SubgoalSpace) {
         high,
         2e-4,
     );
+    let high_value_loss = if hv {
+        metric(&out, "high_value/loss")
+    } else {
+        0.0
+    };
     assert_close(
         "total_loss",
         metric(&out, "total_loss"),
-        value_loss + low + high,
+        value_loss + low + high + high_value_loss,
         2e-4,
     );
+}
+
+/// Checks LAVL-HV's high-value losses against f64 and returns its online high value.
+fn check_high_value<'a>(
+    agent: &Agent,
+    params: &'a [Tensor<2>],
+    target: &'a [Tensor<2>],
+    ema_v: f64,
+    r: &Rows,
+    out: &LossOut,
+) -> impl Fn(&[f64], &[f64]) -> f64 + use<'a> {
+    let c = &agent.config;
+    let (l, tl) = (&agent.layout, &agent.target_layout);
+    let (st, gl) = (
+        NetId::TrainOnly("high_value.state"),
+        NetId::TrainOnly("high_value.goal"),
+    );
+    let lan = |vs: Vec<RefLayer>, vg: Vec<RefLayer>| {
+        move |s: &[f64], g: &[f64]| {
+            let (a, b) = (ref_mlp(&vs, s), ref_mlp(&vg, g));
+            -(a.iter().zip(&b).map(|(x, y)| (x - y).powi(2)).sum::<f64>() + 1e-6).sqrt()
+        }
+    };
+    let v = lan(ref_net(l, params, st), ref_net(l, params, gl));
+    let vt = lan(ref_net(tl, target, st), ref_net(tl, target, gl));
+    let mut ivl = Vec::new();
+    let mut pen = Vec::new();
+    let delta = 1.0 - (1.0 - c.discount) * ema_v;
+    for i in 0..B {
+        let q = r.rew[i] + c.discount * r.mask[i] * vt(&r.next[i], &r.goal[i]);
+        let adv = q - vt(&r.obs[i], &r.goal[i]);
+        ivl.push(expectile_w(adv, c.expectile) * (q - v(&r.obs[i], &r.goal[i])).powi(2));
+        let d = v(&r.next[i], &r.rand[i]) - v(&r.obs[i], &r.rand[i]);
+        pen.push(0.1 * (1.0 + (10.0 * (d * d - delta * delta)).exp()).ln());
+    }
+    let (ivl, pen) = (mean(&ivl), mean(&pen));
+    assert!(
+        pen > 1e-3,
+        "continuity term inactive in the test batch ({pen})"
+    );
+    let tol = 2e-4;
+    assert_close(
+        "high_value/ivl_loss",
+        metric(out, "high_value/ivl_loss"),
+        ivl,
+        tol,
+    );
+    assert_close(
+        "high_value/continuity_loss",
+        metric(out, "high_value/continuity_loss"),
+        pen,
+        tol,
+    );
+    assert_close(
+        "high_value/loss",
+        metric(out, "high_value/loss"),
+        ivl + c.smoothness_weight * pen,
+        tol,
+    );
+    v
+}
+
+/// Sets the bias of the last layer of network `id` (the actor's, to push a mean past the action
+/// bounds so that DDPG's clip is exercised) or scales its last weights by `scale`.
+fn edit_last_layer(
+    agent: &Agent,
+    params: &mut [Tensor<2>],
+    id: NetId,
+    scale: f64,
+    bias: Option<&[f32]>,
+) {
+    let net = agent.layout.nets.iter().find(|n| n.id == id).unwrap();
+    let layers = net.num_layers();
+    let ln = if net.layer_norm { 2 } else { 0 };
+    let last_w = net.offset + (2 + ln) * (layers - 1);
+    params[last_w] = params[last_w].clone().mul_scalar(scale);
+    if let Some(b) = bias {
+        params[last_w + 1] = tensor2(b.to_vec(), [1, b.len()], &default_device());
+    }
+}
+
+/// Sets a `[1, 1]` parameter (a logit, a log multiplier).
+fn set_scalar(agent: &Agent, params: &mut [Tensor<2>], id: NetId, v: f32) {
+    let net = agent.layout.nets.iter().find(|n| n.id == id).unwrap();
+    params[net.offset] = tensor2(vec![v], [1, 1], &default_device());
+}
+
+/// OGBench's DDPG+BC actor loss in f64, given the actor's means and the critic `q(i, action)`:
+/// `(loss, q_loss, bc_loss, mean Q)` (q_loss alone is +-1 when all Q share a sign, so the mean
+/// of Q is what tells the clipped action apart). Asserts that the clip to [-1, 1] is exercised.
+fn ddpg_bc(
+    alpha: f64,
+    means: &[Vec<f64>],
+    r: &Rows,
+    q: &dyn Fn(usize, &[f64]) -> f64,
+) -> (f64, f64, f64, f64) {
+    assert!(
+        means.iter().flatten().any(|m| m.abs() > 1.0),
+        "the clip is not exercised: {means:?}"
+    );
+    let qs: Vec<f64> = (0..B)
+        .map(|i| {
+            let a: Vec<f64> = means[i].iter().map(|m| m.clamp(-1.0, 1.0)).collect();
+            q(i, &a)
+        })
+        .collect();
+    let abs_mean = mean(&qs.iter().map(|v| v.abs()).collect::<Vec<_>>());
+    let q_loss = -mean(&qs) / (abs_mean + 1e-6);
+    let bc = -alpha
+        * mean(
+            &(0..B)
+                .map(|i| log_prob(&means[i], &r.act[i]))
+                .collect::<Vec<_>>(),
+        );
+    (q_loss + bc, q_loss, bc, mean(&qs))
+}
+
+/// The flat actor's means on `[s; g_actor]` after its head bias is set to push one coordinate
+/// past 1.
+fn pushed_actor(agent: &Agent, params: &mut [Tensor<2>], r: &Rows) -> Vec<Vec<f64>> {
+    let id = NetId::Runtime(Net::Actor);
+    edit_last_layer(agent, params, id, 1.0, Some(&[1.5, -0.2]));
+    let actor = ref_net(&agent.layout, params, id);
+    (0..B)
+        .map(|i| ref_mlp(&actor, &cat(&r.obs[i], &r.high[i])))
+        .collect()
+}
+
+fn check_actor(out: &LossOut, want: (f64, f64, f64, f64)) {
+    assert_close("actor/q_mean", metric(out, "actor/q_mean"), want.3, 2e-4);
+    assert_close("actor/loss", metric(out, "actor/loss"), want.0, 2e-4);
+    assert_close("actor/q_loss", metric(out, "actor/q_loss"), want.1, 2e-4);
+    assert_close("actor/bc_loss", metric(out, "actor/bc_loss"), want.2, 2e-4);
+}
+
+#[test]
+fn gciql_losses() {
+    // OGBench's GCIQL: V by expectile on min of the target critic heads; both heads by TD on
+    // V(s'); a DDPG+BC actor on min of the online heads.
+    let c = tiny_config(AgentKind::Gciql);
+    let (agent, mut params, target) = baseline_state(&c, 6);
+    let r = rows();
+    let means = pushed_actor(&agent, &mut params, &r);
+    let out = loss_of(&agent, &params, &target, 0.0, &r);
+    let (l, tl) = (&agent.layout, &agent.target_layout);
+    let value = ref_net(l, &params, NetId::TrainOnly("value"));
+    let heads = ["critic.0", "critic.1"].map(|n| ref_net(l, &params, NetId::TrainOnly(n)));
+    let t_heads = ["critic.0", "critic.1"].map(|n| ref_net(tl, &target, NetId::TrainOnly(n)));
+    let v = |s: &[f64], g: &[f64]| ref_mlp(&value, &cat(s, g))[0];
+    let q = |h: &[Vec<RefLayer>; 2], k: usize, s: &[f64], g: &[f64], a: &[f64]| {
+        ref_mlp(&h[k], &cat(&cat(s, g), a))[0]
+    };
+    let mut value_terms = Vec::new();
+    let mut critic_terms = Vec::new();
+    for i in 0..B {
+        let (s, g, a) = (&r.obs[i], &r.goal[i], &r.act[i]);
+        let qt = q(&t_heads, 0, s, g, a).min(q(&t_heads, 1, s, g, a));
+        let d = qt - v(s, g);
+        value_terms.push(expectile_w(d, c.expectile) * d * d);
+        let y = r.rew[i] + c.discount * r.mask[i] * v(&r.next[i], g);
+        critic_terms
+            .push((q(&heads, 0, s, g, a) - y).powi(2) + (q(&heads, 1, s, g, a) - y).powi(2));
+    }
+    let (value_loss, critic_loss) = (mean(&value_terms), mean(&critic_terms));
+    let actor = ddpg_bc(c.alpha, &means, &r, &|i, a| {
+        q(&heads, 0, &r.obs[i], &r.high[i], a).min(q(&heads, 1, &r.obs[i], &r.high[i], a))
+    });
+    assert_close("value/loss", metric(&out, "value/loss"), value_loss, 2e-4);
+    assert_close(
+        "critic/loss",
+        metric(&out, "critic/loss"),
+        critic_loss,
+        2e-4,
+    );
+    check_actor(&out, actor);
+    assert_close(
+        "total_loss",
+        metric(&out, "total_loss"),
+        value_loss + critic_loss + actor.0,
+        2e-4,
+    );
+    assert_eq!(
+        agent.target_layout.nets.len(),
+        2,
+        "targets of the two critic heads only"
+    );
+}
+
+#[test]
+fn crl_losses() {
+    // OGBench's CRL: binary cross-entropy of the B x B logits phi([s_i; a_i]) . psi(g_j) /
+    // sqrt(d), positives on the diagonal, averaged over both members; DDPG+BC on min Q.
+    let c = tiny_config(AgentKind::Crl);
+    let (agent, mut params, target) = baseline_state(&c, 6);
+    assert!(target.is_empty(), "CRL has no EMA targets");
+    let r = rows();
+    let means = pushed_actor(&agent, &mut params, &r);
+    // Larger logits, so that the loss is not near its value at zero logits.
+    for e in ["critic.0.phi", "critic.1.phi"] {
+        edit_last_layer(&agent, &mut params, NetId::TrainOnly(e), 4.0, None);
+    }
+    let out = loss_of(&agent, &params, &target, 0.0, &r);
+    let l = &agent.layout;
+    let phi = ["critic.0.phi", "critic.1.phi"].map(|n| ref_net(l, &params, NetId::TrainOnly(n)));
+    let psi = ["critic.0.psi", "critic.1.psi"].map(|n| ref_net(l, &params, NetId::TrainOnly(n)));
+    let scale = 1.0 / (c.latent_dim as f64).sqrt();
+    let logit = |e: usize, s: &[f64], a: &[f64], g: &[f64]| {
+        let (p, q) = (ref_mlp(&phi[e], &cat(s, a)), ref_mlp(&psi[e], g));
+        p.iter().zip(&q).map(|(x, y)| x * y).sum::<f64>() * scale
+    };
+    let softplus = |x: f64| (1.0 + x.exp()).ln();
+    let mut bce = Vec::new();
+    let mut pos = Vec::new();
+    for e in 0..2 {
+        for i in 0..B {
+            for j in 0..B {
+                let z = logit(e, &r.obs[i], &r.act[i], &r.goal[j]);
+                let label = if i == j { 1.0 } else { 0.0 };
+                bce.push(softplus(z) - label * z);
+                if i == j {
+                    pos.push(z);
+                }
+            }
+        }
+    }
+    let critic_loss = mean(&bce);
+    assert!(
+        (critic_loss - 2f64.ln()).abs() > 1e-2,
+        "logits too small to tell the loss apart: {critic_loss}"
+    );
+    let actor = ddpg_bc(c.alpha, &means, &r, &|i, a| {
+        logit(0, &r.obs[i], a, &r.high[i]).min(logit(1, &r.obs[i], a, &r.high[i]))
+    });
+    assert_close(
+        "critic/loss",
+        metric(&out, "critic/loss"),
+        critic_loss,
+        2e-4,
+    );
+    assert_close(
+        "critic/logits_pos",
+        metric(&out, "critic/logits_pos"),
+        mean(&pos),
+        2e-4,
+    );
+    check_actor(&out, actor);
+    assert_close(
+        "total_loss",
+        metric(&out, "total_loss"),
+        critic_loss + actor.0,
+        2e-4,
+    );
+}
+
+#[test]
+fn qrl_losses() {
+    // OGBench's QRL with IQE: d = alpha mean + (1 - alpha) max of the components' union lengths
+    // on phi; 100 softplus(5 - d_neg / 100) + lambda relu(d_pos - 1)^2, lambda's own loss
+    // lambda (eps - E relu(d_pos - 1)^2); latent dynamics by the symmetric distance; DDPG+BC on
+    // Q = -d(phi(s) + f([phi(s); a]), phi(g)).
+    let mut c = tiny_config(AgentKind::Qrl);
+    c.latent_dim = 16;
+    let (agent, mut params, target) = baseline_state(&c, 6);
+    assert!(target.is_empty(), "QRL has no EMA targets");
+    let r = rows();
+    let means = pushed_actor(&agent, &mut params, &r);
+    edit_last_layer(
+        &agent,
+        &mut params,
+        NetId::TrainOnly("value.phi"),
+        3.0,
+        None,
+    );
+    let alpha = 0.75f64;
+    set_scalar(
+        &agent,
+        &mut params,
+        NetId::TrainOnly("value.alpha_logit"),
+        3f32.ln(),
+    );
+    let lam = 2.0f64;
+    set_scalar(
+        &agent,
+        &mut params,
+        NetId::TrainOnly("lambda.log"),
+        2f32.ln(),
+    );
+    let out = loss_of(&agent, &params, &target, 0.0, &r);
+    let l = &agent.layout;
+    let phi_net = ref_net(l, &params, NetId::TrainOnly("value.phi"));
+    let dyn_net = ref_net(l, &params, NetId::TrainOnly("dynamics"));
+    let phi = |x: &[f64]| ref_mlp(&phi_net, x);
+    let dist = |x: &[f64], y: &[f64]| {
+        let comps: Vec<f64> = x
+            .chunks(8)
+            .zip(y.chunks(8))
+            .map(|(a, b)| union_length(a, b))
+            .collect();
+        alpha * mean(&comps) + (1.0 - alpha) * comps.iter().copied().fold(f64::MIN, f64::max)
+    };
+    let next = |p: &[f64], a: &[f64]| -> Vec<f64> {
+        let f = ref_mlp(&dyn_net, &cat(p, a));
+        p.iter().zip(&f).map(|(x, y)| x + y).collect()
+    };
+    let softplus = |x: f64| (1.0 + x.exp()).ln();
+    let d_neg: Vec<f64> = (0..B)
+        .map(|i| dist(&phi(&r.obs[i]), &phi(&r.goal[i])))
+        .collect();
+    let d_pos: Vec<f64> = (0..B)
+        .map(|i| dist(&phi(&r.obs[i]), &phi(&r.next[i])))
+        .collect();
+    let d_neg_loss = mean(
+        &d_neg
+            .iter()
+            .map(|d| 100.0 * softplus(5.0 - d / 100.0))
+            .collect::<Vec<_>>(),
+    );
+    let d_pos_loss = mean(
+        &d_pos
+            .iter()
+            .map(|d| (d - 1.0).max(0.0).powi(2))
+            .collect::<Vec<_>>(),
+    );
+    assert!(
+        d_pos_loss > 1e-3,
+        "the constraint term is inactive: {d_pos:?}"
+    );
+    let value_loss = d_neg_loss + lam * d_pos_loss;
+    let lam_loss = lam * (c.dual_margin - d_pos_loss);
+    let dynamics: Vec<f64> = (0..B)
+        .map(|i| {
+            let (ps, pn) = (phi(&r.obs[i]), phi(&r.next[i]));
+            let pred = next(&ps, &r.act[i]);
+            (dist(&pn, &pred) + dist(&pred, &pn)) / 2.0
+        })
+        .collect();
+    let dynamics_loss = mean(&dynamics);
+    let actor = ddpg_bc(c.alpha, &means, &r, &|i, a| {
+        -dist(&next(&phi(&r.obs[i]), a), &phi(&r.high[i]))
+    });
+    let tol = 2e-4;
+    assert_close(
+        "value/d_neg_loss",
+        metric(&out, "value/d_neg_loss"),
+        d_neg_loss,
+        tol,
+    );
+    assert_close(
+        "value/d_pos_loss",
+        metric(&out, "value/d_pos_loss"),
+        d_pos_loss,
+        tol,
+    );
+    assert_close("value/loss", metric(&out, "value/loss"), value_loss, tol);
+    assert_close(
+        "value/lam_loss",
+        metric(&out, "value/lam_loss"),
+        lam_loss,
+        tol,
+    );
+    assert_close("value/lam", metric(&out, "value/lam"), lam, tol);
+    assert_close(
+        "value/v_mean",
+        metric(&out, "value/v_mean"),
+        -mean(&d_neg),
+        tol,
+    );
+    assert_close(
+        "dynamics/loss",
+        metric(&out, "dynamics/loss"),
+        dynamics_loss,
+        tol,
+    );
+    check_actor(&out, actor);
+    assert_close(
+        "total_loss",
+        metric(&out, "total_loss"),
+        value_loss + lam_loss + dynamics_loss + actor.0,
+        tol,
+    );
+    // The value of the agent is -d.
+    let v = agent
+        .value(&params, t2(&r.obs), t2(&r.goal))
+        .expect("QRL has a value");
+    for (i, got) in to_vec(v).into_iter().enumerate() {
+        assert_close("V = -d", got as f64, -d_neg[i], tol);
+    }
+}
+
+/// The gradient of the total loss, leaf by leaf, as the trainer takes it.
+fn total_grads(
+    agent: &Agent,
+    params: &[Tensor<2>],
+    target: &[Tensor<2>],
+    r: &Rows,
+) -> Vec<Vec<f32>> {
+    let leaves = with_grad(params);
+    let ema = Tensor::from_floats([0.0f32], &default_device());
+    let out = agent.loss(&leaves, params, target, &ema, &batch(r));
+    let grads = out.total.backward();
+    grads_of(&leaves, &grads).into_iter().map(to_vec).collect()
+}
+
+#[test]
+fn ddpg_actors_do_not_move_the_critic() {
+    // OGBench calls the critic inside the DDPG+BC loss without `grad_params`: the actor's
+    // gradient reaches its own parameters only. So moving the actor leaves the gradient of every
+    // other network unchanged, and the actor's gradient is not zero.
+    for kind in [AgentKind::Gciql, AgentKind::Crl, AgentKind::Qrl] {
+        let mut c = tiny_config(kind);
+        c.latent_dim = 16;
+        let (agent, mut params, target) = baseline_state(&c, 6);
+        let r = rows();
+        let before = total_grads(&agent, &params, &target, &r);
+        edit_last_layer(
+            &agent,
+            &mut params,
+            NetId::Runtime(Net::Actor),
+            30.0,
+            Some(&[0.4, -0.3]),
+        );
+        let after = total_grads(&agent, &params, &target, &r);
+        let actor = agent
+            .layout
+            .nets
+            .iter()
+            .find(|n| n.id == NetId::Runtime(Net::Actor))
+            .unwrap();
+        let actor_tensors = actor.offset..actor.offset + actor.num_tensors();
+        for (k, (b, a)) in before.iter().zip(&after).enumerate() {
+            if actor_tensors.contains(&k) {
+                assert!(
+                    a.iter().any(|v| *v != 0.0),
+                    "{kind:?}: actor tensor {k} has no gradient"
+                );
+            } else {
+                assert_eq!(
+                    b, a,
+                    "{kind:?}: tensor {k} outside the actor moved with the actor"
+                );
+            }
+        }
+    }
 }

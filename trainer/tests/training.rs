@@ -367,3 +367,64 @@ fn kendall(v: &[f32]) -> f64 {
     let v: Vec<f64> = v.iter().map(|&x| x as f64).collect();
     lavl_datafiles::kendall::order_consistency(&v).expect("two or more states")
 }
+
+#[test]
+fn gciql_qrl_crl_and_lavl_hv_train_and_their_values_rank_distance_to_the_goal() {
+    // Each new agent trains on the line and the loss of what it learns first falls. Its value
+    // (GCIQL's V, QRL's -d, LAVL-HV's high value) is higher near the goal than far from it, on
+    // both sides; CRL, which has no V, steers towards the goal, as the data's actions do.
+    // (Steering is not asserted for the others: on this 2-d line a 1,000-step critic or HIQL's
+    // 10-d goal representation leaves the actions of some states wrong, HIQL's own too.)
+    for (kind, watched) in [
+        (AgentKind::Gciql, "critic/loss"),
+        (AgentKind::Qrl, "dynamics/loss"),
+        (AgentKind::Crl, "critic/loss"),
+        (AgentKind::LavlHv, "high_value/ivl_loss"),
+    ] {
+        let data = point_line(10, 51, 5.0, 4);
+        let mut c = small_config(kind);
+        c.steps = 1000;
+        c.log_interval = 20;
+        if kind == AgentKind::Qrl || kind == AgentKind::Crl {
+            c.latent_dim = 16;
+        }
+        if kind != AgentKind::LavlHv {
+            // A BC weight of 1 and a short horizon: the pointmaze presets' weights (0.0003 to
+            // 0.03) and discount 0.99 need far more than 1,000 steps of critic.
+            c.alpha = 1.0;
+            c.discount = 0.9;
+        }
+        let dir = tmp(kind.as_str());
+        let mut t = Trainer::new(c, data, None, default_device()).unwrap();
+        t.run(&dir, false, None).unwrap();
+        let series = metric_series(&dir, watched);
+        let head = series[..5].iter().sum::<f64>() / 5.0;
+        let tail = series[series.len() - 5..].iter().sum::<f64>() / 5.0;
+        assert!(tail < head, "{kind:?}: {watched} {head} -> {tail}");
+        let ck = checkpoint_path(&dir);
+        if kind == AgentKind::Crl {
+            for (x, goal, sign) in [(1.0, 4.0, 1.0), (4.0, 0.5, -1.0), (2.5, 4.5, 1.0)] {
+                let out = forward_checkpoint(&ck, &[x, 0.0], &[goal, 0.0]).unwrap();
+                assert!(
+                    sign * out.action[0] > 0.2,
+                    "{kind:?}: x {x}, goal {goal}: action {:?}",
+                    out.action
+                );
+            }
+        } else {
+            let model = lavl_trainer::ForwardModel::load(&ck).unwrap();
+            for (near, far, goal) in [(3.6, 1.0, 4.0), (0.8, 4.0, 0.5)] {
+                let v = model
+                    .values(&[near, 0.0, far, 0.0], &[goal, 0.0, goal, 0.0])
+                    .unwrap();
+                assert!(
+                    v[0] > v[1],
+                    "{kind:?}: goal {goal}: V(x = {near}) = {} <= V(x = {far}) = {}",
+                    v[0],
+                    v[1]
+                );
+            }
+        }
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+}

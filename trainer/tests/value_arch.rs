@@ -8,7 +8,7 @@ mod common;
 use std::path::PathBuf;
 
 use burn::tensor::Tensor;
-use common::{assert_close, normalize, ref_mlp, ref_net_named};
+use common::{assert_close, normalize, ref_mlp, ref_net_named, union_length};
 use lavl_trainer::agent::{Agent, lan_value};
 use lavl_trainer::checkpoint::Checkpoint;
 use lavl_trainer::config::{AgentKind, Config, ValueArch};
@@ -103,11 +103,12 @@ fn iqe_components_and_maxmean_by_hand() {
         iqe_value(x.clone(), y.clone(), t2(&[&[0.0]]), 3),
         &[-2.625, -5.125],
     );
-    // alpha = sigmoid(ln 3) = 0.75: 0.75 * 3 + 0.25 * 2.25 = 2.8125; 0.75 * 6 + 0.25 * 4.25.
+    // alpha = sigmoid(ln 3) = 0.75 weighs the mean: 0.75 * 2.25 + 0.25 * 3 = 2.4375;
+    // 0.75 * 4.25 + 0.25 * 6 = 4.6875.
     check(
         "iqe alpha 0.75",
         iqe_value(x, y, t2(&[&[3.0f32.ln()]]), 3),
-        &[-2.8125, -5.5625],
+        &[-2.4375, -4.6875],
     );
 }
 
@@ -141,24 +142,6 @@ fn config(arch: ValueArch) -> Config {
     c.subgoal_dim = 4;
     c.seed = 5;
     c
-}
-
-/// Union length of the intervals `[x_j, max(x_j, y_j)]`, by sorting and merging.
-fn union_length(x: &[f64], y: &[f64]) -> f64 {
-    let mut iv: Vec<(f64, f64)> = x.iter().zip(y).map(|(&a, &b)| (a, a.max(b))).collect();
-    iv.sort_by(|a, b| a.0.total_cmp(&b.0));
-    let (mut total, mut cur) = (0.0, None::<(f64, f64)>);
-    for (a, b) in iv {
-        cur = match cur {
-            Some((s, e)) if a <= e => Some((s, e.max(b))),
-            Some((s, e)) => {
-                total += e - s;
-                Some((a, b))
-            }
-            None => Some((a, b)),
-        };
-    }
-    total + cur.map_or(0.0, |(s, e)| e - s)
 }
 
 /// V(s, g) from the stored tensors in f64, per the variant's definition.
@@ -221,7 +204,7 @@ fn reference_value(ck: &Checkpoint, arch: ValueArch, s: &[f64], g: &[f64]) -> f6
                     let alpha = 1.0 / (1.0 + (-logit).exp());
                     let max = comps.iter().copied().fold(f64::NEG_INFINITY, f64::max);
                     let mean = comps.iter().sum::<f64>() / comps.len() as f64;
-                    -(alpha * max + (1.0 - alpha) * mean)
+                    -(alpha * mean + (1.0 - alpha) * max)
                 }
             }
         }

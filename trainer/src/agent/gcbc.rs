@@ -8,12 +8,7 @@ use super::*;
 
 /// GCBC's one network: its actor, without targets.
 pub(super) fn add_nets(b: &mut NetsBuilder<'_>) {
-    b.nets.actor = b.layout.add(
-        NetId::Runtime(Net::Actor),
-        dims(b.obs_dim + b.goal_dim, &b.c.actor_hidden, b.action_dim),
-        false,
-        ACTOR_HEAD_SCALE,
-    );
+    b.flat_actor();
 }
 
 impl Agent {

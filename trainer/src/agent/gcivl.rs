@@ -7,15 +7,8 @@ use super::*;
 
 /// GCIVL's networks: its flat actor, two value heads, and the heads' targets.
 pub(super) fn add_nets(b: &mut NetsBuilder<'_>) {
-    let c = b.c;
-    let input = b.obs_dim + b.goal_dim;
-    b.nets.actor = b.layout.add(
-        NetId::Runtime(Net::Actor),
-        dims(input, &c.actor_hidden, b.action_dim),
-        false,
-        ACTOR_HEAD_SCALE,
-    );
-    b.two_value_heads(input);
+    b.flat_actor();
+    b.two_value_heads(b.obs_dim + b.goal_dim);
 }
 
 impl Agent {

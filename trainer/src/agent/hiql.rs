@@ -27,6 +27,12 @@ impl Agent {
     }
 
     pub(super) fn hiql_loss(&self, x: LossInputs<'_>) -> LossOut {
+        self.hiql_loss_with(x, None)
+    }
+
+    /// HIQL's loss, its high actor weighted by `high_adv` when given (LAVL-HV's advantages of
+    /// its own high value) instead of by HIQL's value.
+    pub(super) fn hiql_loss_with(&self, x: LossInputs<'_>, high_adv: Option<Tensor<2>>) -> LossOut {
         let LossInputs {
             online,
             plain,
@@ -88,7 +94,7 @@ impl Agent {
 
         let va = split0(self.mean_of_heads(plain, adv_in), b, 4);
         let adv_low = va[0].clone() - va[1].clone();
-        let adv_high = va[2].clone() - va[3].clone();
+        let adv_high = high_adv.unwrap_or_else(|| va[2].clone() - va[3].clone());
 
         let xy_dir = (c.subgoals == SubgoalSpace::XyDirection).then(|| {
             [

@@ -123,6 +123,35 @@ impl Agent {
         }
     }
 
+    /// The continuity regulariser (docs/lavl.md 3) of V at random goals from `s` and `s'`, and
+    /// its threshold delta: from the EMA of mean V (official) or the batch mean `v_mean` (paper).
+    pub(super) fn continuity(
+        &self,
+        ema_v: &Tensor<1>,
+        v_mean: &Tensor<1>,
+        v_rand_n: Tensor<2>,
+        v_rand_s: Tensor<2>,
+    ) -> (Tensor<1>, Tensor<1>) {
+        let c = &self.config;
+        let delta = match c.continuity {
+            Continuity::Official => ema_v
+                .clone()
+                .mul_scalar(-(1.0 - c.discount))
+                .add_scalar(1.0),
+            Continuity::Paper => v_mean
+                .clone()
+                .abs()
+                .mul_scalar(1.0 - c.discount)
+                .add_scalar(1.0),
+        };
+        let excess = (v_rand_n - v_rand_s).square() - delta.clone().square().reshape([1, 1]);
+        let continuity = match c.continuity {
+            Continuity::Official => softplus(excess, 10.0).mean(),
+            Continuity::Paper => relu(excess).mean(),
+        };
+        (continuity, delta)
+    }
+
     pub(super) fn lavl_loss(&self, x: LossInputs<'_>) -> LossOut {
         let LossInputs {
             online,
@@ -189,22 +218,7 @@ impl Agent {
 
         let v_plain = v.clone().inner();
         let v_mean = v_plain.clone().mean();
-        let delta = match c.continuity {
-            Continuity::Official => ema_v
-                .clone()
-                .mul_scalar(-(1.0 - c.discount))
-                .add_scalar(1.0),
-            Continuity::Paper => v_mean
-                .clone()
-                .abs()
-                .mul_scalar(1.0 - c.discount)
-                .add_scalar(1.0),
-        };
-        let excess = (v_rand_n - v_rand_s).square() - delta.clone().square().reshape([1, 1]);
-        let continuity = match c.continuity {
-            Continuity::Official => softplus(excess, 10.0).mean(),
-            Continuity::Paper => relu(excess).mean(),
-        };
+        let (continuity, delta) = self.continuity(ema_v, &v_mean, v_rand_n, v_rand_s);
         let value_loss = ivl.clone() + continuity.clone().mul_scalar(c.smoothness_weight);
 
         // Advantages from the current online value, gradient-stopped.

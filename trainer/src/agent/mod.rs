@@ -1,6 +1,8 @@
 //! The agents: what they share (batches, loss outputs, layouts, targets, the two-head critic of
-//! HIQL and GCIVL) here, and each agent's networks, losses and value in its own file: `lavl.rs`,
-//! `hiql.rs`, `gcivl.rs` (docs/ogbench.md 4.3, 4.4; docs/lavl.md 2 to 6).
+//! HIQL and GCIVL, the flat actor and DDPG+BC loss of GCIQL, QRL and CRL) here, and each agent's
+//! networks, losses and value in its own file: `lavl.rs`, `lavl_hv.rs`, `hiql.rs`, `gcivl.rs`,
+//! `gciql.rs`, `qrl.rs`, `crl.rs`, `gcbc.rs` (docs/ogbench.md 4.3, 4.4, 4.8; docs/lavl.md 2 to 6,
+//! 12). [`parts`] lists them, a line each.
 //!
 //! A loss gets three parameter lists: `online` (possibly autodiff leaves; the gradient flows
 //! only through these), `plain` (the same values without autodiff, for gradient-stopped calls
@@ -19,10 +21,14 @@ use crate::sampler::{BatchIndices, BatchSpec, gather_actions, gather_obs};
 use crate::value_arch::{IQE_COMPONENT_DIM, bilinear_value, dot_value, iqe_value, mrn_value};
 use burn::tensor::Device;
 
+mod crl;
 mod gcbc;
+mod gciql;
 mod gcivl;
 mod hiql;
 mod lavl;
+mod lavl_hv;
+mod qrl;
 
 /// LAN distance epsilon: `d = sqrt(sum (phi_S - phi_G)^2 + 1e-6)` (docs/lavl.md 2), the runtime's
 /// constant so that trainer and runtime values agree.
@@ -154,14 +160,22 @@ type Parts = (
     Option<ValueFn>,
 );
 
-/// Every agent, a line each. A new agent is a file with its parts and a line here (and its name
-/// in `AgentKind` and its preset columns in lavl-train-config).
+/// Every agent, a line each. A new agent is a file with its parts and a line here (and its row
+/// in lavl-train-config's agent table, trainer/README.md "Adding an agent").
 fn parts(kind: AgentKind) -> Parts {
     match kind {
         AgentKind::Lavl => (lavl::add_nets, Agent::lavl_loss, Some(Agent::lavl_value)),
         AgentKind::Hiql => (hiql::add_nets, Agent::hiql_loss, Some(Agent::hiql_value)),
         AgentKind::Gcivl => (gcivl::add_nets, Agent::gcivl_loss, Some(Agent::gcivl_value)),
         AgentKind::Gcbc => (gcbc::add_nets, Agent::gcbc_loss, None),
+        AgentKind::Gciql => (gciql::add_nets, Agent::gciql_loss, Some(Agent::gciql_value)),
+        AgentKind::Qrl => (qrl::add_nets, Agent::qrl_loss, Some(Agent::qrl_value)),
+        AgentKind::Crl => (crl::add_nets, Agent::crl_loss, None),
+        AgentKind::LavlHv => (
+            lavl_hv::add_nets,
+            Agent::lavl_hv_loss,
+            Some(Agent::lavl_hv_value),
+        ),
     }
 }
 
@@ -184,6 +198,17 @@ impl NetsBuilder<'_> {
         let c = self.c;
         self.layout
             .add(id, dims(input, &c.value_hidden, output), c.layer_norm, 1.0)
+    }
+
+    /// The flat actor from `[s; g]` to the action (GCBC, GCIVL and the DDPG+BC agents).
+    fn flat_actor(&mut self) {
+        let input = self.obs_dim + self.goal_dim;
+        self.nets.actor = self.layout.add(
+            NetId::Runtime(Net::Actor),
+            dims(input, &self.c.actor_hidden, self.action_dim),
+            false,
+            ACTOR_HEAD_SCALE,
+        );
     }
 
     /// The two value heads of HIQL and GCIVL on inputs of `input` coordinates, with targets.
@@ -284,6 +309,11 @@ pub fn lan_value(phi_s: Tensor<2>, phi_g: Tensor<2>) -> Tensor<2> {
         .add_scalar(LAN_EPS)
         .sqrt()
         .neg()
+}
+
+/// `log(1 + exp(x))` without overflow: `relu(x) + log(1 + exp(-|x|))`.
+fn stable_softplus(x: Tensor<2>) -> Tensor<2> {
+    relu(x.clone()) + x.abs().neg().exp().log1p()
 }
 
 /// Expectile weights: `kappa` where `adv >= 0`, else `1 - kappa`.
@@ -410,7 +440,7 @@ impl Agent {
             subgoal_steps: c.subgoal_steps,
             gc_negative: c.gc_negative,
             hierarchical: c.agent.hierarchical(),
-            random_goals: c.agent == AgentKind::Lavl,
+            random_goals: matches!(c.agent, AgentKind::Lavl | AgentKind::LavlHv),
         }
     }
 
@@ -458,7 +488,8 @@ impl Agent {
 
     /// V(s, g) for rows of observations and goals: LAVL's value of its `value_arch`; for HIQL
     /// and GCIVL the mean of the two value heads, the value their actor losses take advantages of
-    /// (docs/ogbench.md 4.3, 4.4; HIQL with `phi([s; g])`); `None` for GCBC, which has none.
+    /// (docs/ogbench.md 4.3, 4.4; HIQL with `phi([s; g])`); GCIQL's V, QRL's `-d`, LAVL-HV's high
+    /// value; `None` for GCBC and CRL, which have none.
     pub fn value(
         &self,
         params: &[Tensor<2>],
@@ -479,10 +510,59 @@ impl Agent {
                     .target_sources
                     .iter()
                     .position(|&s| s == online)
-                    .expect("LAVL's value networks all have targets");
+                    .expect("a loss reads the targets only of networks that have them");
                 &self.target_layout.nets[j]
             }
         }
+    }
+
+    /// The index in [`Agent::layout`] of the network `id`.
+    ///
+    /// # Panics
+    /// If the agent has no such network (an agent looks up only its own).
+    fn index_of(&self, id: NetId) -> usize {
+        self.layout
+            .nets
+            .iter()
+            .position(|n| n.id == id)
+            .unwrap_or_else(|| panic!("the agent has no network {}", id.prefix()))
+    }
+
+    /// The online network `id` (see [`Agent::index_of`]).
+    fn net_by_id(&self, id: NetId) -> &NetLayout {
+        &self.layout.nets[self.index_of(id)]
+    }
+
+    /// The DDPG+BC loss of the flat actor (OGBench's GCIQL, QRL and CRL with `const_std`):
+    /// `-mean Q(s, g, clip(pi(s, g))) / sg(mean |Q|) - alpha mean log N(a; pi(s, g), I)` on the
+    /// actor goals, with `q(s, g, a)` the agent's critic (whose parameters the caller passes
+    /// gradient-stopped, so that only the actor moves). Returns the loss and its metrics.
+    fn ddpg_bc_actor(
+        &self,
+        x: LossInputs<'_>,
+        q: impl Fn(Tensor<2>, Tensor<2>, Tensor<2>) -> Tensor<2>,
+    ) -> (Tensor<1>, Vec<(&'static str, Tensor<1>)>) {
+        let batch = x.batch;
+        let goals = req(&batch.actor_goals, "actor_goals");
+        let actor = &self.layout.nets[self.nets.actor];
+        let mean = actor.forward(x.online, cat1(batch.obs.clone(), goals.clone()));
+        let q = q(batch.obs.clone(), goals, mean.clone().clamp(-1.0, 1.0));
+        let q_abs = q.clone().abs().mean().inner();
+        let q_loss = q.clone().mean().neg() / q_abs.clone().add_scalar(1e-6);
+        let log_prob = unit_gaussian_log_prob(mean.clone(), batch.actions.clone()).mean();
+        let bc_loss = log_prob.clone().mul_scalar(-self.config.alpha);
+        let loss = q_loss.clone() + bc_loss.clone();
+        let mse = (mean - batch.actions.clone()).square().mean();
+        let metrics = vec![
+            ("actor/loss", loss.clone().inner()),
+            ("actor/q_loss", q_loss.inner()),
+            ("actor/bc_loss", bc_loss.inner()),
+            ("actor/q_mean", q.mean().inner()),
+            ("actor/q_abs_mean", q_abs),
+            ("actor/bc_log_prob", log_prob.inner()),
+            ("actor/mse", mse.inner()),
+        ];
+        (loss, metrics)
     }
 
     /// The mean of the two online value heads on `x` (HIQL's and GCIVL's V).

@@ -199,3 +199,21 @@ pub fn ref_net_named(ck: &lavl_trainer::checkpoint::Checkpoint, prefix: &str) ->
     assert!(!out.is_empty(), "net {prefix} missing");
     out
 }
+
+/// Union length of the intervals `[x_j, max(x_j, y_j)]`, by sorting and merging.
+pub fn union_length(x: &[f64], y: &[f64]) -> f64 {
+    let mut iv: Vec<(f64, f64)> = x.iter().zip(y).map(|(&a, &b)| (a, a.max(b))).collect();
+    iv.sort_by(|a, b| a.0.total_cmp(&b.0));
+    let (mut total, mut cur) = (0.0, None::<(f64, f64)>);
+    for (a, b) in iv {
+        cur = match cur {
+            Some((s, e)) if a <= e => Some((s, e.max(b))),
+            Some((s, e)) => {
+                total += e - s;
+                Some((a, b))
+            }
+            None => Some((a, b)),
+        };
+    }
+    total + cur.map_or(0.0, |(s, e)| e - s)
+}
