@@ -2,7 +2,7 @@
 # Prints the trainer README's speed table as markdown: `lavl-train bench` for every agent, size
 # and thread count (RAYON_NUM_THREADS=1|2), each row run RUNS times (default 3) back to back,
 # printed as the median and the range of those runs. Run it on an otherwise idle machine.
-# Usage: [RUNS=N] trainer/bench-table.sh [extra cargo args, e.g. --no-default-features]
+# Usage: [RUNS=N] [AGENTS="lavl hiql"] trainer/bench-table.sh [extra cargo args, e.g. --no-default-features]
 set -euo pipefail
 cd "$(dirname "${BASH_SOURCE[0]}")/.."
 cargo build --release -p lavl-trainer --bin lavl-train --quiet "$@"
@@ -11,7 +11,7 @@ RUNS=${RUNS:-3}
 echo "| agent | size | threads | steps/s (wall), median of $RUNS runs | range | steps per CPU-second (median) |"
 echo "| --- | --- | --- | --- | --- | --- |"
 for size in small paper; do
-    for agent in lavl hiql gcivl; do
+    for agent in ${AGENTS:-lavl hiql gcivl gcbc gciql qrl crl lavl-hv}; do
         for threads in 1 2; do
             runs=()
             for _ in $(seq "$RUNS"); do
