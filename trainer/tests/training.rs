@@ -251,6 +251,16 @@ fn hiql_resume_matches_uninterrupted_run() {
 }
 
 #[test]
+fn new_agents_resume_exactly() {
+    // QRL's scalar parameters (IQE logit, log lambda), GCIQL's and LAVL-HV's extra targets and
+    // CRL's critic all round-trip through the checkpoint.
+    resume_matches_uninterrupted_with(AgentKind::Qrl, "qrl-resume", |c| c.latent_dim = 16);
+    resume_matches_uninterrupted_with(AgentKind::Crl, "crl-resume", |c| c.latent_dim = 16);
+    resume_matches_uninterrupted(AgentKind::Gciql);
+    resume_matches_uninterrupted(AgentKind::LavlHv);
+}
+
+#[test]
 fn lavl_of_standardised_inputs_and_xy_direction_subgoals_resumes_exactly() {
     resume_matches_uninterrupted_with(AgentKind::Lavl, "lavl-xy", |c| {
         c.normalize_obs = true;
