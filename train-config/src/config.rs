@@ -3,11 +3,14 @@
 use serde::{Deserialize, Serialize};
 
 use crate::error::{ConfigError, Result};
+use crate::presets;
 
 /// Declares [`AgentKind`] from the agent table: a row per agent gives its variant, its name (in
-/// configs, on the command line, in checkpoints) and whether it is hierarchical.
+/// configs, on the command line, in checkpoints), whether it is hierarchical, its defaults over
+/// the base config and how it reads its dataset's preset columns.
 macro_rules! agent_table {
-    ($($(#[doc = $doc:literal])* $variant:ident = $name:literal, $hierarchical:literal;)*) => {
+    ($($(#[doc = $doc:literal])*
+       $variant:ident = $name:literal, $hierarchical:literal, $defaults:path, $preset:path;)*) => {
         /// Which agent to train (one row of the agent table each).
         #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
         pub enum AgentKind {
@@ -18,48 +21,65 @@ macro_rules! agent_table {
             /// Every agent, in the table's order.
             pub const ALL: &'static [AgentKind] = &[$(AgentKind::$variant),*];
 
-            /// Whether the agent acts through a high actor (a subgoal) and a low actor (the
-            /// action); a flat agent has one actor from observation and goal to action.
-            pub fn hierarchical(self) -> bool {
+            /// The agent's row of the table.
+            pub(crate) fn row(self) -> AgentRow {
                 match self {
-                    $(AgentKind::$variant => $hierarchical,)*
-                }
-            }
-
-            /// The agent's name: in configs, on the command line and in checkpoint metadata.
-            pub fn as_str(self) -> &'static str {
-                match self {
-                    $(AgentKind::$variant => $name,)*
+                    $(AgentKind::$variant => AgentRow {
+                        name: $name,
+                        hierarchical: $hierarchical,
+                        defaults: $defaults,
+                        preset: $preset,
+                    },)*
                 }
             }
         }
     };
 }
 
-// The agent table. A new agent is a row here, its file in the trainer's `src/agent/` with its
-// line in `parts`, and its defaults in `Config::defaults` if they differ from the base.
+/// One row of the agent table.
+pub(crate) struct AgentRow {
+    name: &'static str,
+    hierarchical: bool,
+    pub(crate) defaults: presets::Defaults,
+    pub(crate) preset: presets::Preset,
+}
+
+// The agent table. A new agent is a row here (with its `get_config` defaults and its preset
+// columns in presets.rs when they are not an existing agent's) and its file in the trainer's
+// `src/agent/` with its line in `parts` (trainer/README.md "Adding an agent").
 agent_table! {
     /// LAVL (LAN value, goal-only representation, hierarchical AWR).
-    Lavl = "lavl", true;
+    Lavl = "lavl", true, presets::lavl_defaults, presets::lavl_preset;
     /// HIQL as OGBench implements it.
-    Hiql = "hiql", true;
+    Hiql = "hiql", true, presets::hiql_defaults, presets::baseline_preset;
     /// GCIVL as OGBench implements it.
-    Gcivl = "gcivl", false;
+    Gcivl = "gcivl", false, presets::base_defaults, presets::baseline_preset;
     /// GCBC as OGBench implements it: goal-conditioned behaviour cloning, no value.
-    Gcbc = "gcbc", false;
+    Gcbc = "gcbc", false, presets::base_defaults, presets::no_preset;
     /// GCIQL as OGBench implements it: IQL's Q and V by expectile, a DDPG+BC actor.
-    Gciql = "gciql", false;
+    Gciql = "gciql", false, presets::gciql_defaults, presets::gciql_preset;
     /// QRL as OGBench implements it: an IQE quasimetric value with a dual constraint, latent
     /// dynamics and a DDPG+BC actor.
-    Qrl = "qrl", false;
+    Qrl = "qrl", false, presets::qrl_defaults, presets::qrl_preset;
     /// CRL as OGBench implements it: a contrastive critic, a DDPG+BC actor.
-    Crl = "crl", false;
+    Crl = "crl", false, presets::crl_defaults, presets::crl_preset;
     /// LAVL-HV, the paper's ablation: HIQL with its high-level advantages from a separate LAN
     /// value trained by LAVL's value loss.
-    LavlHv = "lavl-hv", true;
+    LavlHv = "lavl-hv", true, presets::lavl_hv_defaults, presets::lavl_hv_preset;
 }
 
 impl AgentKind {
+    /// Whether the agent acts through a high actor (a subgoal) and a low actor (the action);
+    /// a flat agent has one actor from observation and goal to action.
+    pub fn hierarchical(self) -> bool {
+        self.row().hierarchical
+    }
+
+    /// The agent's name: in configs, on the command line and in checkpoint metadata.
+    pub fn as_str(self) -> &'static str {
+        self.row().name
+    }
+
     /// The names a config may give, for error messages: `one of lavl, hiql, ...`.
     pub fn names() -> String {
         let names: Vec<&str> = AgentKind::ALL.iter().map(|a| a.as_str()).collect();

@@ -15,7 +15,7 @@ use crate::error::{ConfigError, Result};
 /// `impls/hyperparameters.sh`: one value per environment family; their discount and actor goals
 /// are the baselines' columns).
 #[rustfmt::skip]
-const PRESETS: [Preset; 22] = [
+const PRESETS: [PresetRow; 22] = [
     //   dataset                        gamma   w_c   b_h  b_l    k   kappa  lr    phi   stitch | gamma  k  stitch | GCIQL  QRL     CRL
     ("pointmaze-medium-navigate",     0.999, 10.0, 2.0,  3.0,  25, 0.9, 1e-4, true,  false,  0.99,  25, false, 0.003, 0.0003, 0.03),
     ("pointmaze-large-navigate",      0.999, 10.0, 1.0,  3.0,  25, 0.9, 1e-4, true,  false,  0.99,  25, false, 0.003, 0.0003, 0.03),
@@ -42,7 +42,7 @@ const PRESETS: [Preset; 22] = [
 ];
 
 /// One row of [`PRESETS`]: the dataset, then its columns in the order the table names them.
-type Preset = (
+type PresetRow = (
     &'static str,
     f64,
     f64,
@@ -121,42 +121,7 @@ impl Config {
             normalize_obs: false,
             dual_margin: 0.05,
         };
-        match agent {
-            AgentKind::Lavl => Config {
-                discount: 0.999,
-                normalize_adv: true,
-                actor_goals: mix(0.0, 0.5, 0.5, false),
-                grad_clip: Some(1000.0),
-                ..base
-            },
-            AgentKind::Hiql => Config {
-                expectile: 0.7,
-                ..base
-            },
-            AgentKind::Gcivl | AgentKind::Gcbc => base,
-            AgentKind::Gciql => Config { alpha: 0.3, ..base },
-            AgentKind::Qrl => Config {
-                alpha: 0.003,
-                latent_dim: 512,
-                value_goals: mix(0.0, 0.0, 1.0, true),
-                gc_negative: false,
-                ..base
-            },
-            AgentKind::Crl => Config {
-                alpha: 0.1,
-                latent_dim: 512,
-                value_goals: mix(0.0, 1.0, 0.0, true),
-                gc_negative: false,
-                ..base
-            },
-            // HIQL's settings (the paper: LAVL-HV "can directly utilize the implementation of
-            // HIQL, including hyperparameters"), LAVL's latent and continuity for its high value.
-            AgentKind::LavlHv => Config {
-                expectile: 0.7,
-                smoothness_weight: 10.0,
-                ..base
-            },
-        }
+        (agent.row().defaults)(base)
     }
 
     /// The published settings for one of [`DATASETS`] (`-v0` optional). `minimal_tuning` applies
@@ -188,52 +153,174 @@ impl Config {
                 dataset,
             ));
         };
+        let columns = Columns {
+            lavl: LavlColumns {
+                discount,
+                w_c,
+                beta_h,
+                beta_l,
+                k,
+                kappa,
+                lr,
+                phi,
+                stitch_v,
+            },
+            baseline: BaselineColumns {
+                discount: base_discount,
+                k: base_k,
+                stitch_a,
+            },
+            alpha_gciql,
+            alpha_qrl,
+            alpha_crl,
+        };
         let mut c = Config::defaults(agent);
         c.env_id = format!("{name}-v0");
-        match agent {
-            AgentKind::Lavl => {
-                c.discount = discount;
-                c.smoothness_weight = w_c;
-                c.high_alpha = beta_h;
-                c.low_alpha = beta_l;
-                c.subgoal_steps = k;
-                c.expectile = kappa;
-                c.lr = lr;
-                c.high_actor_rep_grad = phi;
-                c.low_actor_rep_grad = phi;
-                if stitch_v {
-                    c.value_goals = mix(0.2, 0.3, 0.5, false);
-                }
-                if minimal_tuning {
-                    c.high_alpha = 1.0;
-                    c.low_alpha = 3.0;
-                    c.expectile = 0.7;
-                }
-            }
-            // OGBench's GCBC takes no per-dataset flag on state-based datasets (its
-            // hyperparameters.sh sets only image-encoder flags).
-            AgentKind::Gcbc => {}
-            AgentKind::Hiql
-            | AgentKind::Gcivl
-            | AgentKind::Gciql
-            | AgentKind::Qrl
-            | AgentKind::Crl
-            | AgentKind::LavlHv => {
-                c.discount = base_discount;
-                c.subgoal_steps = base_k;
-                if stitch_a {
-                    c.actor_goals = mix(0.0, 0.5, 0.5, false);
-                }
-                match agent {
-                    AgentKind::Gciql => c.alpha = alpha_gciql,
-                    AgentKind::Qrl => c.alpha = alpha_qrl,
-                    AgentKind::Crl => c.alpha = alpha_crl,
-                    // LAVL's continuity weight of the dataset for the high value.
-                    AgentKind::LavlHv => c.smoothness_weight = w_c,
-                    _ => {}
-                }
-            }
-        }
+        (agent.row().preset)(&mut c, &columns, minimal_tuning);
         Ok(c)
     }
+}
+
+/// The columns of one dataset's row of [`PRESETS`].
+pub(crate) struct Columns {
+    lavl: LavlColumns,
+    baseline: BaselineColumns,
+    alpha_gciql: f64,
+    alpha_qrl: f64,
+    alpha_crl: f64,
+}
+
+struct LavlColumns {
+    discount: f64,
+    w_c: f64,
+    beta_h: f64,
+    beta_l: f64,
+    k: usize,
+    kappa: f64,
+    lr: f64,
+    phi: bool,
+    stitch_v: bool,
+}
+
+struct BaselineColumns {
+    discount: f64,
+    k: usize,
+    stitch_a: bool,
+}
+
+/// An agent's defaults: OGBench's (or the LAVL repository's) `get_config` over the base.
+pub(crate) type Defaults = fn(Config) -> Config;
+
+/// How an agent reads its dataset's columns (`minimal_tuning` is LAVL's variant).
+pub(crate) type Preset = fn(&mut Config, &Columns, bool);
+
+pub(crate) fn base_defaults(c: Config) -> Config {
+    c
+}
+
+pub(crate) fn lavl_defaults(c: Config) -> Config {
+    Config {
+        discount: 0.999,
+        normalize_adv: true,
+        actor_goals: mix(0.0, 0.5, 0.5, false),
+        grad_clip: Some(1000.0),
+        ..c
+    }
+}
+
+pub(crate) fn hiql_defaults(c: Config) -> Config {
+    Config {
+        expectile: 0.7,
+        ..c
+    }
+}
+
+pub(crate) fn gciql_defaults(c: Config) -> Config {
+    Config { alpha: 0.3, ..c }
+}
+
+pub(crate) fn qrl_defaults(c: Config) -> Config {
+    Config {
+        alpha: 0.003,
+        latent_dim: 512,
+        value_goals: mix(0.0, 0.0, 1.0, true),
+        gc_negative: false,
+        ..c
+    }
+}
+
+pub(crate) fn crl_defaults(c: Config) -> Config {
+    Config {
+        alpha: 0.1,
+        latent_dim: 512,
+        value_goals: mix(0.0, 1.0, 0.0, true),
+        gc_negative: false,
+        ..c
+    }
+}
+
+/// HIQL's settings (the paper: LAVL-HV "can directly utilize the implementation of HIQL,
+/// including hyperparameters"), LAVL's latent and continuity for its high value.
+pub(crate) fn lavl_hv_defaults(c: Config) -> Config {
+    Config {
+        smoothness_weight: 10.0,
+        ..hiql_defaults(c)
+    }
+}
+
+/// LAVL's columns.
+pub(crate) fn lavl_preset(c: &mut Config, cols: &Columns, minimal_tuning: bool) {
+    let l = &cols.lavl;
+    c.discount = l.discount;
+    c.smoothness_weight = l.w_c;
+    c.high_alpha = l.beta_h;
+    c.low_alpha = l.beta_l;
+    c.subgoal_steps = l.k;
+    c.expectile = l.kappa;
+    c.lr = l.lr;
+    c.high_actor_rep_grad = l.phi;
+    c.low_actor_rep_grad = l.phi;
+    if l.stitch_v {
+        c.value_goals = mix(0.2, 0.3, 0.5, false);
+    }
+    if minimal_tuning {
+        c.high_alpha = 1.0;
+        c.low_alpha = 3.0;
+        c.expectile = 0.7;
+    }
+}
+
+/// OGBench's GCBC takes no per-dataset flag on state-based datasets (its hyperparameters.sh
+/// sets only image-encoder flags).
+pub(crate) fn no_preset(_: &mut Config, _: &Columns, _: bool) {}
+
+/// The baselines' discount, subgoal steps and stitch actor goals (HIQL, GCIVL).
+pub(crate) fn baseline_preset(c: &mut Config, cols: &Columns, _: bool) {
+    let b = &cols.baseline;
+    c.discount = b.discount;
+    c.subgoal_steps = b.k;
+    if b.stitch_a {
+        c.actor_goals = mix(0.0, 0.5, 0.5, false);
+    }
+}
+
+pub(crate) fn gciql_preset(c: &mut Config, cols: &Columns, m: bool) {
+    baseline_preset(c, cols, m);
+    c.alpha = cols.alpha_gciql;
+}
+
+pub(crate) fn qrl_preset(c: &mut Config, cols: &Columns, m: bool) {
+    baseline_preset(c, cols, m);
+    c.alpha = cols.alpha_qrl;
+}
+
+pub(crate) fn crl_preset(c: &mut Config, cols: &Columns, m: bool) {
+    baseline_preset(c, cols, m);
+    c.alpha = cols.alpha_crl;
+}
+
+/// HIQL's columns and the dataset's LAVL continuity weight for the high value.
+pub(crate) fn lavl_hv_preset(c: &mut Config, cols: &Columns, m: bool) {
+    baseline_preset(c, cols, m);
+    c.smoothness_weight = cols.lavl.w_c;
 }
