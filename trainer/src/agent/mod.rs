@@ -2,7 +2,7 @@
 //! HIQL and GCIVL, the flat actor and DDPG+BC loss of GCIQL, QRL and CRL) here, and each agent's
 //! networks, losses and value in its own file: `lavl.rs`, `lavl_hv.rs`, `hiql.rs`, `gcivl.rs`,
 //! `gciql.rs`, `qrl.rs`, `crl.rs`, `gcbc.rs` (docs/ogbench.md 4.3, 4.4, 4.8; docs/lavl.md 2 to 6,
-//! 12). [`parts`] lists them, a line each.
+//! 12). `parts` lists them, a line each.
 //!
 //! A loss gets three parameter lists: `online` (possibly autodiff leaves; the gradient flows
 //! only through these), `plain` (the same values without autodiff, for gradient-stopped calls
