@@ -321,7 +321,49 @@ fn guarded<R: Read>(origin: &Origin, mut r: R) -> Result<Guarded<R>, NpyError> {
              (a plain dtype's dict and shape have 2)"
         )));
     }
+    // npyz multiplies the dimensions unchecked (its strides), so a shape whose non-zero
+    // dimensions overflow 64 bits must not reach it (the `npz` fuzz target found
+    // `(0, 2, 11111111111111111111)`: no elements, yet an overflowing stride).
+    let header = String::from_utf8_lossy(&prefix[start..]);
+    let Some(dims) = shape_of(&header) else {
+        return Err(err(
+            "a header without a shape tuple of integers (as NumPy writes `'shape': (..)`)".into(),
+        ));
+    };
+    let fits = dims
+        .iter()
+        .filter(|&&d| d != 0)
+        .try_fold(1u64, |acc, &d| acc.checked_mul(d))
+        .is_some();
+    if !fits {
+        return Err(err(format!(
+            "shape {dims:?}: expected dimensions whose product fits in 64 bits"
+        )));
+    }
     npyz::NpyFile::new(std::io::Cursor::new(prefix).chain(r)).map_err(|e| err(e.to_string()))
+}
+
+/// The dimensions of a header's `'shape': (a, b, ...)` tuple, `None` when it has none that reads
+/// as decimal integers (npyz then never sees the header).
+fn shape_of(header: &str) -> Option<Vec<u64>> {
+    let at = header
+        .find("'shape'")
+        .or_else(|| header.find("\"shape\""))?;
+    let rest = &header[at + "'shape'".len()..];
+    let open = rest.find('(')?;
+    if !rest[..open]
+        .chars()
+        .all(|c| c == ':' || c.is_ascii_whitespace())
+    {
+        return None;
+    }
+    let close = open + rest[open..].find(')')?;
+    rest[open + 1..close]
+        .split(',')
+        .map(str::trim)
+        .filter(|d| !d.is_empty())
+        .map(|d| d.parse::<u64>().ok())
+        .collect()
 }
 
 /// `<f4` for a plain dtype; NumPy's repr for any other (structured, ...).

@@ -242,3 +242,29 @@ fn rejects_non_ascii_headers_and_unknown_versions() {
     let e = Array::from_npy_bytes("t", &b).unwrap_err().to_string();
     assert!(e.contains("format version 9: expected 1, 2 or 3"), "{e}");
 }
+
+#[test]
+fn rejects_a_shape_whose_dimensions_overflow_before_npyz_multiplies_them() {
+    // The `npz` fuzz target's panic: no elements, but npyz's stride 2 x 11111111111111111111
+    // overflows (corpus/npz/regression-stride-overflow.npy).
+    let b = numpy_bytes("<f8", "(0, 2, 11111111111111111111)", &[]);
+    let e = Array::from_npy_bytes("t", &b).unwrap_err().to_string();
+    assert!(
+        e.contains(
+            "shape [0, 2, 11111111111111111111]: expected dimensions whose product fits in 64 bits"
+        ),
+        "{e}"
+    );
+    // A dimension that is no integer, or no shape at all, is refused before npyz too.
+    let b = numpy_bytes("<f8", "(2, x)", &[]);
+    let e = Array::from_npy_bytes("t", &b).unwrap_err().to_string();
+    assert!(
+        e.contains("a header without a shape tuple of integers"),
+        "{e}"
+    );
+    // Empty arrays and ordinary shapes still read.
+    let a = Array::from_npy_bytes("t", &numpy_bytes("<f8", "(0, 2)", &[])).unwrap();
+    assert_eq!(a.shape, vec![0, 2]);
+    let a = Array::from_npy_bytes("t", &numpy_bytes("<f4", "(1,)", &f32_bytes(&[1.5]))).unwrap();
+    assert_eq!(a.shape, vec![1]);
+}
