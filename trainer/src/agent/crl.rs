@@ -57,9 +57,7 @@ impl Agent {
         let eye = Tensor::<2>::eye(b, &device);
 
         // The contrastive loss, averaged over both members and all B x B pairs.
-        let mut critic_loss = None;
-        let mut logits_sum = None;
-        for e in 0..2 {
+        let [(bce0, logits0), (bce1, logits1)] = [0, 1].map(|e| {
             let (phi, psi) = self.crl_encode(
                 e,
                 online,
@@ -69,18 +67,10 @@ impl Agent {
             );
             let logits = phi.matmul(psi.transpose()).mul_scalar(scale);
             let bce = (stable_softplus(logits.clone()) - logits.clone() * eye.clone()).mean();
-            critic_loss = Some(match critic_loss {
-                None => bce,
-                Some(l) => l + bce,
-            });
-            let l = logits.inner();
-            logits_sum = Some(match logits_sum {
-                None => l,
-                Some(s) => s + l,
-            });
-        }
-        let critic_loss = critic_loss.expect("two members").mul_scalar(0.5);
-        let logits = logits_sum.expect("two members").mul_scalar(0.5);
+            (bce, logits.inner())
+        });
+        let critic_loss = (bce0 + bce1).mul_scalar(0.5);
+        let logits = (logits0 + logits1).mul_scalar(0.5);
 
         // The actor through the current critic, whose parameters it does not move.
         let (actor_loss, actor) = self.ddpg_bc_actor(x, |s, g, a| {

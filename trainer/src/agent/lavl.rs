@@ -211,10 +211,7 @@ impl Agent {
         );
         let vt_s = self.combine(tg, target, t_s, t_phi_g.clone());
         let vt_n = self.combine(tg, target, t_n, t_phi_g);
-        let q = batch.rewards.clone() + batch.masks.clone() * vt_n.mul_scalar(c.discount);
-        let adv = q.clone() - vt_s;
-        let weight = expectile_weight(adv, c.expectile);
-        let ivl = (weight * (q - v.clone()).square()).mean();
+        let ivl = expectile_td(v.clone(), vt_s, vt_n, batch, c);
 
         let v_plain = v.clone().inner();
         let v_mean = v_plain.clone().mean();

@@ -60,9 +60,7 @@ impl Agent {
         let v = self.high_value(on, online, s.clone(), g.clone());
         let vt_s = self.high_value(tg, target, s.clone(), g.clone());
         let vt_n = self.high_value(tg, target, s_n.clone(), g);
-        let q = batch.rewards.clone() + batch.masks.clone() * vt_n.mul_scalar(c.discount);
-        let weight = expectile_weight(q.clone() - vt_s, c.expectile);
-        let ivl = (weight * (q - v.clone()).square()).mean();
+        let ivl = expectile_td(v.clone(), vt_s, vt_n, batch, c);
         let v_rand_s = self.high_value(on, online, s.clone(), random_goals.clone());
         let v_rand_n = self.high_value(on, online, s_n, random_goals);
         let v_plain = v.inner();

@@ -324,6 +324,21 @@ fn expectile_weight(adv: Tensor<2>, kappa: f64) -> Tensor<2> {
         .add_scalar(1.0 - kappa)
 }
 
+/// The expectile TD loss of a single-head value (LAVL's and LAVL-HV's, docs/lavl.md 3):
+/// `mean w (r + gamma mask Vt(s', g) - V(s, g))^2`, `w` the expectile weight of the target's
+/// advantage `r + gamma mask Vt(s', g) - Vt(s, g)`.
+fn expectile_td(
+    v: Tensor<2>,
+    vt_s: Tensor<2>,
+    vt_n: Tensor<2>,
+    batch: &DeviceBatch,
+    c: &Config,
+) -> Tensor<1> {
+    let q = batch.rewards.clone() + batch.masks.clone() * vt_n.mul_scalar(c.discount);
+    let weight = expectile_weight(q.clone() - vt_s, c.expectile);
+    (weight * (q - v).square()).mean()
+}
+
 /// `min(exp(alpha A), 100)`, optionally divided by `mean + 1e-3`.
 fn awr_weight(adv: Tensor<2>, alpha: f64, normalize: bool) -> Tensor<2> {
     let e = adv.mul_scalar(alpha).exp().clamp_max(100.0);
