@@ -6,7 +6,7 @@
 use anyhow::{Context, Result};
 use lavl_runtime::blob::DType;
 use lavl_runtime::random::{RandomArch, SplitMix64};
-use lavl_runtime::{Model, Policy};
+use lavl_runtime::{Kernels, Model, Policy};
 
 /// The blob behind [`Subject::random`]: the paper-sized `name` policy, or with every hidden
 /// layer `hidden` wide (how latency grows with the weights' size against the caches).
@@ -72,6 +72,16 @@ impl Subject {
     /// Loads (validates, copies) the model. Call once, outside the timed loop.
     pub fn model(&mut self) -> Result<Model<'_>> {
         Ok(Model::load_into(&self.blob, &mut self.storage)?)
+    }
+
+    /// [`Subject::model`] with the weight layouts of the kernel set `layouts` (its grouped
+    /// matrices), or row-major throughout for `Kernels::Generic`.
+    pub fn model_with_layouts(&mut self, layouts: Kernels) -> Result<Model<'_>> {
+        Ok(Model::load_into_for(
+            &self.blob,
+            &mut self.storage,
+            layouts,
+        )?)
     }
 }
 

@@ -87,10 +87,19 @@ macro_rules! absent_kernels {
             pub(crate) fn dense_bf16(self, _: &[u16], _: &[f32], _: &[f32], _: &mut [f32]) {
                 match self {}
             }
+            pub(crate) fn dense_grouped(self, _: &[f32], _: &[f32], _: &[f32], _: &mut [f32]) {
+                match self {}
+            }
+            pub(crate) fn dense_f16_grouped(self, _: &[u16], _: &[f32], _: &[f32], _: &mut [f32]) {
+                match self {}
+            }
             pub(crate) fn dense_bf16_grouped(self, _: &[u16], _: &[f32], _: &[f32], _: &mut [f32]) {
                 match self {}
             }
             pub(crate) fn dense_i8(self, _: &[i8], _: &[f32], _: &[f32], _: &[f32], _: &mut [f32]) {
+                match self {}
+            }
+            pub(crate) fn dense_i8_grouped(self, _: &[i8], _: &[f32], _: &[f32], _: &[f32], _: &mut [f32]) {
                 match self {}
             }
             pub(crate) fn gelu_in_place(self, _: &mut [f32]) {
@@ -383,62 +392,82 @@ pub fn dense_bf16(w: &[u16], b: &[f32], x: &[f32], y: &mut [f32]) {
     );
 }
 
-/// Rows per group and values per block of the grouped bf16 layout that [`crate::Model::load_into`]
-/// stores on CPUs with the AVX-512 kernels: the matrix in groups of [`GROUP_ROWS`] rows, each
-/// group's 32-value (64-byte) blocks in the order the kernel reads them: block 0 of rows 0..8,
-/// block 1 of rows 0..8, and so on. One sequential stream instead of 8 interleaved rows, which
-/// the L2 streamer prefetches (benches `weight_layout`).
-pub(crate) const GROUP_ROWS: usize = 8;
-/// See [`GROUP_ROWS`].
-pub(crate) const GROUP_BLOCK: usize = 32;
-
-/// Whether an `out x n` bf16 matrix is stored grouped: whole groups and whole blocks only, so
-/// the layout needs no padding (other matrices stay row-major).
-pub(crate) fn groups_bf16(out: usize, n: usize) -> bool {
-    out > 0 && n > 0 && out.is_multiple_of(GROUP_ROWS) && n.is_multiple_of(GROUP_BLOCK)
+/// Where the elements of a `[out][n]` weight matrix lie in memory.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub(crate) enum Layout {
+    /// Row after row, as the blob stores it.
+    RowMajor,
+    /// In groups of rows whose blocks are stored in the order one kernel reads them.
+    Grouped(Grouping),
 }
 
-/// Where row-major element `(o, i)` of a grouped `_ x n` matrix is stored.
-pub(crate) fn grouped_index(o: usize, i: usize, n: usize) -> usize {
-    let (g, r) = (o / GROUP_ROWS, o % GROUP_ROWS);
-    let (k, j) = (i / GROUP_BLOCK, i % GROUP_BLOCK);
-    g * GROUP_ROWS * n + (k * GROUP_ROWS + r) * GROUP_BLOCK + j
+/// A grouped layout: the matrix's first `out / rows * rows` rows in groups of `rows`, each
+/// group's whole `block`-value blocks in reading order (block 0 of every row of the group, then
+/// block 1 of every row, ...), then (where `n` is not a multiple of `block`) the group's row
+/// tails one after the other; the remaining rows row-major after the groups. A kernel that
+/// computes a group's rows together then reads its weights as one sequential stream, which the
+/// L2 streamer prefetches, where `rows` interleaved row streams that each end after `n` values
+/// defeat it (benches `weight_layout`; the runtime README's tables).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub(crate) struct Grouping {
+    /// Rows per group.
+    pub(crate) rows: usize,
+    /// Values per block.
+    pub(crate) block: usize,
+    /// Whether the layout takes only whole groups and whole blocks (no row-major rest, no
+    /// tails).
+    pub(crate) whole: bool,
 }
 
-/// [`dense_bf16`] on a grouped matrix (see [`GROUP_ROWS`]; whole blocks, so no tails): each
-/// row's 16-value blocks found where the layout put them and summed by the same code as the
-/// row-major kernel, so the same bits. The path of a grouped model switched to the generic or
-/// the AVX-VNNI kernels (which have no bf16 kernel of their own).
-// Not inlined, like `dense_bf16`.
-#[inline(never)]
-pub(crate) fn dense_bf16_grouped(w: &[u16], b: &[f32], x: &[f32], y: &mut [f32]) {
-    const HALVES: usize = GROUP_BLOCK / BLOCK;
-    const _: () = assert!(GROUP_ROWS.is_multiple_of(ROWS) && GROUP_BLOCK.is_multiple_of(BLOCK));
-    let n = x.len();
-    debug_assert!(w.len() == n * y.len() && groups_bf16(y.len(), n));
-    let widen = |c: &[u16; BLOCK]| widen_each(c, bf16_to_f32);
-    let (groups, _) = y.as_chunks_mut::<GROUP_ROWS>();
-    for (g, ys) in groups.iter_mut().enumerate() {
-        let group = w[g * GROUP_ROWS * n..(g + 1) * GROUP_ROWS * n]
-            .as_chunks::<BLOCK>()
-            .0;
-        let o0 = g * GROUP_ROWS;
-        for (part, ys) in ys.chunks_exact_mut(ROWS).enumerate() {
-            let r0 = part * ROWS;
-            // 16-value block k of row r0 + r: half k % 2 of the group's block k / 2 of it.
-            let block = |r: usize, k: usize| {
-                &group[((k / HALVES) * GROUP_ROWS + r0 + r) * HALVES + k % HALVES]
-            };
-            sums_with::<ROWS, u16>(
-                block,
-                |_| &[],
-                x,
-                ys,
-                o0 + r0,
-                widen,
-                bf16_to_f32,
-                |o, d| d + b[o],
-            );
+impl Grouping {
+    /// The AVX-512 bf16 kernel's layout: 8 rows, 32-value (64-byte) blocks, whole groups and
+    /// blocks only.
+    pub(crate) const AVX512_BF16: Grouping = Grouping {
+        rows: 8,
+        block: 32,
+        whole: true,
+    };
+    /// The AVX2 float kernels' layout (f32, f16, bf16): 6 rows of 16-value blocks, whose two
+    /// 8-lane sums each, the input's two registers and two for the widened weights take all 16
+    /// `ymm` registers.
+    pub(crate) const AVX2_FLOAT: Grouping = Grouping {
+        rows: 6,
+        block: BLOCK,
+        whole: false,
+    };
+    /// The AVX2 int8 kernel's layout: 4 rows of 16-weight blocks.
+    pub(crate) const AVX2_I8: Grouping = Grouping {
+        rows: 4,
+        block: BLOCK,
+        whole: false,
+    };
+
+    /// Whether an `out x n` matrix can be stored this way: at least one group, and whole
+    /// groups and blocks where the layout asks for them.
+    pub(crate) fn fits(self, out: usize, n: usize) -> bool {
+        n > 0
+            && out >= self.rows
+            && (!self.whole || (n.is_multiple_of(self.block) && out.is_multiple_of(self.rows)))
+    }
+
+    /// Rows stored in groups (the rest are row-major after them).
+    pub(crate) fn grouped_rows(self, out: usize) -> usize {
+        out / self.rows * self.rows
+    }
+
+    /// Where row-major element `(o, i)` of an `out x n` matrix is stored.
+    pub(crate) fn index(self, o: usize, i: usize, n: usize, out: usize) -> usize {
+        if o >= self.grouped_rows(out) {
+            return o * n + i;
+        }
+        let (g, r) = (o / self.rows, o % self.rows);
+        let whole = n / self.block * self.block;
+        let group = g * self.rows * n;
+        if i < whole {
+            let (k, j) = (i / self.block, i % self.block);
+            group + (k * self.rows + r) * self.block + j
+        } else {
+            group + self.rows * whole + r * (n - whole) + (i - whole)
         }
     }
 }
@@ -553,6 +582,13 @@ impl ActivationsI16 {
     #[inline(always)]
     pub(crate) fn padded_codes(&self) -> &[i16] {
         &self.codes
+    }
+
+    /// The scale of the codes (`x ~ scale * code`).
+    #[cfg(target_arch = "x86_64")]
+    #[inline(always)]
+    pub(crate) fn scale(&self) -> f32 {
+        self.scale
     }
 
     /// One output of [`int8_output`].
@@ -763,7 +799,7 @@ mod tests {
         assert_eq!(first_all_ones(&[0x7f80u16], 0x7f80), Some(0));
     }
 
-    use crate::model::{Kernels, Weights};
+    use crate::model::{Kernels, Matrix, Weights};
 
     /// Every kernel set this CPU runs: the generic one, and those of [`Kernels::ALL`] that
     /// detection finds.
@@ -836,70 +872,160 @@ mod tests {
 
     #[test]
     fn grouped_index_is_a_permutation_in_reading_order() {
-        // 16 x 64: two groups of 8 rows, two blocks per row.
-        let (out, n) = (16, 64);
-        let mut seen = std::vec![false; out * n];
-        for o in 0..out {
-            for i in 0..n {
-                let at = grouped_index(o, i, n);
-                assert!(!seen[at], "({o}, {i}) -> {at} taken twice");
-                seen[at] = true;
+        for (g, out, n) in [
+            (Grouping::AVX512_BF16, 16, 64),
+            (Grouping::AVX2_FLOAT, 14, 48),
+            (Grouping::AVX2_FLOAT, 14, 42),
+            (Grouping::AVX2_I8, 9, 32),
+            (Grouping::AVX2_I8, 9, 7),
+        ] {
+            let mut seen = std::vec![false; out * n];
+            for o in 0..out {
+                for i in 0..n {
+                    let at = g.index(o, i, n, out);
+                    assert!(!seen[at], "{g:?}: ({o}, {i}) -> {at} taken twice");
+                    seen[at] = true;
+                }
             }
         }
-        // Block 0 of rows 0..8, then block 1 of row 0; group 1 after all of group 0.
-        assert_eq!(grouped_index(0, 31, n), 31);
-        assert_eq!(grouped_index(1, 0, n), 32);
-        assert_eq!(grouped_index(7, 31, n), 8 * 32 - 1);
-        assert_eq!(grouped_index(0, 32, n), 8 * 32);
-        assert_eq!(grouped_index(8, 0, n), 8 * 64);
-        assert!(groups_bf16(8, 32) && groups_bf16(512, 512));
-        assert!(!groups_bf16(10, 512) && !groups_bf16(512, 58) && !groups_bf16(0, 32));
+        // 16 x 64 in 8-row groups of 32-value blocks: block 0 of rows 0..8, then block 1 of
+        // row 0; group 1 after all of group 0.
+        let (g, n) = (Grouping::AVX512_BF16, 64);
+        assert_eq!(g.index(0, 31, n, 16), 31);
+        assert_eq!(g.index(1, 0, n, 16), 32);
+        assert_eq!(g.index(7, 31, n, 16), 8 * 32 - 1);
+        assert_eq!(g.index(0, 32, n, 16), 8 * 32);
+        assert_eq!(g.index(8, 0, n, 16), 8 * 64);
+        // 14 x 42 in 6-row groups of 16 (two whole blocks and a 10-value tail per row): the
+        // tails of a group after its blocks, rows 12 and 13 row-major after the two groups.
+        let (g, n) = (Grouping::AVX2_FLOAT, 42);
+        assert_eq!(g.index(1, 0, n, 14), 16);
+        assert_eq!(g.index(0, 16, n, 14), 6 * 16);
+        assert_eq!(g.index(0, 32, n, 14), 6 * 32);
+        assert_eq!(g.index(1, 32, n, 14), 6 * 32 + 10);
+        assert_eq!(g.index(5, 41, n, 14), 6 * 42 - 1);
+        assert_eq!(g.index(6, 0, n, 14), 6 * 42);
+        assert_eq!(g.index(12, 5, n, 14), 12 * 42 + 5);
+        assert!(g.fits(512, 512) && g.fits(10, 512) && g.fits(512, 58) && !g.fits(5, 512));
+        let g = Grouping::AVX512_BF16;
+        assert!(g.fits(8, 32) && g.fits(512, 512));
+        assert!(!g.fits(10, 512) && !g.fits(512, 58) && !g.fits(0, 32));
     }
 
-    /// A grouped matrix and its row-major original.
-    fn grouped_case() -> impl Strategy<
+    /// A matrix of `out x n` that `g` takes (where it allows them, a row-major rest of up to 3
+    /// rows and row tails of up to 15 values) and its weights, biases and input.
+    fn grouped_case(
+        g: Grouping,
+    ) -> impl Strategy<
         Value = (
             usize,
-            std::vec::Vec<u16>,
-            std::vec::Vec<u16>,
+            std::vec::Vec<f32>,
             std::vec::Vec<f32>,
             std::vec::Vec<f32>,
         ),
     > {
-        (1usize..=3, 1usize..=4).prop_flat_map(|(groups, blocks)| {
-            let (out, n) = (groups * GROUP_ROWS, blocks * GROUP_BLOCK);
-            (
-                proptest::collection::vec(-1.0f32..1.0, out * n),
-                proptest::collection::vec(-1.0f32..1.0, out),
-                proptest::collection::vec(-2.0f32..2.0, n),
-            )
-                .prop_map(move |(w, b, x)| {
-                    let rows: std::vec::Vec<u16> = w
-                        .iter()
-                        .map(|&v| half::bf16::from_f32(v).to_bits())
-                        .collect();
-                    let mut grouped = std::vec![0u16; out * n];
-                    for o in 0..out {
-                        for i in 0..n {
-                            grouped[grouped_index(o, i, n)] = rows[o * n + i];
-                        }
-                    }
-                    (out, rows, grouped, b, x)
-                })
-        })
+        let (rest, tail) = if g.whole {
+            (0..1usize, 0..1usize)
+        } else {
+            (0..4, 0..16)
+        };
+        (1usize..=3, rest, 0usize..=4, tail)
+            .prop_filter_map("no inputs", move |(groups, rest, blocks, tail)| {
+                let (out, n) = (groups * g.rows + rest, blocks * g.block + tail);
+                (n > 0).then_some((out, n))
+            })
+            .prop_flat_map(|(out, n)| {
+                (
+                    Just(out),
+                    proptest::collection::vec(-1.0f32..1.0, out * n),
+                    proptest::collection::vec(-1.0f32..1.0, out),
+                    proptest::collection::vec(-2.0f32..2.0, n),
+                )
+            })
+    }
+
+    /// `rows` (`out x n`, row-major) permuted into the layout `g`.
+    fn grouped<T: Copy + Default>(g: Grouping, rows: &[T], out: usize) -> std::vec::Vec<T> {
+        let n = rows.len() / out;
+        let mut v = std::vec![T::default(); rows.len()];
+        for o in 0..out {
+            for i in 0..n {
+                v[g.index(o, i, n, out)] = rows[o * n + i];
+            }
+        }
+        v
+    }
+
+    #[test]
+    fn grouped_tails_read_past_a_row_are_masked_to_the_zero_padding() {
+        // 12 rows of 17 inputs: one block and a one-value tail per row, so a kernel that loads
+        // a whole block at a row's tail reads the next rows' tails. Every product is a negative
+        // number too small for f32, -0, so each partial sum is -0 unless a +0 joins it: the
+        // zero-padded tail lanes of the row-major kernels add +0 (and the generic tail sum is
+        // +0), the next rows' weights times the zero-padded input would add -0, and with a -0
+        // bias the two give +0 and -0.
+        let (out, n) = (12, 17);
+        let b = [-0.0f32; 12];
+        let g = Grouping::AVX2_FLOAT;
+        let f32s = std::vec![-1e-30f32; out * n];
+        let bf16s = std::vec![half::bf16::from_f32(-1e-30).to_bits(); out * n];
+        let f16s = std::vec![0x8001u16; out * n];
+        for (rows, stored, x) in [
+            (Weights::F32(&f32s), Weights::F32(&f32s), 1e-30f32),
+            (Weights::Bf16(&bf16s), Weights::Bf16(&bf16s), 1e-30),
+            (Weights::F16(&f16s), Weights::F16(&f16s), 1e-38),
+        ] {
+            let x = [x; 17];
+            for k in kernel_sets() {
+                let (mut want, mut got) = ([0.0f32; 12], [0.0f32; 12]);
+                rows.dense(k, &b, &x, &mut want);
+                Matrix {
+                    values: stored,
+                    layout: Layout::Grouped(g),
+                }
+                .dense(k, &b, &x, &mut got);
+                assert_eq!(want.map(f32::to_bits), [0; 12], "{k:?} {rows:?}: row-major");
+                assert_eq!(
+                    got.map(f32::to_bits),
+                    want.map(f32::to_bits),
+                    "{k:?} {rows:?}"
+                );
+            }
+        }
     }
 
     proptest! {
         #[test]
-        fn grouped_bf16_gives_the_row_major_bits_on_every_kernel_set(
-            (out, rows, grouped, b, x) in grouped_case()
+        fn grouped_storage_gives_the_row_major_bits_on_every_kernel_set(
+            (g, (out, w, b, x)) in proptest::sample::select(std::vec![
+                Grouping::AVX512_BF16,
+                Grouping::AVX2_FLOAT,
+                Grouping::AVX2_I8,
+            ])
+            .prop_flat_map(|g| (Just(g), grouped_case(g)))
         ) {
+            let (f16, bf16) = halves(&w);
+            let (q, scale) = int8_rows(&w, out);
+            let (gw, gf16, gbf16, gq) = (
+                grouped(g, &w, out),
+                grouped(g, &f16, out),
+                grouped(g, &bf16, out),
+                grouped(g, &q, out),
+            );
+            let layout = Layout::Grouped(g);
             for k in kernel_sets() {
-                let (mut want, mut got) = ([0.0f32; 24], [0.0f32; 24]);
-                Weights::Bf16(&rows).dense(k, &b, &x, &mut want[..out]);
-                Weights::Bf16Grouped(&grouped).dense(k, &b, &x, &mut got[..out]);
-                for o in 0..out {
-                    prop_assert_eq!(got[o].to_bits(), want[o].to_bits(), "{:?} row {}", k, o);
+                for (rows, stored) in [
+                    (Weights::F32(&w), Weights::F32(&gw)),
+                    (Weights::F16(&f16), Weights::F16(&gf16)),
+                    (Weights::Bf16(&bf16), Weights::Bf16(&gbf16)),
+                    (Weights::I8 { q: &q, scale: &scale }, Weights::I8 { q: &gq, scale: &scale }),
+                ] {
+                    let (mut want, mut got) = ([0.0f32; 27], [0.0f32; 27]);
+                    rows.dense(k, &b, &x, &mut want[..out]);
+                    Matrix { values: stored, layout }.dense(k, &b, &x, &mut got[..out]);
+                    for o in 0..out {
+                        prop_assert_eq!(got[o].to_bits(), want[o].to_bits(), "{:?} {:?} {:?} row {}", g, k, rows, o);
+                    }
                 }
             }
         }

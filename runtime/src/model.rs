@@ -4,10 +4,11 @@ use heapless::Vec;
 
 use crate::blob::{self, DType, Header, LayerSpec, MAX_DIM, MAX_LAYERS, MAX_WIDTH, TensorRef};
 use crate::error::LoadError;
-use crate::kernels::{self, Avx2, Avx512, AvxVnni, Neon, Simd};
+use crate::kernels::{self, Avx2, Avx512, AvxVnni, Grouping, Layout, Neon, Simd};
 use crate::names::{Net, Param};
 
-/// A weight matrix `[out][in]` in its stored dtype: row-major, except `Bf16Grouped`.
+/// The values of a weight matrix `[out][in]` in its stored dtype (row-major unless a
+/// [`Matrix`] says otherwise).
 #[derive(Clone, Copy, Debug)]
 pub(crate) enum Weights<'a> {
     F32(&'a [f32]),
@@ -15,9 +16,6 @@ pub(crate) enum Weights<'a> {
     F16(&'a [u16]),
     /// bfloat16 bit patterns.
     Bf16(&'a [u16]),
-    /// bfloat16 bit patterns in the grouped layout ([`kernels::GROUP_ROWS`]), as
-    /// [`Model::load_into`] stores them where the AVX-512 kernels run.
-    Bf16Grouped(&'a [u16]),
     /// Symmetric int8 with one f32 scale per output row.
     I8 {
         q: &'a [i8],
@@ -30,8 +28,18 @@ impl Weights<'_> {
     pub(crate) fn len(&self) -> usize {
         match self {
             Weights::F32(w) => w.len(),
-            Weights::F16(w) | Weights::Bf16(w) | Weights::Bf16Grouped(w) => w.len(),
+            Weights::F16(w) | Weights::Bf16(w) => w.len(),
             Weights::I8 { q, .. } => q.len(),
+        }
+    }
+
+    /// The dtype of the values.
+    fn dtype(&self) -> DType {
+        match self {
+            Weights::F32(_) => DType::F32,
+            Weights::F16(_) => DType::F16,
+            Weights::Bf16(_) => DType::BF16,
+            Weights::I8 { .. } => DType::I8,
         }
     }
 
@@ -39,7 +47,7 @@ impl Weights<'_> {
     pub(crate) fn bytes(&self) -> usize {
         match self {
             Weights::F32(w) => 4 * w.len(),
-            Weights::F16(w) | Weights::Bf16(w) | Weights::Bf16Grouped(w) => 2 * w.len(),
+            Weights::F16(w) | Weights::Bf16(w) => 2 * w.len(),
             Weights::I8 { q, scale } => q.len() + 4 * scale.len(),
         }
     }
@@ -48,7 +56,7 @@ impl Weights<'_> {
     fn span(&self, base: usize) -> (usize, usize) {
         let p = match *self {
             Weights::F32(v) => v.as_ptr() as usize,
-            Weights::F16(v) | Weights::Bf16(v) | Weights::Bf16Grouped(v) => v.as_ptr() as usize,
+            Weights::F16(v) | Weights::Bf16(v) => v.as_ptr() as usize,
             Weights::I8 { q, .. } => q.as_ptr() as usize,
         };
         let bytes = match *self {
@@ -58,22 +66,14 @@ impl Weights<'_> {
         (p - base, p - base + bytes)
     }
 
-    /// Output rows `r0..r1` of a matrix with `n` inputs (the caller keeps `r0 <= r1 <= out`,
-    /// and for a grouped matrix both on group boundaries, where its rows are contiguous).
+    /// Output rows `r0..r1` of a row-major matrix with `n` inputs (`r0 <= r1 <= out`).
     #[cfg(feature = "two-core")]
-    pub(crate) fn rows(&self, r0: usize, r1: usize, n: usize) -> Self {
+    fn rows(&self, r0: usize, r1: usize, n: usize) -> Self {
         let (a, b) = (r0 * n, r1 * n);
         match *self {
             Weights::F32(w) => Weights::F32(&w[a..b]),
             Weights::F16(w) => Weights::F16(&w[a..b]),
             Weights::Bf16(w) => Weights::Bf16(&w[a..b]),
-            Weights::Bf16Grouped(w) => {
-                debug_assert!(
-                    r0.is_multiple_of(kernels::GROUP_ROWS)
-                        && (r1.is_multiple_of(kernels::GROUP_ROWS) || b == w.len())
-                );
-                Weights::Bf16Grouped(&w[a..b])
-            }
             Weights::I8 { q, scale } => Weights::I8 {
                 q: &q[a..b],
                 scale: &scale[r0..r1],
@@ -81,8 +81,8 @@ impl Weights<'_> {
         }
     }
 
-    /// `y = W x + b` in this dtype's kernel, on the run-time kernel set `simd` where it has one
-    /// for the dtype, else the generic one.
+    /// `y = W x + b` for a row-major matrix in this dtype's kernel, on the run-time kernel set
+    /// `simd` where it has one for the dtype, else the generic one.
     #[inline]
     // A token of another architecture is uninhabited, so its arms cannot run.
     #[allow(unreachable_code)]
@@ -91,14 +91,12 @@ impl Weights<'_> {
             (Some(Simd::Avx512(k)), Weights::F32(w)) => k.dense(w, b, x, y),
             (Some(Simd::Avx512(k)), Weights::F16(w)) => k.dense_f16(w, b, x, y),
             (Some(Simd::Avx512(k)), Weights::Bf16(w)) => k.dense_bf16(w, b, x, y),
-            (Some(Simd::Avx512(k)), Weights::Bf16Grouped(w)) => k.dense_bf16_grouped(w, b, x, y),
             (Some(Simd::Avx512(k)), Weights::I8 { q, scale }) => k.dense_i8(q, scale, b, x, y),
             (Some(Simd::AvxVnni(k)), Weights::I8 { q, scale }) => k.dense_i8(q, scale, b, x, y),
             (Some(Simd::AvxVnni(k)), w) => w.dense(Some(Simd::Avx2(k.avx2())), b, x, y),
             (Some(Simd::Avx2(k)), Weights::F32(w)) => k.dense(w, b, x, y),
             (Some(Simd::Avx2(k)), Weights::F16(w)) => k.dense_f16(w, b, x, y),
             (Some(Simd::Avx2(k)), Weights::Bf16(w)) => k.dense_bf16(w, b, x, y),
-            (Some(Simd::Avx2(k)), Weights::Bf16Grouped(w)) => k.dense_bf16_grouped(w, b, x, y),
             (Some(Simd::Avx2(k)), Weights::I8 { q, scale }) => k.dense_i8(q, scale, b, x, y),
             (Some(Simd::Neon(k)), Weights::F32(w)) => k.dense(w, b, x, y),
             (Some(Simd::Neon(k)), Weights::F16(w)) => k.dense_f16(w, b, x, y),
@@ -107,8 +105,129 @@ impl Weights<'_> {
             (_, Weights::F32(w)) => kernels::dense(w, b, x, y),
             (_, Weights::F16(w)) => kernels::dense_f16(w, b, x, y),
             (_, Weights::Bf16(w)) => kernels::dense_bf16(w, b, x, y),
-            (_, Weights::Bf16Grouped(w)) => kernels::dense_bf16_grouped(w, b, x, y),
             (_, Weights::I8 { q, scale }) => kernels::dense_i8(q, scale, b, x, y),
+        }
+    }
+}
+
+/// A matrix that [`Model::load_into`] stores grouped: byte offset of its values from the
+/// storage's start, shape, dtype and layout.
+#[derive(Clone, Copy, Debug)]
+struct GroupedMatrix {
+    start: usize,
+    out: usize,
+    n: usize,
+    dtype: DType,
+    grouping: Grouping,
+}
+
+/// A weight matrix: its values and where they lie ([`Layout`]).
+#[derive(Clone, Copy, Debug)]
+pub(crate) struct Matrix<'a> {
+    pub(crate) values: Weights<'a>,
+    pub(crate) layout: Layout,
+}
+
+impl<'a> Matrix<'a> {
+    /// Output rows `r0..r1` of a matrix with `n` inputs (`r0 <= r1 <= out`; for a grouped
+    /// matrix `r0` on a group boundary and `r1` too or at `out`, see [`Matrix::granule`]). The
+    /// rows of a grouped matrix from a group boundary to `out` are the same layout for
+    /// `out - r0` rows, since `out - r0` leaves the same rest.
+    #[cfg(feature = "two-core")]
+    pub(crate) fn rows(&self, r0: usize, r1: usize, n: usize) -> Self {
+        debug_assert!(r0.is_multiple_of(self.granule()));
+        Matrix {
+            values: self.values.rows(r0, r1, n),
+            layout: self.layout,
+        }
+    }
+
+    /// The row count that [`Matrix::rows`] may split at multiples of.
+    #[cfg(feature = "two-core")]
+    pub(crate) fn granule(&self) -> usize {
+        match self.layout {
+            Layout::RowMajor => 1,
+            Layout::Grouped(g) => g.rows,
+        }
+    }
+
+    /// `y = W x + b`: the row-major kernels ([`Weights::dense`]), or the kernel of `simd` for
+    /// this layout, or (a kernel set switched to after loading, or a layout forced in tests)
+    /// each row copied out to row-major order and run by the row-major kernel, which gives each
+    /// row the same bits whichever rows it is computed with.
+    #[inline]
+    // A token of another architecture is uninhabited, so its arms cannot run.
+    #[allow(unreachable_code)]
+    pub(crate) fn dense(&self, simd: Option<Simd>, b: &[f32], x: &[f32], y: &mut [f32]) {
+        let Layout::Grouped(g) = self.layout else {
+            return self.values.dense(simd, b, x, y);
+        };
+        match (simd, self.values) {
+            (Some(Simd::Avx512(k)), Weights::Bf16(w)) if g == Grouping::AVX512_BF16 => {
+                k.dense_bf16_grouped(w, b, x, y)
+            }
+            (
+                Some(Simd::AvxVnni(k)),
+                w @ (Weights::F32(_) | Weights::F16(_) | Weights::Bf16(_)),
+            ) => Matrix {
+                values: w,
+                layout: self.layout,
+            }
+            .dense(Some(Simd::Avx2(k.avx2())), b, x, y),
+            (Some(Simd::Avx2(k)), Weights::F32(w)) if g == Grouping::AVX2_FLOAT => {
+                k.dense_grouped(w, b, x, y)
+            }
+            (Some(Simd::Avx2(k)), Weights::F16(w)) if g == Grouping::AVX2_FLOAT => {
+                k.dense_f16_grouped(w, b, x, y)
+            }
+            (Some(Simd::Avx2(k)), Weights::Bf16(w)) if g == Grouping::AVX2_FLOAT => {
+                k.dense_bf16_grouped(w, b, x, y)
+            }
+            (Some(Simd::Avx2(k)), Weights::I8 { q, scale }) if g == Grouping::AVX2_I8 => {
+                k.dense_i8_grouped(q, scale, b, x, y)
+            }
+            (_, values) => dense_row_by_row(simd, values, g, b, x, y),
+        }
+    }
+}
+
+/// [`Matrix::dense`] of a grouped matrix one row at a time: row `o` gathered into a row-major
+/// buffer on the stack and run by the row-major kernel. Slow (an int8 row requantises the
+/// input), but the same bits as the row-major matrix on every kernel set.
+#[inline(never)]
+fn dense_row_by_row(
+    simd: Option<Simd>,
+    values: Weights<'_>,
+    g: Grouping,
+    b: &[f32],
+    x: &[f32],
+    y: &mut [f32],
+) {
+    let (n, out) = (x.len(), y.len());
+    fn gather<T: Copy + Default>(
+        w: &[T],
+        g: Grouping,
+        o: usize,
+        n: usize,
+        out: usize,
+    ) -> [T; MAX_WIDTH] {
+        let mut row = [T::default(); MAX_WIDTH];
+        for (i, v) in row.iter_mut().enumerate().take(n) {
+            *v = w[g.index(o, i, n, out)];
+        }
+        row
+    }
+    for o in 0..out {
+        let (bo, yo) = (&b[o..o + 1], &mut y[o..o + 1]);
+        match values {
+            Weights::F32(w) => Weights::F32(&gather(w, g, o, n, out)[..n]).dense(simd, bo, x, yo),
+            Weights::F16(w) => Weights::F16(&gather(w, g, o, n, out)[..n]).dense(simd, bo, x, yo),
+            Weights::Bf16(w) => Weights::Bf16(&gather(w, g, o, n, out)[..n]).dense(simd, bo, x, yo),
+            Weights::I8 { q, scale } => Weights::I8 {
+                q: &gather(q, g, o, n, out)[..n],
+                scale: &scale[o..o + 1],
+            }
+            .dense(simd, bo, x, yo),
         }
     }
 }
@@ -118,7 +237,7 @@ impl Weights<'_> {
 pub(crate) struct Layer<'a> {
     pub(crate) in_dim: usize,
     pub(crate) out_dim: usize,
-    pub(crate) weight: Weights<'a>,
+    pub(crate) weight: Matrix<'a>,
     pub(crate) bias: &'a [f32],
     pub(crate) layer_norm: Option<(&'a [f32], &'a [f32])>,
 }
@@ -132,13 +251,13 @@ impl Layer<'_> {
         };
         // At most weight, bias, gamma, beta and int8 scales: the capacity, so no push fails.
         let mut spans = Vec::new();
-        let _ = spans.push(self.weight.span(base));
+        let _ = spans.push(self.weight.values.span(base));
         let _ = spans.push(floats(self.bias));
         if let Some((g, b)) = self.layer_norm {
             let _ = spans.push(floats(g));
             let _ = spans.push(floats(b));
         }
-        if let Weights::I8 { scale, .. } = self.weight {
+        if let Weights::I8 { scale, .. } = self.weight.values {
             let _ = spans.push(floats(scale));
         }
         spans
@@ -183,6 +302,19 @@ pub enum Kernels {
 }
 
 impl Kernels {
+    /// The grouped layout this set's kernels read fastest for `dtype`, if any
+    /// ([`Model::load_into`] stores the matrices that fit it so).
+    pub(crate) fn grouping(self, dtype: DType) -> Option<Grouping> {
+        match (self, dtype) {
+            (Kernels::Avx512, DType::BF16) => Some(Grouping::AVX512_BF16),
+            (Kernels::Avx2 | Kernels::AvxVnni, DType::F32 | DType::F16 | DType::BF16) => {
+                Some(Grouping::AVX2_FLOAT)
+            }
+            (Kernels::Avx2, DType::I8) => Some(Grouping::AVX2_I8),
+            _ => None,
+        }
+    }
+
     /// The fastest set this CPU runs (cpuid; call once, not per step: in a VM cpuid traps).
     pub fn best() -> Kernels {
         Kernels::ALL[1..]
@@ -339,20 +471,23 @@ impl<'a> Model<'a> {
     /// Loads a blob by copying its weights into `storage` (any alignment of `blob` works; on
     /// big-endian targets this converts from the little-endian blob).
     ///
-    /// Where [`Kernels::best`] is AVX-512 the copy is not byte for byte: bf16 matrices of whole
-    /// 8-row groups and 32-value blocks are stored in the order that kernel reads them
-    /// ([`Model::grouped_matrices`] counts them), with the same results on every kernel set.
+    /// The copy is not byte for byte where [`Kernels::best`] has a grouped layout for a dtype:
+    /// those matrices are stored in the order its kernels read them (AVX-512: bf16 in 8-row
+    /// groups of 32-value blocks; AVX2: f32, f16 and bf16 in 6-row groups and int8 in 4-row
+    /// groups of 16-value blocks; [`Model::grouped_matrices`] counts them), with the same
+    /// results bit for bit.
     pub fn load_into(blob: &[u8], storage: &'a mut [f32]) -> Result<Model<'a>, LoadError> {
-        Self::load_into_grouping(blob, storage, Kernels::best() == Kernels::Avx512)
+        Self::load_into_for(blob, storage, Kernels::best())
     }
 
-    /// [`Model::load_into`] with the bf16 grouping chosen by the caller: for tests of the
-    /// grouped layout on any CPU.
+    /// [`Model::load_into`] with the layouts of the kernel set `layouts` (whether or not this
+    /// CPU runs it; the model runs on [`Kernels::best`] either way): to time one set on its own
+    /// layout, and for tests of every layout on any CPU.
     #[doc(hidden)]
-    pub fn load_into_grouping(
+    pub fn load_into_for(
         blob: &[u8],
         storage: &'a mut [f32],
-        group: bool,
+        layouts: Kernels,
     ) -> Result<Model<'a>, LoadError> {
         let raw = blob::parse(blob)?;
         let need = raw.data.len().div_ceil(4);
@@ -376,22 +511,21 @@ impl<'a> Model<'a> {
             storage[words.len()] = f32::from_le_bytes(w);
         }
         let data_len = raw.data.len();
-        let grouped = if group {
-            // Validate first, on the plain copy, and pick the matrices to group.
+        // Validate first, on the plain copy, and pick the matrices to group.
+        let grouped = {
             let model: Model<'_> =
                 Model::build(raw.header.clone(), raw.crc, data_len, &storage[..need])?;
-            model.groupable(storage.as_ptr() as usize)
-        } else {
-            Vec::new()
+            model.groupable(storage.as_ptr() as usize, layouts)
         };
-        // Each picked matrix copied again from the blob, in the grouped order.
-        let halves: &mut [u16] = bytemuck::cast_slice_mut(&mut storage[..need]);
-        for &(start, out, n) in &grouped {
-            for o in 0..out {
-                for i in 0..n {
-                    let at = 2 * (start + o * n + i);
-                    let v = u16::from_le_bytes([raw.data[at], raw.data[at + 1]]);
-                    halves[start + kernels::grouped_index(o, i, n)] = v;
+        // Each picked matrix copied again from the blob, element by element to its place.
+        let bytes: &mut [u8] = bytemuck::cast_slice_mut(&mut storage[..need]);
+        for m in &grouped {
+            let (size, g) = (m.dtype.size(), m.grouping);
+            for o in 0..m.out {
+                for i in 0..m.n {
+                    let from = m.start + size * (o * m.n + i);
+                    let to = m.start + size * g.index(o, i, m.n, m.out);
+                    bytes[to..to + size].copy_from_slice(&raw.data[from..from + size]);
                 }
             }
         }
@@ -401,57 +535,61 @@ impl<'a> Model<'a> {
         Ok(model)
     }
 
-    /// The bf16 matrices to store grouped, as (start in u16 units from `base`, out, in): whole
-    /// groups and blocks (`kernels::groups_bf16`), and no byte shared with any other tensor (a
-    /// blob may point two tensors at the same bytes; rewriting them for one would change the
+    /// The matrices to store grouped for the kernel set `kernels` ([`Kernels::grouping`]):
+    /// those whose shape fits the layout, and that share no byte with any other tensor (a blob
+    /// may point two tensors at the same bytes; rewriting them for one would change the
     /// other): its span overlaps exactly one tensor's, its own.
-    fn groupable(&self, base: usize) -> Vec<(usize, usize, usize), { 6 * MAX_LAYERS }> {
+    fn groupable(&self, base: usize, kernels: Kernels) -> Vec<GroupedMatrix, { 6 * MAX_LAYERS }> {
         let layers = || self.nets.iter().flatten().flat_map(|n| n.layers.iter());
         let overlaps = |(a0, a1): (usize, usize), (b0, b1): (usize, usize)| a0 < b1 && b0 < a1;
         let mut picked = Vec::new();
         for layer in layers() {
-            let Weights::Bf16(_) = layer.weight else {
+            let dtype = layer.weight.values.dtype();
+            let Some(grouping) = kernels.grouping(dtype) else {
                 continue;
             };
-            if !kernels::groups_bf16(layer.out_dim, layer.in_dim) {
+            if !grouping.fits(layer.out_dim, layer.in_dim) {
                 continue;
             }
-            let mine = layer.weight.span(base);
+            let mine = layer.weight.values.span(base);
             let overlapping = layers()
                 .flat_map(|other| other.spans(base))
                 .filter(|&s| overlaps(mine, s))
                 .count();
             if overlapping == 1 {
                 // Capacity is every layer of every network: cannot overflow.
-                let _ = picked.push((mine.0 / 2, layer.out_dim, layer.in_dim));
+                let _ = picked.push(GroupedMatrix {
+                    start: mine.0,
+                    out: layer.out_dim,
+                    n: layer.in_dim,
+                    dtype,
+                    grouping,
+                });
             }
         }
         picked
     }
 
     /// Marks the matrices `load_into` stored grouped (`grouped`, from [`Model::groupable`]).
-    fn tag_grouped(&mut self, base: usize, grouped: &[(usize, usize, usize)]) {
+    fn tag_grouped(&mut self, base: usize, grouped: &[GroupedMatrix]) {
         for net in self.nets.iter_mut().flatten() {
             for layer in net.layers.iter_mut() {
-                if let Weights::Bf16(w) = layer.weight
-                    && grouped
-                        .iter()
-                        .any(|&(start, ..)| 2 * start == w.as_ptr() as usize - base)
-                {
-                    layer.weight = Weights::Bf16Grouped(w);
+                let start = layer.weight.values.span(base).0;
+                if let Some(m) = grouped.iter().find(|m| m.start == start) {
+                    layer.weight.layout = Layout::Grouped(m.grouping);
                 }
             }
         }
     }
 
-    /// How many weight matrices are stored in the grouped bf16 layout (see
-    /// [`Model::load_into`]); 0 for a model read in place.
+    /// How many weight matrices are stored in a grouped layout (see [`Model::load_into`]); 0
+    /// for a model read in place.
     pub fn grouped_matrices(&self) -> usize {
         self.nets
             .iter()
             .flatten()
             .flat_map(|n| n.layers.iter())
-            .filter(|l| matches!(l.weight, Weights::Bf16Grouped(_)))
+            .filter(|l| l.weight.layout != Layout::RowMajor)
             .count()
     }
 
@@ -652,7 +790,10 @@ impl<'a> Model<'a> {
             let _ = layers.push(Layer {
                 in_dim,
                 out_dim: out,
-                weight,
+                weight: Matrix {
+                    values: weight,
+                    layout: Layout::RowMajor,
+                },
                 bias,
                 layer_norm,
             });
@@ -703,7 +844,9 @@ impl<'a> Model<'a> {
     /// Parameter count of the networks that `step` runs.
     pub fn step_params(&self) -> usize {
         self.step_sum(|l| {
-            l.weight.len() + l.bias.len() + l.layer_norm.map_or(0, |(g, b)| g.len() + b.len())
+            l.weight.values.len()
+                + l.bias.len()
+                + l.layer_norm.map_or(0, |(g, b)| g.len() + b.len())
         })
     }
 
@@ -711,7 +854,7 @@ impl<'a> Model<'a> {
     /// parameters): what has to stay in cache for a hot step.
     pub fn step_bytes(&self) -> usize {
         self.step_sum(|l| {
-            l.weight.bytes()
+            l.weight.values.bytes()
                 + 4 * (l.bias.len() + l.layer_norm.map_or(0, |(g, b)| g.len() + b.len()))
         })
     }

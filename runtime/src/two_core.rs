@@ -22,7 +22,7 @@ use std::fmt;
 use crate::blob::{MAX_DIM, MAX_WIDTH};
 use crate::error::StepError;
 use crate::kernels;
-use crate::model::{Model, Network, PolicyKind, Weights};
+use crate::model::{Model, Network, PolicyKind};
 use crate::names::Net;
 use crate::policy::{check_step, clip_action};
 
@@ -137,15 +137,6 @@ fn rows_of(out: usize, tid: usize, granule: usize) -> (usize, usize) {
     if tid == 0 { (0, half) } else { (half, out) }
 }
 
-/// The split granule of a layer: a grouped bf16 matrix's rows are contiguous only in whole
-/// groups (kernels::GROUP_ROWS); any split gives the same bits.
-fn granule(weight: &Weights<'_>) -> usize {
-    match weight {
-        Weights::Bf16Grouped(_) => kernels::GROUP_ROWS,
-        _ => 1,
-    }
-}
-
 /// Whether a network has a layer split between the threads (so its run has a barrier).
 fn has_split_layer(net: &Network<'_>) -> bool {
     net.layers.iter().any(|l| l.out_dim > REPLICATED_ROWS)
@@ -170,7 +161,7 @@ impl Worker<'_> {
         let n_layers = net.layers.len();
         let mut cur = 0; // ping buffer holding the latest full activation; input first
         for (i, layer) in net.layers.iter().enumerate() {
-            let (r0, r1) = rows_of(layer.out_dim, self.tid, granule(&layer.weight));
+            let (r0, r1) = rows_of(layer.out_dim, self.tid, layer.weight.granule());
             let local = &mut *self.local;
             let src: &[f32] = if i == 0 {
                 &local.input[..layer.in_dim]

@@ -315,39 +315,63 @@ fn step_params_and_bytes_count_the_actors() {
     }
 }
 
-/// `load_into` stores a bf16 policy's whole-group matrices grouped where the AVX-512 kernels
-/// run (`Model::grouped_matrices`); read in place, the same blob stays row-major. Both give the
-/// same actions, subgoals and values bit for bit on every kernel set, the grouped model
-/// switched to the generic kernels included.
+/// `load_into` stores the matrices that fit the best kernel set's grouped layouts grouped
+/// (`Model::grouped_matrices`); read in place, the same blob stays row-major. Every layout
+/// (forced, so that each runs on any CPU), every dtype: the same actions, subgoals and values
+/// bit for bit on every kernel set this CPU runs, sets switched to after loading (which read a
+/// foreign layout row by row) included.
 #[test]
-fn grouped_bf16_storage_acts_like_the_blob_read_in_place() {
-    let blob = grouping_arch().blob(3).unwrap();
-    let words = aligned(&blob);
-    let mut in_place = Model::from_bytes(as_bytes(&words, blob.len())).unwrap();
-    let mut plain_storage = vec![0.0f32; Model::weights_len(&blob).unwrap()];
-    let plain = Model::load_into(&blob, &mut plain_storage).unwrap();
-    let avx512 = Kernels::best() == Kernels::Avx512;
-    // 2 per actor and for rep (96 -> 64, 64 -> 64), 3 per value network (+ 64 -> 16).
-    let all = 2 + 2 + 2 + 3 + 3;
-    assert_eq!(plain.grouped_matrices(), if avx512 { all } else { 0 });
-    assert_eq!(in_place.grouped_matrices(), 0);
-    // Forced, so that the layout and the generic kernels' grouped path run on any CPU.
-    let mut storage = vec![0.0f32; Model::weights_len(&blob).unwrap()];
-    let mut copied = Model::load_into_grouping(&blob, &mut storage, true).unwrap();
-    assert_eq!(copied.grouped_matrices(), all);
-    assert_same_policies(&mut in_place, &mut copied, 9, 8);
+fn grouped_storage_acts_like_the_blob_read_in_place() {
+    use lavl_runtime::blob::DType;
+    for dtype in [DType::F32, DType::F16, DType::BF16, DType::I8] {
+        let blob = grouping_arch(dtype).blob(3).unwrap();
+        let words = aligned(&blob);
+        let mut in_place = Model::from_bytes(as_bytes(&words, blob.len())).unwrap();
+        assert_eq!(in_place.grouped_matrices(), 0);
+        for layouts in [Kernels::Avx512, Kernels::Avx2, Kernels::Generic] {
+            let mut storage = vec![0.0f32; Model::weights_len(&blob).unwrap()];
+            let mut copied = Model::load_into_for(&blob, &mut storage, layouts).unwrap();
+            assert_eq!(
+                copied.grouped_matrices(),
+                grouped_in_arch(layouts, dtype),
+                "{layouts:?} {dtype:?}"
+            );
+            assert_same_policies(&mut in_place, &mut copied, 9, 8);
+        }
+        let mut storage = vec![0.0f32; Model::weights_len(&blob).unwrap()];
+        let best = Model::load_into(&blob, &mut storage).unwrap();
+        assert_eq!(
+            best.grouped_matrices(),
+            grouped_in_arch(Kernels::best(), dtype)
+        );
+    }
 }
 
-/// The bf16 architecture of the grouping tests. Widths 96 and 64 group (multiples of 8 rows
-/// and 32 inputs); the first layers (14, 17, 7 and 10 inputs) and the 10- and 3-row outputs
-/// stay row-major, the 16-row latent outputs of the value networks group.
-fn grouping_arch() -> lavl_runtime::random::RandomArch {
+/// The architecture of the grouping tests. Widths 96 and 64 take every layout (multiples of 8
+/// rows and 32 inputs), and so do the 16-row latent outputs of the value networks; the first
+/// layers (14, 17, 7 and 10 inputs) and the 10-row outputs (subgoal, rep) group only where the
+/// layout takes row tails and a row-major rest (AVX2), the 3-row action output nowhere.
+fn grouping_arch(dtype: lavl_runtime::blob::DType) -> lavl_runtime::random::RandomArch {
     lavl_runtime::random::RandomArch {
         obs_dim: 7,
         action_dim: 3,
         hidden: vec![96, 64, 64],
-        dtype: lavl_runtime::blob::DType::BF16,
+        dtype,
         ..lavl_runtime::random::RandomArch::pointmaze_small()
+    }
+}
+
+/// Matrices of [`grouping_arch`] stored grouped for the layouts of `kernels`: 2 per actor and
+/// for rep (96 -> 64, 64 -> 64) and 3 per value network (+ 64 -> 16) in AVX-512's whole 8-row
+/// groups (bf16 only); AVX2 adds every network's first layer and the high actor's and rep's
+/// 10-row outputs (every dtype).
+fn grouped_in_arch(kernels: Kernels, dtype: lavl_runtime::blob::DType) -> usize {
+    use lavl_runtime::blob::DType;
+    match (kernels, dtype) {
+        (Kernels::Avx512, DType::BF16) => 2 + 2 + 2 + 3 + 3,
+        (Kernels::Avx2, _) => 4 + 3 + 4 + 4 + 4,
+        (Kernels::AvxVnni, DType::F32 | DType::F16 | DType::BF16) => 4 + 3 + 4 + 4 + 4,
+        _ => 0,
     }
 }
 
@@ -389,7 +413,9 @@ fn assert_same_policies(a: &mut Model<'_>, b: &mut Model<'_>, seed: u64, steps: 
 #[test]
 fn a_matrix_sharing_bytes_with_another_tensor_stays_row_major() {
     use lavl_runtime::blob::{self, write::assemble};
-    let plain = grouping_arch().blob(3).unwrap();
+    let plain = grouping_arch(lavl_runtime::blob::DType::BF16)
+        .blob(3)
+        .unwrap();
     let raw = blob::parse(&plain).unwrap();
     let mut header = raw.header.clone();
     let high = header
@@ -403,11 +429,16 @@ fn a_matrix_sharing_bytes_with_another_tensor_stays_row_major() {
     let blob = assemble(&header, raw.data).unwrap();
     let words = aligned(&blob);
     let mut in_place = Model::from_bytes(as_bytes(&words, blob.len())).unwrap();
-    let mut storage = vec![0.0f32; Model::weights_len(&blob).unwrap()];
-    let mut copied = Model::load_into_grouping(&blob, &mut storage, true).unwrap();
-    // 12 matrices group in this architecture (see the test above); the shared one does not.
-    assert_eq!(copied.grouped_matrices(), 11);
-    assert_same_policies(&mut in_place, &mut copied, 4, 4);
+    // The shared one does not group, whatever the layout (see the test above).
+    for layouts in [Kernels::Avx512, Kernels::Avx2] {
+        let mut storage = vec![0.0f32; Model::weights_len(&blob).unwrap()];
+        let mut copied = Model::load_into_for(&blob, &mut storage, layouts).unwrap();
+        assert_eq!(
+            copied.grouped_matrices(),
+            grouped_in_arch(layouts, lavl_runtime::blob::DType::BF16) - 1
+        );
+        assert_same_policies(&mut in_place, &mut copied, 4, 4);
+    }
 }
 
 #[test]

@@ -32,35 +32,46 @@ fn same_as_single_core(arch: &RandomArch, replan_every: u32) {
     }
 }
 
-/// A bf16 model stored grouped (forced, so on any CPU): its grouped layers split on group
-/// boundaries, one of them unevenly (40 rows: 24 and 16), and give the row-major model's bits.
+/// A model stored grouped (forced, so on any CPU), every layout and dtype: its grouped layers
+/// split on group boundaries, unevenly where the rows allow (40 rows: 24 and 16 in 8-row
+/// groups, 24 and 16 in 4-row ones, 24 and 16 in 6-row ones with 4 of the 16 a row-major rest),
+/// and give the row-major model's bits.
 #[test]
-fn grouped_bf16_storage_gives_the_single_core_bits() {
-    let arch = RandomArch {
-        obs_dim: 7,
-        action_dim: 3,
-        hidden: vec![96, 64, 40],
-        dtype: DType::BF16,
-        ..RandomArch::pointmaze_small()
-    };
-    let blob = arch.blob(13).unwrap();
-    let mut storage = vec![0.0f32; Model::weights_len(&blob).unwrap()];
-    let mut model = Model::load_into_grouping(&blob, &mut storage, true).unwrap();
-    assert!(model.grouped_matrices() > 0);
-    let words = common::aligned(&blob);
-    let mut row_major = Model::from_bytes(common::as_bytes(&words, blob.len())).unwrap();
-    for kernels in Kernels::ALL {
-        if !(model.use_kernels(kernels) && row_major.use_kernels(kernels)) {
-            continue;
-        }
-        same_on(&model, &arch, 1);
-        // And the grouped single-core step is the row-major one on the same kernels.
-        let (mut a, mut b) = (Policy::new(&model), Policy::new(&row_major));
-        for (o, g) in inputs(&arch, 8, 3) {
-            let (mut x, mut y) = ([0.0f32; 3], [0.0f32; 3]);
-            a.step(&o, &g, &mut x).unwrap();
-            b.step(&o, &g, &mut y).unwrap();
-            assert_eq!(x.map(f32::to_bits), y.map(f32::to_bits), "{kernels:?}");
+fn grouped_storage_gives_the_single_core_bits() {
+    for (layouts, dtype) in [
+        (Kernels::Avx512, DType::BF16),
+        (Kernels::Avx2, DType::F32),
+        (Kernels::Avx2, DType::F16),
+        (Kernels::Avx2, DType::BF16),
+        (Kernels::Avx2, DType::I8),
+    ] {
+        let arch = RandomArch {
+            obs_dim: 7,
+            action_dim: 3,
+            hidden: vec![96, 64, 40],
+            dtype,
+            ..RandomArch::pointmaze_small()
+        };
+        let blob = arch.blob(13).unwrap();
+        let mut storage = vec![0.0f32; Model::weights_len(&blob).unwrap()];
+        let mut model = Model::load_into_for(&blob, &mut storage, layouts).unwrap();
+        assert!(model.grouped_matrices() > 0);
+        let words = common::aligned(&blob);
+        let mut row_major = Model::from_bytes(common::as_bytes(&words, blob.len())).unwrap();
+        for kernels in Kernels::ALL {
+            if !(model.use_kernels(kernels) && row_major.use_kernels(kernels)) {
+                continue;
+            }
+            same_on(&model, &arch, 1);
+            // And the grouped single-core step is the row-major one on the same kernels.
+            let (mut a, mut b) = (Policy::new(&model), Policy::new(&row_major));
+            for (o, g) in inputs(&arch, 8, 3) {
+                let (mut x, mut y) = ([0.0f32; 3], [0.0f32; 3]);
+                a.step(&o, &g, &mut x).unwrap();
+                b.step(&o, &g, &mut y).unwrap();
+                let what = (layouts, dtype, kernels);
+                assert_eq!(x.map(f32::to_bits), y.map(f32::to_bits), "{what:?}");
+            }
         }
     }
 }

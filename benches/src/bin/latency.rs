@@ -62,6 +62,11 @@ struct Args {
     /// Also time a naive nalgebra forward pass of the step's networks (f32; after the kernels).
     #[arg(long)]
     nalgebra: bool,
+    /// Weight layouts: own (each kernel set timed on the layouts `Model::load_into` gives it,
+    /// its grouped matrices) or row-major (every matrix as the blob stores it, as
+    /// `Model::from_bytes` reads it).
+    #[arg(long, default_value = "own", value_parser = ["own", "row-major"])]
+    layout: String,
 }
 
 /// `--kernels`: one set, or every set this CPU runs.
@@ -109,7 +114,6 @@ fn main() -> Result<()> {
         ),
     };
     let (obs_dim, action_dim) = (subject.obs_dim, subject.action_dim);
-    let mut model = subject.model()?;
     let sets: Vec<Kernels> = match args.kernels {
         KernelChoice::One(k) => {
             if !k.available() {
@@ -127,14 +131,17 @@ fn main() -> Result<()> {
             run
         }
     };
+    let row_major = args.layout == "row-major";
     for kernels in sets {
+        let layouts = if row_major { Kernels::Generic } else { kernels };
+        let mut model = subject.model_with_layouts(layouts)?;
         if !model.use_kernels(kernels) {
             bail!("--kernels: this CPU cannot run {}", kernels.name());
         }
         time_kernels(&args, &model, obs_dim, action_dim, pins)?;
     }
     if args.nalgebra {
-        time_nalgebra(&args, &model)?;
+        time_nalgebra(&args, &subject.model()?)?;
     }
     Ok(())
 }

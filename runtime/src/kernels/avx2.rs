@@ -9,12 +9,12 @@
 //! (`vpmaddwd`): an exact i32 sum, so the same bits as every other kernel set.
 
 use core::arch::x86_64::{
-    __cpuid_count, __m128, __m128i, __m256, __m256i, _mm_add_epi32, _mm_add_ps, _mm256_add_epi32,
-    _mm256_add_ps, _mm256_and_si256, _mm256_castps256_ps128, _mm256_castsi256_ps,
-    _mm256_castsi256_si128, _mm256_cvtepi8_epi16, _mm256_cvtph_ps, _mm256_extractf128_ps,
-    _mm256_extracti128_si256, _mm256_fmadd_ps, _mm256_hadd_epi32, _mm256_hadd_ps,
-    _mm256_madd_epi16, _mm256_set1_epi32, _mm256_setzero_ps, _mm256_setzero_si256,
-    _mm256_slli_epi32,
+    __cpuid_count, __m128, __m128i, __m256, __m256i, _mm_add_epi32, _mm_add_ps, _mm_cvtepi32_ps,
+    _mm_mul_ps, _mm_set1_ps, _mm256_add_epi32, _mm256_add_ps, _mm256_and_si256,
+    _mm256_castps256_ps128, _mm256_castsi256_ps, _mm256_castsi256_si128, _mm256_cvtepi8_epi16,
+    _mm256_cvtph_ps, _mm256_extractf128_ps, _mm256_extracti128_si256, _mm256_fmadd_ps,
+    _mm256_hadd_epi32, _mm256_hadd_ps, _mm256_madd_epi16, _mm256_set1_epi32, _mm256_setzero_ps,
+    _mm256_setzero_si256, _mm256_slli_epi32,
 };
 
 use super::{ActivationsI16, BLOCK};
@@ -52,11 +52,16 @@ token_kernels!(Avx2 {
     fn dense_f16(w: &[u16], b: &[f32], x: &[f32], y: &mut [f32]) => dense_f16;
     /// [`super::dense_bf16`] on AVX2.
     fn dense_bf16(w: &[u16], b: &[f32], x: &[f32], y: &mut [f32]) => dense_bf16;
-    /// [`super::dense_bf16_grouped`] on AVX2: the same sums as [`Avx2::dense_bf16`] on the
-    /// row-major matrix (a model loaded grouped for AVX-512 and switched to these kernels).
+    /// [`Avx2::dense`] on the layout `Grouping::AVX2_FLOAT`: the same bits.
+    fn dense_grouped(w: &[f32], b: &[f32], x: &[f32], y: &mut [f32]) => dense_f32_grouped;
+    /// [`Avx2::dense_f16`] on the layout `Grouping::AVX2_FLOAT`: the same bits.
+    fn dense_f16_grouped(w: &[u16], b: &[f32], x: &[f32], y: &mut [f32]) => dense_f16_grouped;
+    /// [`Avx2::dense_bf16`] on the layout `Grouping::AVX2_FLOAT`: the same bits.
     fn dense_bf16_grouped(w: &[u16], b: &[f32], x: &[f32], y: &mut [f32]) => dense_bf16_grouped;
     /// [`super::dense_i8`] on AVX2.
     fn dense_i8(q: &[i8], scale: &[f32], b: &[f32], x: &[f32], y: &mut [f32]) => dense_i8;
+    /// [`Avx2::dense_i8`] on the layout `Grouping::AVX2_I8`: the same bits.
+    fn dense_i8_grouped(q: &[i8], scale: &[f32], b: &[f32], x: &[f32], y: &mut [f32]) => dense_i8_grouped;
 });
 
 /// A layer input in 16-value blocks as the float kernels read it, the last block zero-padded:
@@ -90,11 +95,12 @@ impl Input {
     }
 }
 
-/// The sums of `R` rows (`rows[r]` holds `n` values) against `x`: [`block_sums`] on their
-/// row-major blocks.
+/// The sums of `R` rows against `x`: [`block_sums`] on their row-major blocks. `rows[r]` starts
+/// at row `r` and runs to the end of the matrix, so that a row's tail block can be read whole
+/// from the next row's values and masked ([`Tail::block`]) instead of copied.
 #[inline]
 #[target_feature(enable = "avx2,fma,f16c")]
-fn float_sums<const R: usize, T: Copy + Default>(
+fn float_sums<const R: usize, T: bytemuck::Pod + Default>(
     rows: [&[T]; R],
     n: usize,
     x: &Input,
@@ -113,14 +119,54 @@ fn float_sums<const R: usize, T: Copy + Default>(
     block_sums::<R, T>(
         full,
         |r, k| &blocks[r][k],
-        |r| rows[r].get(full * BLOCK..).unwrap_or(&[]),
+        |r| tail_block(rows[r].get(full * BLOCK..).unwrap_or(&[]), n - full * BLOCK),
         x,
         widen,
     )
 }
 
+/// The zero-padded last block of a row, `v[..len]` (`len < 16`) then zeros: where `v` holds 16
+/// values (the rest from the next row) one 16-value load and an AND with a mask, where it does
+/// not (the last row of a matrix) a copy. Zeros either way, so the same sums; the copy's
+/// element stores then a whole-block load stall on store forwarding, which made the short
+/// first layers (58 and 39 inputs) a quarter of the antmaze step.
+#[inline(always)]
+fn tail_block<T: bytemuck::Pod + Default>(v: &[T], len: usize) -> [T; BLOCK] {
+    let len = len.min(BLOCK);
+    match v.first_chunk::<BLOCK>() {
+        Some(whole) => {
+            let mut out = *whole;
+            let bytes: &mut [u8] = bytemuck::bytes_of_mut(&mut out);
+            let keep = &KEEP[KEEP.len() / 2 - len * size_of::<T>()..];
+            for (b, m) in bytes.iter_mut().zip(keep) {
+                *b &= *m;
+            }
+            out
+        }
+        None => {
+            let mut out = [T::default(); BLOCK];
+            for (o, w) in out.iter_mut().zip(&v[..len.min(v.len())]) {
+                *o = *w;
+            }
+            out
+        }
+    }
+}
+
+/// 64 bytes of ones then 64 of zeros: from `64 - k` on, a mask keeping the first `k` bytes of
+/// a block of up to 64.
+static KEEP: [u8; 128] = {
+    let mut m = [0u8; 128];
+    let mut i = 0;
+    while i < 64 {
+        m[i] = 0xff;
+        i += 1;
+    }
+    m
+};
+
 /// The sums of `R` rows whose `k`-th 16-value block is `block(r, k)` (for `k < full`) and whose
-/// last values are `tail(r)`, wherever they are stored: per row two accumulators, its whole
+/// zero-padded last block is `tail(r)`, wherever they are stored: per row two accumulators, its whole
 /// blocks in order, then its zero-padded tail block; the same operations for any storage, hence
 /// the same bits.
 #[inline]
@@ -128,7 +174,7 @@ fn float_sums<const R: usize, T: Copy + Default>(
 fn block_sums<'w, const R: usize, T: Copy + Default + 'w>(
     full: usize,
     block: impl Fn(usize, usize) -> &'w [T; BLOCK],
-    tail: impl Fn(usize) -> &'w [T],
+    tail: impl Fn(usize) -> [T; BLOCK],
     x: &Input,
     widen: impl Fn(&[T; BLOCK]) -> [__m256; 2],
 ) -> [f32; R] {
@@ -145,22 +191,27 @@ fn block_sums<'w, const R: usize, T: Copy + Default + 'w>(
     if full < x.used {
         let xv: [__m256; 2] = bytemuck::cast(x.blocks[full]);
         for (r, acc) in acc.iter_mut().enumerate() {
-            let mut wt = [T::default(); BLOCK];
-            for (o, v) in wt.iter_mut().zip(tail(r)) {
-                *o = *v;
-            }
-            let [w0, w1] = widen(&wt);
+            let [w0, w1] = widen(&tail(r));
             acc[0] = _mm256_fmadd_ps(w0, xv[0], acc[0]);
             acc[1] = _mm256_fmadd_ps(w1, xv[1], acc[1]);
         }
     }
-    let mut s = [_mm256_setzero_ps(); 4];
-    for r in 0..R {
-        s[r] = _mm256_add_ps(acc[r][0], acc[r][1]);
-    }
-    let sums = sum4(s);
+    reduce(acc)
+}
+
+/// Each row's sum from its two 8-lane accumulators: their lane sums added, then [`sum4`] on
+/// four rows at a time (the same operations for a row whichever rows share its registers).
+#[inline]
+#[target_feature(enable = "avx2,fma,f16c")]
+fn reduce<const R: usize>(acc: [[__m256; 2]; R]) -> [f32; R] {
     let mut out = [0.0f32; R];
-    out.copy_from_slice(&sums[..R]);
+    for (rows, out) in acc.chunks(4).zip(out.chunks_mut(4)) {
+        let mut s = [_mm256_setzero_ps(); 4];
+        for (s, a) in s.iter_mut().zip(rows) {
+            *s = _mm256_add_ps(a[0], a[1]);
+        }
+        out.copy_from_slice(&sum4(s)[..out.len()]);
+    }
     out
 }
 
@@ -177,7 +228,7 @@ fn sum4(s: [__m256; 4]) -> [f32; 4] {
 /// `y[o] = sum_i widen(w[o][i]) * x[i] + b[o]`, `ROWS` rows at a time.
 #[inline]
 #[target_feature(enable = "avx2,fma,f16c")]
-fn dense_float<T: Copy + Default>(
+fn dense_float<T: bytemuck::Pod + Default>(
     w: &[T],
     b: &[f32],
     x: &Input,
@@ -190,7 +241,7 @@ fn dense_float<T: Copy + Default>(
     for ys in groups {
         let mut rows: [&[T]; ROWS] = [&[]; ROWS];
         for (r, row) in rows.iter_mut().enumerate() {
-            *row = w.get((o + r) * n..(o + r + 1) * n).unwrap_or(&[]);
+            *row = w.get((o + r) * n..).unwrap_or(&[]);
         }
         let sums = float_sums::<ROWS, T>(rows, n, x, widen);
         for r in 0..ROWS {
@@ -199,7 +250,7 @@ fn dense_float<T: Copy + Default>(
         o += ROWS;
     }
     for yo in rest {
-        let row = w.get(o * n..(o + 1) * n).unwrap_or(&[]);
+        let row = w.get(o * n..).unwrap_or(&[]);
         *yo = float_sums::<1, T>([row], n, x, widen)[0] + b[o];
         o += 1;
     }
@@ -214,14 +265,19 @@ fn dense_f32(w: &[f32], b: &[f32], x: &[f32], y: &mut [f32]) {
 #[target_feature(enable = "avx2,fma,f16c")]
 fn dense_f16(w: &[u16], b: &[f32], x: &[f32], y: &mut [f32]) {
     let input = Input::new(x, false);
-    // `vcvtph2ps`, 8 values per instruction (exact, like `super::f16_to_f32`).
-    dense_float(w, b, &input, x.len(), y, |blk| {
-        let (h, _) = blk.as_chunks::<8>();
-        [
-            _mm256_cvtph_ps(bytemuck::cast::<[u16; 8], __m128i>(h[0])),
-            _mm256_cvtph_ps(bytemuck::cast::<[u16; 8], __m128i>(h[1])),
-        ]
-    });
+    dense_float(w, b, &input, x.len(), y, |blk| f16_block(blk));
+}
+
+/// A 16-value f16 block widened by `vcvtph2ps`, 8 values per instruction (exact, like
+/// `super::f16_to_f32`).
+#[inline]
+#[target_feature(enable = "avx2,fma,f16c")]
+fn f16_block(blk: &[u16; BLOCK]) -> [__m256; 2] {
+    let (h, _) = blk.as_chunks::<8>();
+    [
+        _mm256_cvtph_ps(bytemuck::cast::<[u16; 8], __m128i>(h[0])),
+        _mm256_cvtph_ps(bytemuck::cast::<[u16; 8], __m128i>(h[1])),
+    ]
 }
 
 /// A 16-value bf16 block read as 8 u32 lanes: shifted left 16 bits each lane's even value is an
@@ -245,35 +301,114 @@ fn dense_bf16(w: &[u16], b: &[f32], x: &[f32], y: &mut [f32]) {
     dense_float(w, b, &input, x.len(), y, |blk| bf16_even_odd(blk));
 }
 
-/// The grouped bf16 layout (`super::GROUP_ROWS`; whole blocks only), 4 rows at a time: each
-/// row's 16-value block `k` found where the layout put it and summed by [`block_sums`], as the
-/// row-major kernel does, so the same bits.
+/// Rows per group of `Grouping::AVX2_FLOAT`.
+const FLOAT_GROUP: usize = 6;
+/// Rows per group of `Grouping::AVX2_I8`.
+const INT_GROUP: usize = 4;
+const _: () = {
+    assert!(super::Grouping::AVX2_FLOAT.rows == FLOAT_GROUP);
+    assert!(super::Grouping::AVX2_FLOAT.block == BLOCK);
+    assert!(super::Grouping::AVX2_I8.rows == INT_GROUP);
+    assert!(super::Grouping::AVX2_I8.block == BLOCK);
+};
+
+/// `y = W x + b` on the layout `Grouping::AVX2_FLOAT`: each group's blocks read in storage
+/// order, one sequential stream, then its rows' tails (each one masked load, [`tail_block`]);
+/// each row summed with the operations of [`block_sums`] (two accumulators, block by block, the
+/// zero-padded tail block last, [`reduce`]), so the same bits as [`dense_float`] on the
+/// row-major matrix. The rows after the last group are row-major.
+#[inline]
 #[target_feature(enable = "avx2,fma,f16c")]
-fn dense_bf16_grouped(w: &[u16], b: &[f32], x: &[f32], y: &mut [f32]) {
-    const HALVES: usize = super::GROUP_BLOCK / BLOCK;
-    const _: () = assert!(super::GROUP_ROWS.is_multiple_of(ROWS));
-    let input = Input::new(x, true);
-    let n = x.len();
-    let full = n / BLOCK;
-    let (groups, _) = y.as_chunks_mut::<{ super::GROUP_ROWS }>();
+fn dense_float_grouped<T: bytemuck::Pod + Default>(
+    w: &[T],
+    b: &[f32],
+    x: &Input,
+    n: usize,
+    y: &mut [f32],
+    widen: impl Fn(&[T; BLOCK]) -> [__m256; 2] + Copy,
+    group: impl Fn(
+        &mut [[__m256; 2]; FLOAT_GROUP],
+        &[[[T; BLOCK]; FLOAT_GROUP]],
+        &[[f32; BLOCK]],
+        Option<Tails<'_, T>>,
+    ),
+) {
+    const R: usize = FLOAT_GROUP;
+    let full = (n / BLOCK).min(x.used);
+    let tail = n - full * BLOCK;
+    let (groups, _) = y.as_chunks_mut::<R>();
+    let grouped = groups.len() * R;
+    let xs = &x.blocks[..x.used.min(MAX_BLOCKS)];
     for (g, ys) in groups.iter_mut().enumerate() {
-        let span = g * super::GROUP_ROWS * n..(g + 1) * super::GROUP_ROWS * n;
-        let group = w.get(span).unwrap_or(&[]).as_chunks::<BLOCK>().0;
-        let o0 = g * super::GROUP_ROWS;
-        for (part, ys) in ys.chunks_exact_mut(ROWS).enumerate() {
-            let r0 = part * ROWS;
-            // 16-value block k of row r0 + r: half k % 2 of the group's block k / 2 of it.
-            let block = |r: usize, k: usize| {
-                let at = ((k / HALVES) * super::GROUP_ROWS + r0 + r) * HALVES + k % HALVES;
-                group.get(at).unwrap_or(&[0; BLOCK])
-            };
-            let sums =
-                block_sums::<ROWS, u16>(full, block, |_| &[], &input, |blk| bf16_even_odd(blk));
-            for (r, yo) in ys.iter_mut().enumerate() {
-                *yo = sums[r] + b[o0 + r0 + r];
+        let values = w.get(g * R * n..).unwrap_or(&[]);
+        let (blocks, _) = values.as_chunks::<BLOCK>();
+        let (blocks, _) = blocks.as_chunks::<R>();
+        let blocks = &blocks[..full.min(blocks.len())];
+        let tails = values.get(R * full * BLOCK..).unwrap_or(&[]);
+        let fast = Tails::new(tails, tail, R);
+        let mut acc = [[_mm256_setzero_ps(); 2]; R];
+        group(&mut acc, blocks, xs, fast);
+        if tail > 0
+            && fast.is_none()
+            && let Some(xb) = x.blocks.get(full)
+        {
+            let xv: [__m256; 2] = bytemuck::cast(*xb);
+            for (r, acc) in acc.iter_mut().enumerate() {
+                let wt = tail_block(tails.get(r * tail..).unwrap_or(&[]), tail);
+                let [w0, w1] = widen(&wt);
+                acc[0] = _mm256_fmadd_ps(w0, xv[0], acc[0]);
+                acc[1] = _mm256_fmadd_ps(w1, xv[1], acc[1]);
             }
         }
+        let sums = reduce(acc);
+        for (r, yo) in ys.iter_mut().enumerate() {
+            *yo = sums[r] + b[g * R + r];
+        }
     }
+    let rest = w.get(grouped * n..).unwrap_or(&[]);
+    dense_float(rest, &b[grouped..], x, n, &mut y[grouped..], widen);
+}
+
+#[target_feature(enable = "avx2,fma,f16c")]
+fn dense_f32_grouped(w: &[f32], b: &[f32], x: &[f32], y: &mut [f32]) {
+    let input = Input::new(x, false);
+    dense_float_grouped(
+        w,
+        b,
+        &input,
+        x.len(),
+        y,
+        |blk| bytemuck::cast(*blk),
+        |a, w, x, t| group_f32(a, w, x, t),
+    );
+}
+
+#[target_feature(enable = "avx2,fma,f16c")]
+fn dense_f16_grouped(w: &[u16], b: &[f32], x: &[f32], y: &mut [f32]) {
+    let input = Input::new(x, false);
+    dense_float_grouped(
+        w,
+        b,
+        &input,
+        x.len(),
+        y,
+        |blk| f16_block(blk),
+        |a, w, x, t| group_f16(a, w, x, t),
+    );
+}
+
+#[target_feature(enable = "avx2,fma,f16c")]
+fn dense_bf16_grouped(w: &[u16], b: &[f32], x: &[f32], y: &mut [f32]) {
+    let input = Input::new(x, true);
+    dense_float_grouped(
+        w,
+        b,
+        &input,
+        x.len(),
+        y,
+        |blk| bf16_even_odd(blk),
+        |a, w, x, t| group_bf16(a, w, x, t),
+    );
 }
 
 /// `w . codes` of `R` int8 rows (`n` weights each), exact in i32: per 16 weights one
@@ -305,51 +440,650 @@ fn int_sums<const R: usize>(rows: [&[i8]; R], n: usize, codes: &[[i16; BLOCK]]) 
     {
         let cv: __m256i = bytemuck::cast(*cb);
         for r in 0..R {
-            let mut wt = [0i8; BLOCK];
-            for (o, v) in wt
-                .iter_mut()
-                .zip(rows[r].get(full * BLOCK..).unwrap_or(&[]))
-            {
-                *o = *v;
-            }
+            let wt = tail_block(rows[r].get(full * BLOCK..).unwrap_or(&[]), n - full * BLOCK);
             let wv = _mm256_cvtepi8_epi16(bytemuck::cast::<[i8; BLOCK], __m128i>(wt));
             acc[r] = _mm256_add_epi32(acc[r], _mm256_madd_epi16(wv, cv));
         }
     }
-    // Four rows' lane sums in one register (wrapping i32: exact, since the true sums fit).
+    let all = int_sum4(acc);
+    let mut out = [0i32; R];
+    out.copy_from_slice(&all[..R]);
+    out
+}
+
+/// Four rows' lane sums in one register (wrapping i32: exact, since the true sums fit).
+#[inline]
+#[target_feature(enable = "avx2,fma,f16c")]
+fn int_sum4(acc: [__m256i; 4]) -> [i32; 4] {
     let h = _mm256_hadd_epi32(
         _mm256_hadd_epi32(acc[0], acc[1]),
         _mm256_hadd_epi32(acc[2], acc[3]),
     );
     let v = _mm_add_epi32(_mm256_castsi256_si128(h), _mm256_extracti128_si256::<1>(h));
-    let all: [i32; 4] = bytemuck::cast(v);
-    let mut out = [0i32; R];
-    out.copy_from_slice(&all[..R]);
-    out
+    bytemuck::cast(v)
+}
+
+/// [`super::int8_output`] of four rows at once: the same conversion, two multiplies and add
+/// per lane (none fused), so the same bits, without four scalar chains after each group.
+#[inline]
+#[target_feature(enable = "avx2,fma,f16c")]
+fn finish4(sums: [i32; 4], x_scale: f32, scale: &[f32; 4], bias: &[f32; 4]) -> [f32; 4] {
+    let s = _mm_mul_ps(_mm_set1_ps(x_scale), bytemuck::cast(*scale));
+    let y = _mm_mul_ps(_mm_cvtepi32_ps(bytemuck::cast(sums)), s);
+    bytemuck::cast(_mm_add_ps(y, bytemuck::cast(*bias)))
 }
 
 #[target_feature(enable = "avx2,fma,f16c")]
 fn dense_i8(q: &[i8], scale: &[f32], b: &[f32], x: &[f32], y: &mut [f32]) {
     // Quantised here, in 8-lane registers: the same codes as every kernel set.
     let xq = ActivationsI16::quantise(x);
-    let n = xq.len();
     let (codes, _) = xq.padded_codes().as_chunks::<BLOCK>();
+    int_rows(&xq, q, scale, b, y, codes);
+}
+
+/// The rows of a row-major int8 matrix `q`, `ROWS` at a time.
+#[inline]
+#[target_feature(enable = "avx2,fma,f16c")]
+fn int_rows(
+    xq: &ActivationsI16,
+    q: &[i8],
+    scale: &[f32],
+    b: &[f32],
+    y: &mut [f32],
+    codes: &[[i16; BLOCK]],
+) {
+    let n = xq.len();
     let (groups, rest) = y.as_chunks_mut::<ROWS>();
+    let (scales, _) = scale.as_chunks::<ROWS>();
+    let (biases, _) = b.as_chunks::<ROWS>();
     let mut o = 0;
-    for ys in groups {
+    for ((ys, sc), bs) in groups.iter_mut().zip(scales).zip(biases) {
         let mut rows: [&[i8]; ROWS] = [&[]; ROWS];
         for (r, row) in rows.iter_mut().enumerate() {
             *row = q.get((o + r) * n..(o + r + 1) * n).unwrap_or(&[]);
         }
-        let sums = int_sums::<ROWS>(rows, n, codes);
-        for r in 0..ROWS {
-            ys[r] = xq.finish(sums[r], scale[o + r], b[o + r]);
-        }
+        *ys = finish4(int_sums::<ROWS>(rows, n, codes), xq.scale(), sc, bs);
         o += ROWS;
     }
     for yo in rest {
         let row = q.get(o * n..(o + 1) * n).unwrap_or(&[]);
         *yo = xq.finish(int_sums::<1>([row], n, codes)[0], scale[o], b[o]);
         o += 1;
+    }
+}
+
+/// The row tails of one group (`n % 16` values per row, stored one after another after the
+/// group's blocks) as the asm group loops read them: each row's tail by one 16-value load that
+/// runs into the next rows' values, ANDed with `mask` (the tail's bytes kept, the rest zeroed:
+/// the zero-padded tail block of [`block_sums`]).
+#[derive(Clone, Copy)]
+struct Tails<'a, T> {
+    values: &'a [T],
+    len: usize,
+    mask: &'a [u8],
+}
+
+impl<'a, T> Tails<'a, T> {
+    /// The tails of length `len` (1 to 15) of a group of `rows` from `values`, where every
+    /// row's 16-value read stays inside it (not so for the last group of a matrix that ends
+    /// there: [`tail_block`] copies those).
+    fn new(values: &'a [T], len: usize, rows: usize) -> Option<Tails<'a, T>> {
+        let fits = (1..BLOCK).contains(&len) && values.len() >= (rows - 1) * len + BLOCK;
+        let keep = KEEP.get(KEEP.len() / 2 - len * size_of::<T>()..)?;
+        // A 16-value mask (up to 64 bytes) lies inside KEEP for every len.
+        (fits && keep.len() >= BLOCK * size_of::<T>()).then_some(Tails {
+            values,
+            len,
+            mask: keep,
+        })
+    }
+
+    /// Bytes from one row's tail to the next's.
+    fn stride_bytes(&self) -> usize {
+        self.len * size_of::<T>()
+    }
+}
+
+/// One group of `Grouping::AVX2_FLOAT` (f32) added into `acc`: its whole blocks against `x`'s,
+/// then (where `tails` is given) each row's tail against `x`'s next block ([`Tails`]).
+#[inline]
+#[target_feature(enable = "avx2,fma,f16c")]
+fn group_f32(
+    acc: &mut [[__m256; 2]; FLOAT_GROUP],
+    w: &[[[f32; BLOCK]; FLOAT_GROUP]],
+    x: &[[f32; BLOCK]],
+    tails: Option<Tails<'_, f32>>,
+) {
+    // `x` holds the blocks and, with tails, one more: so it is made by the caller; were it
+    // shorter, fewer blocks and no tails (wrong sums, never a read out of bounds).
+    let blocks = w.len().min(x.len());
+    let tails = tails.filter(|_| x.len() > blocks);
+    let (tp, ts, mp) = match tails {
+        Some(t) => (t.values.as_ptr(), t.stride_bytes(), t.mask.as_ptr()),
+        None => (core::ptr::null(), 0, core::ptr::null()),
+    };
+    let [[a0, a1], [a2, a3], [a4, a5], [a6, a7], [a8, a9], [a10, a11]] = acc;
+    #[allow(unsafe_code)]
+    // SAFETY: the loop reads `blocks` blocks of `w` and of `x` (both at least that long), the
+    // tails part (only with `tails`) `x`'s next block (`Tails::new` checked it exists) and 16
+    // values at each of the 6 row offsets of `tails.values` with their mask (`Tails::new`
+    // checked both lengths). `x`'s
+    // blocks are 64-byte aligned ([`Input`]) for `vmovaps`. It writes only its register
+    // operands and the flags. Compiled for, and only called on, AVX2 + FMA + F16C CPUs.
+    unsafe {
+        core::arch::asm!(
+            "test {k}, {k}",
+            "jz 3f",
+            "2:",
+            "vmovaps {x0}, ymmword ptr [{xp}]",
+            "vmovaps {x1}, ymmword ptr [{xp} + 32]",
+            "vfmadd231ps {a0}, {x0}, ymmword ptr [{wp} + 0]",
+            "vfmadd231ps {a1}, {x1}, ymmword ptr [{wp} + 32]",
+            "vfmadd231ps {a2}, {x0}, ymmword ptr [{wp} + 64]",
+            "vfmadd231ps {a3}, {x1}, ymmword ptr [{wp} + 96]",
+            "vfmadd231ps {a4}, {x0}, ymmword ptr [{wp} + 128]",
+            "vfmadd231ps {a5}, {x1}, ymmword ptr [{wp} + 160]",
+            "vfmadd231ps {a6}, {x0}, ymmword ptr [{wp} + 192]",
+            "vfmadd231ps {a7}, {x1}, ymmword ptr [{wp} + 224]",
+            "vfmadd231ps {a8}, {x0}, ymmword ptr [{wp} + 256]",
+            "vfmadd231ps {a9}, {x1}, ymmword ptr [{wp} + 288]",
+            "vfmadd231ps {a10}, {x0}, ymmword ptr [{wp} + 320]",
+            "vfmadd231ps {a11}, {x1}, ymmword ptr [{wp} + 352]",
+            "add {wp}, 384",
+            "add {xp}, 64",
+            "dec {k}",
+            "jnz 2b",
+            "3:",
+            "test {ts}, {ts}",
+            "jz 4f",
+            "vmovaps {x0}, ymmword ptr [{xp}]",
+            "vmovaps {x1}, ymmword ptr [{xp} + 32]",
+            "vmovups {t0}, ymmword ptr [{tp}]",
+            "vandps {t0}, {t0}, ymmword ptr [{mp}]",
+            "vmovups {t1}, ymmword ptr [{tp} + 32]",
+            "vandps {t1}, {t1}, ymmword ptr [{mp} + 32]",
+            "vfmadd231ps {a0}, {x0}, {t0}",
+            "vfmadd231ps {a1}, {x1}, {t1}",
+            "add {tp}, {ts}",
+            "vmovups {t0}, ymmword ptr [{tp}]",
+            "vandps {t0}, {t0}, ymmword ptr [{mp}]",
+            "vmovups {t1}, ymmword ptr [{tp} + 32]",
+            "vandps {t1}, {t1}, ymmword ptr [{mp} + 32]",
+            "vfmadd231ps {a2}, {x0}, {t0}",
+            "vfmadd231ps {a3}, {x1}, {t1}",
+            "add {tp}, {ts}",
+            "vmovups {t0}, ymmword ptr [{tp}]",
+            "vandps {t0}, {t0}, ymmword ptr [{mp}]",
+            "vmovups {t1}, ymmword ptr [{tp} + 32]",
+            "vandps {t1}, {t1}, ymmword ptr [{mp} + 32]",
+            "vfmadd231ps {a4}, {x0}, {t0}",
+            "vfmadd231ps {a5}, {x1}, {t1}",
+            "add {tp}, {ts}",
+            "vmovups {t0}, ymmword ptr [{tp}]",
+            "vandps {t0}, {t0}, ymmword ptr [{mp}]",
+            "vmovups {t1}, ymmword ptr [{tp} + 32]",
+            "vandps {t1}, {t1}, ymmword ptr [{mp} + 32]",
+            "vfmadd231ps {a6}, {x0}, {t0}",
+            "vfmadd231ps {a7}, {x1}, {t1}",
+            "add {tp}, {ts}",
+            "vmovups {t0}, ymmword ptr [{tp}]",
+            "vandps {t0}, {t0}, ymmword ptr [{mp}]",
+            "vmovups {t1}, ymmword ptr [{tp} + 32]",
+            "vandps {t1}, {t1}, ymmword ptr [{mp} + 32]",
+            "vfmadd231ps {a8}, {x0}, {t0}",
+            "vfmadd231ps {a9}, {x1}, {t1}",
+            "add {tp}, {ts}",
+            "vmovups {t0}, ymmword ptr [{tp}]",
+            "vandps {t0}, {t0}, ymmword ptr [{mp}]",
+            "vmovups {t1}, ymmword ptr [{tp} + 32]",
+            "vandps {t1}, {t1}, ymmword ptr [{mp} + 32]",
+            "vfmadd231ps {a10}, {x0}, {t0}",
+            "vfmadd231ps {a11}, {x1}, {t1}",
+            "add {tp}, {ts}",
+            "4:",
+            a0 = inout(ymm_reg) *a0,
+            a1 = inout(ymm_reg) *a1,
+            a2 = inout(ymm_reg) *a2,
+            a3 = inout(ymm_reg) *a3,
+            a4 = inout(ymm_reg) *a4,
+            a5 = inout(ymm_reg) *a5,
+            a6 = inout(ymm_reg) *a6,
+            a7 = inout(ymm_reg) *a7,
+            a8 = inout(ymm_reg) *a8,
+            a9 = inout(ymm_reg) *a9,
+            a10 = inout(ymm_reg) *a10,
+            a11 = inout(ymm_reg) *a11,
+            x0 = out(ymm_reg) _,
+            x1 = out(ymm_reg) _,
+            t0 = out(ymm_reg) _,
+            t1 = out(ymm_reg) _,
+            wp = inout(reg) w.as_ptr() => _,
+            xp = inout(reg) x.as_ptr() => _,
+            k = inout(reg) blocks => _,
+            tp = inout(reg) tp => _,
+            ts = in(reg) ts,
+            mp = in(reg) mp,
+            options(nostack, readonly),
+        );
+    }
+}
+
+/// One group of `Grouping::AVX2_FLOAT` (f16) added into `acc`: its whole blocks against `x`'s,
+/// then (where `tails` is given) each row's tail against `x`'s next block ([`Tails`]).
+#[inline]
+#[target_feature(enable = "avx2,fma,f16c")]
+fn group_f16(
+    acc: &mut [[__m256; 2]; FLOAT_GROUP],
+    w: &[[[u16; BLOCK]; FLOAT_GROUP]],
+    x: &[[f32; BLOCK]],
+    tails: Option<Tails<'_, u16>>,
+) {
+    // `x` holds the blocks and, with tails, one more: so it is made by the caller; were it
+    // shorter, fewer blocks and no tails (wrong sums, never a read out of bounds).
+    let blocks = w.len().min(x.len());
+    let tails = tails.filter(|_| x.len() > blocks);
+    let (tp, ts, mp) = match tails {
+        Some(t) => (t.values.as_ptr(), t.stride_bytes(), t.mask.as_ptr()),
+        None => (core::ptr::null(), 0, core::ptr::null()),
+    };
+    let [[a0, a1], [a2, a3], [a4, a5], [a6, a7], [a8, a9], [a10, a11]] = acc;
+    #[allow(unsafe_code)]
+    // SAFETY: the loop reads `blocks` blocks of `w` and of `x` (both at least that long), the
+    // tails part (only with `tails`) `x`'s next block (`Tails::new` checked it exists) and 16
+    // values at each of the 6 row offsets of `tails.values` with their mask (`Tails::new`
+    // checked both lengths). `x`'s
+    // blocks are 64-byte aligned ([`Input`]) for `vmovaps`. It writes only its register
+    // operands and the flags. Compiled for, and only called on, AVX2 + FMA + F16C CPUs.
+    unsafe {
+        core::arch::asm!(
+            "test {k}, {k}",
+            "jz 3f",
+            "2:",
+            "vmovaps {x0}, ymmword ptr [{xp}]",
+            "vmovaps {x1}, ymmword ptr [{xp} + 32]",
+            "vcvtph2ps {t0}, xmmword ptr [{wp} + 0]",
+            "vfmadd231ps {a0}, {x0}, {t0}",
+            "vcvtph2ps {t1}, xmmword ptr [{wp} + 16]",
+            "vfmadd231ps {a1}, {x1}, {t1}",
+            "vcvtph2ps {t0}, xmmword ptr [{wp} + 32]",
+            "vfmadd231ps {a2}, {x0}, {t0}",
+            "vcvtph2ps {t1}, xmmword ptr [{wp} + 48]",
+            "vfmadd231ps {a3}, {x1}, {t1}",
+            "vcvtph2ps {t0}, xmmword ptr [{wp} + 64]",
+            "vfmadd231ps {a4}, {x0}, {t0}",
+            "vcvtph2ps {t1}, xmmword ptr [{wp} + 80]",
+            "vfmadd231ps {a5}, {x1}, {t1}",
+            "vcvtph2ps {t0}, xmmword ptr [{wp} + 96]",
+            "vfmadd231ps {a6}, {x0}, {t0}",
+            "vcvtph2ps {t1}, xmmword ptr [{wp} + 112]",
+            "vfmadd231ps {a7}, {x1}, {t1}",
+            "vcvtph2ps {t0}, xmmword ptr [{wp} + 128]",
+            "vfmadd231ps {a8}, {x0}, {t0}",
+            "vcvtph2ps {t1}, xmmword ptr [{wp} + 144]",
+            "vfmadd231ps {a9}, {x1}, {t1}",
+            "vcvtph2ps {t0}, xmmword ptr [{wp} + 160]",
+            "vfmadd231ps {a10}, {x0}, {t0}",
+            "vcvtph2ps {t1}, xmmword ptr [{wp} + 176]",
+            "vfmadd231ps {a11}, {x1}, {t1}",
+            "add {wp}, 192",
+            "add {xp}, 64",
+            "dec {k}",
+            "jnz 2b",
+            "3:",
+            "test {ts}, {ts}",
+            "jz 4f",
+            "vmovaps {x0}, ymmword ptr [{xp}]",
+            "vmovaps {x1}, ymmword ptr [{xp} + 32]",
+            "vmovdqu {t0}, ymmword ptr [{tp}]",
+            "vpand {t0}, {t0}, ymmword ptr [{mp}]",
+            "vcvtph2ps {t1}, {t0:x}",
+            "vfmadd231ps {a0}, {x0}, {t1}",
+            "vextracti128 {t0:x}, {t0}, 1",
+            "vcvtph2ps {t0}, {t0:x}",
+            "vfmadd231ps {a1}, {x1}, {t0}",
+            "add {tp}, {ts}",
+            "vmovdqu {t0}, ymmword ptr [{tp}]",
+            "vpand {t0}, {t0}, ymmword ptr [{mp}]",
+            "vcvtph2ps {t1}, {t0:x}",
+            "vfmadd231ps {a2}, {x0}, {t1}",
+            "vextracti128 {t0:x}, {t0}, 1",
+            "vcvtph2ps {t0}, {t0:x}",
+            "vfmadd231ps {a3}, {x1}, {t0}",
+            "add {tp}, {ts}",
+            "vmovdqu {t0}, ymmword ptr [{tp}]",
+            "vpand {t0}, {t0}, ymmword ptr [{mp}]",
+            "vcvtph2ps {t1}, {t0:x}",
+            "vfmadd231ps {a4}, {x0}, {t1}",
+            "vextracti128 {t0:x}, {t0}, 1",
+            "vcvtph2ps {t0}, {t0:x}",
+            "vfmadd231ps {a5}, {x1}, {t0}",
+            "add {tp}, {ts}",
+            "vmovdqu {t0}, ymmword ptr [{tp}]",
+            "vpand {t0}, {t0}, ymmword ptr [{mp}]",
+            "vcvtph2ps {t1}, {t0:x}",
+            "vfmadd231ps {a6}, {x0}, {t1}",
+            "vextracti128 {t0:x}, {t0}, 1",
+            "vcvtph2ps {t0}, {t0:x}",
+            "vfmadd231ps {a7}, {x1}, {t0}",
+            "add {tp}, {ts}",
+            "vmovdqu {t0}, ymmword ptr [{tp}]",
+            "vpand {t0}, {t0}, ymmword ptr [{mp}]",
+            "vcvtph2ps {t1}, {t0:x}",
+            "vfmadd231ps {a8}, {x0}, {t1}",
+            "vextracti128 {t0:x}, {t0}, 1",
+            "vcvtph2ps {t0}, {t0:x}",
+            "vfmadd231ps {a9}, {x1}, {t0}",
+            "add {tp}, {ts}",
+            "vmovdqu {t0}, ymmword ptr [{tp}]",
+            "vpand {t0}, {t0}, ymmword ptr [{mp}]",
+            "vcvtph2ps {t1}, {t0:x}",
+            "vfmadd231ps {a10}, {x0}, {t1}",
+            "vextracti128 {t0:x}, {t0}, 1",
+            "vcvtph2ps {t0}, {t0:x}",
+            "vfmadd231ps {a11}, {x1}, {t0}",
+            "add {tp}, {ts}",
+            "4:",
+            a0 = inout(ymm_reg) *a0,
+            a1 = inout(ymm_reg) *a1,
+            a2 = inout(ymm_reg) *a2,
+            a3 = inout(ymm_reg) *a3,
+            a4 = inout(ymm_reg) *a4,
+            a5 = inout(ymm_reg) *a5,
+            a6 = inout(ymm_reg) *a6,
+            a7 = inout(ymm_reg) *a7,
+            a8 = inout(ymm_reg) *a8,
+            a9 = inout(ymm_reg) *a9,
+            a10 = inout(ymm_reg) *a10,
+            a11 = inout(ymm_reg) *a11,
+            x0 = out(ymm_reg) _,
+            x1 = out(ymm_reg) _,
+            t0 = out(ymm_reg) _,
+            t1 = out(ymm_reg) _,
+            wp = inout(reg) w.as_ptr() => _,
+            xp = inout(reg) x.as_ptr() => _,
+            k = inout(reg) blocks => _,
+            tp = inout(reg) tp => _,
+            ts = in(reg) ts,
+            mp = in(reg) mp,
+            options(nostack, readonly),
+        );
+    }
+}
+
+/// One group of `Grouping::AVX2_FLOAT` (bf16) added into `acc`: its whole blocks against `x`'s,
+/// then (where `tails` is given) each row's tail against `x`'s next block ([`Tails`]).
+#[inline]
+#[target_feature(enable = "avx2,fma,f16c")]
+fn group_bf16(
+    acc: &mut [[__m256; 2]; FLOAT_GROUP],
+    w: &[[[u16; BLOCK]; FLOAT_GROUP]],
+    x: &[[f32; BLOCK]],
+    tails: Option<Tails<'_, u16>>,
+) {
+    // `x` holds the blocks and, with tails, one more: so it is made by the caller; were it
+    // shorter, fewer blocks and no tails (wrong sums, never a read out of bounds).
+    let blocks = w.len().min(x.len());
+    let tails = tails.filter(|_| x.len() > blocks);
+    let (tp, ts, mp) = match tails {
+        Some(t) => (t.values.as_ptr(), t.stride_bytes(), t.mask.as_ptr()),
+        None => (core::ptr::null(), 0, core::ptr::null()),
+    };
+    let [[a0, a1], [a2, a3], [a4, a5], [a6, a7], [a8, a9], [a10, a11]] = acc;
+    #[allow(unsafe_code)]
+    // SAFETY: the loop reads `blocks` blocks of `w` and of `x` (both at least that long), the
+    // tails part (only with `tails`) `x`'s next block (`Tails::new` checked it exists) and 16
+    // values at each of the 6 row offsets of `tails.values` with their mask (`Tails::new`
+    // checked both lengths), and the 32-byte odd-value mask. `x`'s
+    // blocks are 64-byte aligned ([`Input`]) for `vmovaps`. It writes only its register
+    // operands and the flags. Compiled for, and only called on, AVX2 + FMA + F16C CPUs.
+    unsafe {
+        core::arch::asm!(
+            "test {k}, {k}",
+            "jz 3f",
+            "2:",
+            "vmovaps {x0}, ymmword ptr [{xp}]",
+            "vmovaps {x1}, ymmword ptr [{xp} + 32]",
+            "vmovdqu {t0}, ymmword ptr [{wp} + 0]",
+            "vpslld {t1}, {t0}, 16",
+            "vfmadd231ps {a0}, {x0}, {t1}",
+            "vpand {t0}, {t0}, ymmword ptr [{odd}]",
+            "vfmadd231ps {a1}, {x1}, {t0}",
+            "vmovdqu {t0}, ymmword ptr [{wp} + 32]",
+            "vpslld {t1}, {t0}, 16",
+            "vfmadd231ps {a2}, {x0}, {t1}",
+            "vpand {t0}, {t0}, ymmword ptr [{odd}]",
+            "vfmadd231ps {a3}, {x1}, {t0}",
+            "vmovdqu {t0}, ymmword ptr [{wp} + 64]",
+            "vpslld {t1}, {t0}, 16",
+            "vfmadd231ps {a4}, {x0}, {t1}",
+            "vpand {t0}, {t0}, ymmword ptr [{odd}]",
+            "vfmadd231ps {a5}, {x1}, {t0}",
+            "vmovdqu {t0}, ymmword ptr [{wp} + 96]",
+            "vpslld {t1}, {t0}, 16",
+            "vfmadd231ps {a6}, {x0}, {t1}",
+            "vpand {t0}, {t0}, ymmword ptr [{odd}]",
+            "vfmadd231ps {a7}, {x1}, {t0}",
+            "vmovdqu {t0}, ymmword ptr [{wp} + 128]",
+            "vpslld {t1}, {t0}, 16",
+            "vfmadd231ps {a8}, {x0}, {t1}",
+            "vpand {t0}, {t0}, ymmword ptr [{odd}]",
+            "vfmadd231ps {a9}, {x1}, {t0}",
+            "vmovdqu {t0}, ymmword ptr [{wp} + 160]",
+            "vpslld {t1}, {t0}, 16",
+            "vfmadd231ps {a10}, {x0}, {t1}",
+            "vpand {t0}, {t0}, ymmword ptr [{odd}]",
+            "vfmadd231ps {a11}, {x1}, {t0}",
+            "add {wp}, 192",
+            "add {xp}, 64",
+            "dec {k}",
+            "jnz 2b",
+            "3:",
+            "test {ts}, {ts}",
+            "jz 4f",
+            "vmovaps {x0}, ymmword ptr [{xp}]",
+            "vmovaps {x1}, ymmword ptr [{xp} + 32]",
+            "vmovdqu {t0}, ymmword ptr [{tp}]",
+            "vpand {t0}, {t0}, ymmword ptr [{mp}]",
+            "vpslld {t1}, {t0}, 16",
+            "vfmadd231ps {a0}, {x0}, {t1}",
+            "vpand {t0}, {t0}, ymmword ptr [{odd}]",
+            "vfmadd231ps {a1}, {x1}, {t0}",
+            "add {tp}, {ts}",
+            "vmovdqu {t0}, ymmword ptr [{tp}]",
+            "vpand {t0}, {t0}, ymmword ptr [{mp}]",
+            "vpslld {t1}, {t0}, 16",
+            "vfmadd231ps {a2}, {x0}, {t1}",
+            "vpand {t0}, {t0}, ymmword ptr [{odd}]",
+            "vfmadd231ps {a3}, {x1}, {t0}",
+            "add {tp}, {ts}",
+            "vmovdqu {t0}, ymmword ptr [{tp}]",
+            "vpand {t0}, {t0}, ymmword ptr [{mp}]",
+            "vpslld {t1}, {t0}, 16",
+            "vfmadd231ps {a4}, {x0}, {t1}",
+            "vpand {t0}, {t0}, ymmword ptr [{odd}]",
+            "vfmadd231ps {a5}, {x1}, {t0}",
+            "add {tp}, {ts}",
+            "vmovdqu {t0}, ymmword ptr [{tp}]",
+            "vpand {t0}, {t0}, ymmword ptr [{mp}]",
+            "vpslld {t1}, {t0}, 16",
+            "vfmadd231ps {a6}, {x0}, {t1}",
+            "vpand {t0}, {t0}, ymmword ptr [{odd}]",
+            "vfmadd231ps {a7}, {x1}, {t0}",
+            "add {tp}, {ts}",
+            "vmovdqu {t0}, ymmword ptr [{tp}]",
+            "vpand {t0}, {t0}, ymmword ptr [{mp}]",
+            "vpslld {t1}, {t0}, 16",
+            "vfmadd231ps {a8}, {x0}, {t1}",
+            "vpand {t0}, {t0}, ymmword ptr [{odd}]",
+            "vfmadd231ps {a9}, {x1}, {t0}",
+            "add {tp}, {ts}",
+            "vmovdqu {t0}, ymmword ptr [{tp}]",
+            "vpand {t0}, {t0}, ymmword ptr [{mp}]",
+            "vpslld {t1}, {t0}, 16",
+            "vfmadd231ps {a10}, {x0}, {t1}",
+            "vpand {t0}, {t0}, ymmword ptr [{odd}]",
+            "vfmadd231ps {a11}, {x1}, {t0}",
+            "add {tp}, {ts}",
+            "4:",
+            a0 = inout(ymm_reg) *a0,
+            a1 = inout(ymm_reg) *a1,
+            a2 = inout(ymm_reg) *a2,
+            a3 = inout(ymm_reg) *a3,
+            a4 = inout(ymm_reg) *a4,
+            a5 = inout(ymm_reg) *a5,
+            a6 = inout(ymm_reg) *a6,
+            a7 = inout(ymm_reg) *a7,
+            a8 = inout(ymm_reg) *a8,
+            a9 = inout(ymm_reg) *a9,
+            a10 = inout(ymm_reg) *a10,
+            a11 = inout(ymm_reg) *a11,
+            x0 = out(ymm_reg) _,
+            x1 = out(ymm_reg) _,
+            t0 = out(ymm_reg) _,
+            t1 = out(ymm_reg) _,
+            wp = inout(reg) w.as_ptr() => _,
+            xp = inout(reg) x.as_ptr() => _,
+            k = inout(reg) blocks => _,
+            tp = inout(reg) tp => _,
+            ts = in(reg) ts,
+            mp = in(reg) mp,
+            odd = in(reg) ODD_MASK.0.as_ptr(),
+            options(nostack, readonly),
+        );
+    }
+}
+
+/// The odd-value mask of [`bf16_even_odd`] in memory, for the `vpand` of the bf16 group loop
+/// (a register for it would be the 17th).
+#[repr(C, align(32))]
+struct OddMask([u32; 8]);
+static ODD_MASK: OddMask = OddMask([0xffff_0000; 8]);
+
+/// [`dense_i8`] on the layout `Grouping::AVX2_I8`: per group of 4 rows, its blocks in storage
+/// order (one sequential stream), then its rows' tails, each widened and multiply-added as
+/// [`int_sums`] does ([`group_i8`]); exact, so the same bits. The rows after the last group are
+/// row-major.
+#[target_feature(enable = "avx2,fma,f16c")]
+fn dense_i8_grouped(q: &[i8], scale: &[f32], b: &[f32], x: &[f32], y: &mut [f32]) {
+    const R: usize = INT_GROUP;
+    let xq = ActivationsI16::quantise(x);
+    let n = xq.len();
+    let (codes, _) = xq.padded_codes().as_chunks::<BLOCK>();
+    let full = (n / BLOCK).min(codes.len());
+    let tail = n - full * BLOCK;
+    let used = &codes[..n.div_ceil(BLOCK).min(codes.len())];
+    let (groups, _) = y.as_chunks_mut::<R>();
+    let grouped = groups.len() * R;
+    let (scales, _) = scale.as_chunks::<R>();
+    let (biases, _) = b.as_chunks::<R>();
+    for (g, ((ys, sc), bs)) in groups.iter_mut().zip(scales).zip(biases).enumerate() {
+        let values = q.get(g * R * n..).unwrap_or(&[]);
+        let (blocks, _) = values.as_chunks::<BLOCK>();
+        let (blocks, _) = blocks.as_chunks::<R>();
+        let blocks = &blocks[..full.min(blocks.len())];
+        let tails = values.get(R * full * BLOCK..).unwrap_or(&[]);
+        let fast = Tails::new(tails, tail, R);
+        let mut acc = [_mm256_setzero_si256(); R];
+        group_i8(&mut acc, blocks, used, fast);
+        if tail > 0
+            && fast.is_none()
+            && let Some(cb) = codes.get(full)
+        {
+            let cv: __m256i = bytemuck::cast(*cb);
+            for (r, acc) in acc.iter_mut().enumerate() {
+                let wt = tail_block(tails.get(r * tail..).unwrap_or(&[]), tail);
+                let wv = _mm256_cvtepi8_epi16(bytemuck::cast::<[i8; BLOCK], __m128i>(wt));
+                *acc = _mm256_add_epi32(*acc, _mm256_madd_epi16(wv, cv));
+            }
+        }
+        *ys = finish4(int_sum4(acc), xq.scale(), sc, bs);
+    }
+    let (rest, at) = (q.get(grouped * n..).unwrap_or(&[]), grouped);
+    int_rows(&xq, rest, &scale[at..], &b[at..], &mut y[at..], codes);
+}
+
+/// One group of `Grouping::AVX2_I8` added into `acc`: per block the codes loaded once, then per
+/// row `vpmovsxbw` of its 16 weights, `vpmaddwd` against the codes and `vpaddd`; then (with
+/// `tails`) each row's tail against the codes' next block by a 16-weight load that runs into
+/// the next rows' tails: the codes past the input are zero, so those weights add nothing (no
+/// mask needed: integer products are exact).
+#[inline]
+#[target_feature(enable = "avx2,fma,f16c")]
+fn group_i8(
+    acc: &mut [__m256i; INT_GROUP],
+    w: &[[[i8; BLOCK]; INT_GROUP]],
+    codes: &[[i16; BLOCK]],
+    tails: Option<Tails<'_, i8>>,
+) {
+    // `codes` holds the blocks and, with tails, one more; were it shorter, fewer blocks and no
+    // tails (wrong sums, never a read out of bounds).
+    let blocks = w.len().min(codes.len());
+    let tails = tails.filter(|_| codes.len() > blocks);
+    let (tp, ts) = match tails {
+        Some(t) => (t.values.as_ptr(), t.stride_bytes()),
+        None => (core::ptr::null(), 0),
+    };
+    let [a0, a1, a2, a3] = acc;
+    #[allow(unsafe_code)]
+    // SAFETY: the loop reads `blocks` blocks of `w` and of `codes` (both at least that long),
+    // the tails part (only with `tails`) the codes' next block (checked above) and 16 bytes at
+    // each of the 4 row offsets of `tails.values` (`Tails::new` checked the length). It writes
+    // only its register operands and the flags. Compiled for, and only called on, AVX2 + FMA +
+    // F16C CPUs.
+    unsafe {
+        core::arch::asm!(
+            "test {k}, {k}",
+            "jz 3f",
+            "2:",
+            "vmovdqu {c}, ymmword ptr [{cp}]",
+            "vpmovsxbw {t}, xmmword ptr [{wp}]",
+            "vpmaddwd {t}, {t}, {c}",
+            "vpaddd {a0}, {a0}, {t}",
+            "vpmovsxbw {t}, xmmword ptr [{wp} + 16]",
+            "vpmaddwd {t}, {t}, {c}",
+            "vpaddd {a1}, {a1}, {t}",
+            "vpmovsxbw {t}, xmmword ptr [{wp} + 32]",
+            "vpmaddwd {t}, {t}, {c}",
+            "vpaddd {a2}, {a2}, {t}",
+            "vpmovsxbw {t}, xmmword ptr [{wp} + 48]",
+            "vpmaddwd {t}, {t}, {c}",
+            "vpaddd {a3}, {a3}, {t}",
+            "add {wp}, 64",
+            "add {cp}, 32",
+            "dec {k}",
+            "jnz 2b",
+            "3:",
+            "test {ts}, {ts}",
+            "jz 4f",
+            "vmovdqu {c}, ymmword ptr [{cp}]",
+            "vpmovsxbw {t}, xmmword ptr [{tp}]",
+            "vpmaddwd {t}, {t}, {c}",
+            "vpaddd {a0}, {a0}, {t}",
+            "add {tp}, {ts}",
+            "vpmovsxbw {t}, xmmword ptr [{tp}]",
+            "vpmaddwd {t}, {t}, {c}",
+            "vpaddd {a1}, {a1}, {t}",
+            "add {tp}, {ts}",
+            "vpmovsxbw {t}, xmmword ptr [{tp}]",
+            "vpmaddwd {t}, {t}, {c}",
+            "vpaddd {a2}, {a2}, {t}",
+            "add {tp}, {ts}",
+            "vpmovsxbw {t}, xmmword ptr [{tp}]",
+            "vpmaddwd {t}, {t}, {c}",
+            "vpaddd {a3}, {a3}, {t}",
+            "4:",
+            a0 = inout(ymm_reg) *a0,
+            a1 = inout(ymm_reg) *a1,
+            a2 = inout(ymm_reg) *a2,
+            a3 = inout(ymm_reg) *a3,
+            c = out(ymm_reg) _,
+            t = out(ymm_reg) _,
+            wp = inout(reg) w.as_ptr() => _,
+            cp = inout(reg) codes.as_ptr() => _,
+            k = inout(reg) blocks => _,
+            tp = inout(reg) tp => _,
+            ts = in(reg) ts,
+            options(nostack, readonly),
+        );
     }
 }

@@ -76,7 +76,7 @@ token_kernels!(Avx512 {
     fn dense_f16(w: &[u16], b: &[f32], x: &[f32], y: &mut [f32]) => dense_f16;
     /// [`super::dense_bf16`] on AVX-512.
     fn dense_bf16(w: &[u16], b: &[f32], x: &[f32], y: &mut [f32]) => dense_bf16;
-    /// [`super::dense_bf16_grouped`] on AVX-512: the same sums as [`Avx512::dense_bf16`] on
+    /// [`Avx512::dense_bf16`] on the layout `Grouping::AVX512_BF16`: the same sums as on
     /// the row-major matrix, read as one sequential stream.
     fn dense_bf16_grouped(w: &[u16], b: &[f32], x: &[f32], y: &mut [f32]) => dense_bf16_grouped;
     /// [`super::gelu_in_place`] in 16-lane registers: the same operations per element (no
@@ -378,13 +378,14 @@ fn dense_bf16(w: &[u16], b: &[f32], x: &[f32], y: &mut [f32]) {
 
 /// The grouped bf16 kernel: per group of 8 rows, its blocks in storage order (block `k` of
 /// rows 0..8, then block `k + 1`), each row's sum built block by block in the same order as
-/// [`bf16_sums`] on the row-major matrix (whole blocks only: [`super::groups_bf16`]), so the
+/// [`bf16_sums`] on the row-major matrix (whole blocks and groups only: `Grouping::fits`), so the
 /// same bits. A group's weights are one sequential run of memory.
 #[target_feature(enable = "avx512f,avx512bw")]
 fn dense_bf16_grouped(w: &[u16], b: &[f32], x: &[f32], y: &mut [f32]) {
     const PAIR: usize = 2 * BLOCK;
-    const _: () = assert!(PAIR == super::GROUP_BLOCK && ROWS == super::GROUP_ROWS);
-    debug_assert!(w.len() == x.len() * y.len() && super::groups_bf16(y.len(), x.len()));
+    const G: super::Grouping = super::Grouping::AVX512_BF16;
+    const _: () = assert!(PAIR == G.block && ROWS == G.rows && G.whole);
+    debug_assert!(w.len() == x.len() * y.len() && G.fits(y.len(), x.len()));
     let xs = EvenOdd::split(x);
     let n_full = (xs.len / PAIR).min(xs.blocks.len());
     let (groups, _) = y.as_chunks_mut::<ROWS>();
