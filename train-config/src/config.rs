@@ -5,12 +5,11 @@ use serde::{Deserialize, Serialize};
 use crate::error::{ConfigError, Result};
 use crate::presets;
 
-/// Declares [`AgentKind`] from the agent table: a row per agent gives its variant, its name (in
-/// configs, on the command line, in checkpoints), whether it is hierarchical, its defaults over
-/// the base config and how it reads its dataset's preset columns.
-macro_rules! agent_table {
+/// Declares [`AgentKind`] from the agent table ([`for_each_agent!`]).
+macro_rules! agent_kind {
     ($($(#[doc = $doc:literal])*
-       $variant:ident = $name:literal, $hierarchical:literal, $defaults:path, $preset:path;)*) => {
+       $variant:ident = $name:literal, $hierarchical:literal, $defaults:path, $preset:path,
+       $module:ident;)*) => {
         /// Which agent to train (one row of the agent table each).
         #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
         pub enum AgentKind {
@@ -44,29 +43,40 @@ pub(crate) struct AgentRow {
     pub(crate) preset: presets::Preset,
 }
 
-// The agent table. A new agent is a row here (with its `get_config` defaults and its preset
-// columns in presets.rs when they are not an existing agent's) and its file in the trainer's
-// `src/agent/` with its line in `parts` (trainer/README.md "Adding an agent").
-agent_table! {
-    /// LAVL (LAN value, goal-only representation, hierarchical AWR).
-    Lavl = "lavl", true, presets::lavl_defaults, presets::lavl_preset;
-    /// HIQL as OGBench implements it.
-    Hiql = "hiql", true, presets::hiql_defaults, presets::baseline_preset;
-    /// GCIVL as OGBench implements it.
-    Gcivl = "gcivl", false, presets::base_defaults, presets::baseline_preset;
-    /// GCBC as OGBench implements it: goal-conditioned behaviour cloning, no value.
-    Gcbc = "gcbc", false, presets::base_defaults, presets::no_preset;
-    /// GCIQL as OGBench implements it: IQL's Q and V by expectile, a DDPG+BC actor.
-    Gciql = "gciql", false, presets::gciql_defaults, presets::gciql_preset;
-    /// QRL as OGBench implements it: an IQE quasimetric value with a dual constraint, latent
-    /// dynamics and a DDPG+BC actor.
-    Qrl = "qrl", false, presets::qrl_defaults, presets::qrl_preset;
-    /// CRL as OGBench implements it: a contrastive critic, a DDPG+BC actor.
-    Crl = "crl", false, presets::crl_defaults, presets::crl_preset;
-    /// LAVL-HV, the paper's ablation: HIQL with its high-level advantages from a separate LAN
-    /// value trained by LAVL's value loss.
-    LavlHv = "lavl-hv", true, presets::lavl_hv_defaults, presets::lavl_hv_preset;
+/// The agent table, handed to the macro `$callback`: a row per agent gives its variant, its
+/// name (in configs, on the command line, in checkpoints), whether it is hierarchical, its
+/// defaults over the base config (`presets`), how it reads its dataset's preset columns, and
+/// the module of its file in the trainer's `src/agent/`. This crate declares [`AgentKind`] from
+/// it, the trainer its agent modules and their parts: one registry for both crates (this one
+/// has no burn, for the fuzzer and the CLI's parsing), so a new agent is its trainer file and a
+/// row here (trainer/README.md "Adding an agent").
+#[macro_export]
+macro_rules! for_each_agent {
+    ($callback:ident) => {
+        $callback! {
+        /// LAVL (LAN value, goal-only representation, hierarchical AWR).
+        Lavl = "lavl", true, presets::lavl_defaults, presets::lavl_preset, lavl;
+        /// HIQL as OGBench implements it.
+        Hiql = "hiql", true, presets::hiql_defaults, presets::baseline_preset, hiql;
+        /// GCIVL as OGBench implements it.
+        Gcivl = "gcivl", false, presets::base_defaults, presets::baseline_preset, gcivl;
+        /// GCBC as OGBench implements it: goal-conditioned behaviour cloning, no value.
+        Gcbc = "gcbc", false, presets::base_defaults, presets::no_preset, gcbc;
+        /// GCIQL as OGBench implements it: IQL's Q and V by expectile, a DDPG+BC actor.
+        Gciql = "gciql", false, presets::gciql_defaults, presets::gciql_preset, gciql;
+        /// QRL as OGBench implements it: an IQE quasimetric value with a dual constraint, latent
+        /// dynamics and a DDPG+BC actor.
+        Qrl = "qrl", false, presets::qrl_defaults, presets::qrl_preset, qrl;
+        /// CRL as OGBench implements it: a contrastive critic, a DDPG+BC actor.
+        Crl = "crl", false, presets::crl_defaults, presets::crl_preset, crl;
+        /// LAVL-HV, the paper's ablation: HIQL with its high-level advantages from a separate LAN
+        /// value trained by LAVL's value loss.
+        LavlHv = "lavl-hv", true, presets::lavl_hv_defaults, presets::lavl_hv_preset, lavl_hv;
+        }
+    };
 }
+
+for_each_agent!(agent_kind);
 
 impl AgentKind {
     /// Whether the agent acts through a high actor (a subgoal) and a low actor (the action);

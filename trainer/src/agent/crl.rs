@@ -17,6 +17,9 @@ const PSI: [NetId; 2] = [
     NetId::TrainOnly("critic.1.psi"),
 ];
 
+/// This agent's entry in the agent table (`add_nets`, its loss, its value).
+pub(super) const PARTS: Parts = (add_nets, Agent::crl_loss, None);
+
 /// CRL's networks: the flat actor and, per critic member, `phi` on `[s; a]` and `psi` on `g`
 /// (no targets).
 pub(super) fn add_nets(b: &mut NetsBuilder<'_>) {

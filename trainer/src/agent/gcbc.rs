@@ -6,6 +6,9 @@ use burn::tensor::Tensor;
 
 use super::*;
 
+/// This agent's entry in the agent table (`add_nets`, its loss, its value).
+pub(super) const PARTS: Parts = (add_nets, Agent::gcbc_loss, None);
+
 /// GCBC's one network: its actor, without targets.
 pub(super) fn add_nets(b: &mut NetsBuilder<'_>) {
     b.flat_actor();

@@ -9,6 +9,9 @@ use super::*;
 const VALUE: NetId = NetId::TrainOnly("value");
 const CRITIC: [NetId; 2] = [NetId::TrainOnly("critic.0"), NetId::TrainOnly("critic.1")];
 
+/// This agent's entry in the agent table (`add_nets`, its loss, its value).
+pub(super) const PARTS: Parts = (add_nets, Agent::gciql_loss, Some(Agent::gciql_value));
+
 /// GCIQL's networks: the flat actor, V on `[s; g]`, the two critic heads on `[s; g; a]` and the
 /// heads' targets.
 pub(super) fn add_nets(b: &mut NetsBuilder<'_>) {

@@ -5,6 +5,9 @@ use burn::tensor::Tensor;
 
 use super::*;
 
+/// This agent's entry in the agent table (`add_nets`, its loss, its value).
+pub(super) const PARTS: Parts = (add_nets, Agent::gcivl_loss, Some(Agent::gcivl_value));
+
 /// GCIVL's networks: its flat actor, two value heads, and the heads' targets.
 pub(super) fn add_nets(b: &mut NetsBuilder<'_>) {
     b.flat_actor();

@@ -5,6 +5,9 @@ use burn::tensor::Tensor;
 
 use super::*;
 
+/// This agent's entry in the agent table (`add_nets`, its loss, its value).
+pub(super) const PARTS: Parts = (add_nets, Agent::hiql_loss, Some(Agent::hiql_value));
+
 /// HIQL's networks after the shared actors: `goal_rep`, two value heads, and the heads' targets.
 pub(super) fn add_nets(b: &mut NetsBuilder<'_>) {
     let c = b.c;

@@ -6,6 +6,9 @@ use burn::tensor::Tensor;
 
 use super::*;
 
+/// This agent's entry in the agent table (`add_nets`, its loss, its value).
+pub(super) const PARTS: Parts = (add_nets, Agent::lavl_loss, Some(Agent::lavl_value));
+
 /// LAVL's networks after the shared actors: `rep`, the value networks of its `value_arch`, and
 /// their EMA targets.
 pub(super) fn add_nets(b: &mut NetsBuilder<'_>) {

@@ -11,6 +11,9 @@ use super::*;
 const HIGH_STATE: NetId = NetId::TrainOnly("high_value.state");
 const HIGH_GOAL: NetId = NetId::TrainOnly("high_value.goal");
 
+/// This agent's entry in the agent table (`add_nets`, its loss, its value).
+pub(super) const PARTS: Parts = (add_nets, Agent::lavl_hv_loss, Some(Agent::lavl_hv_value));
+
 /// HIQL's networks, then the high value's encoders `phi_S`, `phi_G`, and their targets.
 pub(super) fn add_nets(b: &mut NetsBuilder<'_>) {
     hiql::add_nets(b);

@@ -2,7 +2,7 @@
 //! HIQL and GCIVL, the flat actor and DDPG+BC loss of GCIQL, QRL and CRL) here, and each agent's
 //! networks, losses and value in its own file: `lavl.rs`, `lavl_hv.rs`, `hiql.rs`, `gcivl.rs`,
 //! `gciql.rs`, `qrl.rs`, `crl.rs`, `gcbc.rs` (docs/ogbench.md 4.3, 4.4, 4.8; docs/lavl.md 2 to 6,
-//! 12). `parts` lists them, a line each.
+//! 12). lavl-train-config's agent table lists them (`parts`).
 //!
 //! A loss gets three parameter lists: `online` (possibly autodiff leaves; the gradient flows
 //! only through these), `plain` (the same values without autodiff, for gradient-stopped calls
@@ -20,15 +20,6 @@ use crate::nn::{
 use crate::sampler::{BatchIndices, BatchSpec, gather_actions, gather_obs};
 use crate::value_arch::{IQE_COMPONENT_DIM, bilinear_value, dot_value, iqe_value, mrn_value};
 use burn::tensor::Device;
-
-mod crl;
-mod gcbc;
-mod gciql;
-mod gcivl;
-mod hiql;
-mod lavl;
-mod lavl_hv;
-mod qrl;
 
 /// LAN distance epsilon: `d = sqrt(sum (phi_S - phi_G)^2 + 1e-6)` (docs/lavl.md 2), the runtime's
 /// constant so that trainer and runtime values agree.
@@ -160,24 +151,25 @@ type Parts = (
     Option<ValueFn>,
 );
 
-/// Every agent, a line each. A new agent is a file with its parts and a line here (and its row
-/// in lavl-train-config's agent table, trainer/README.md "Adding an agent").
-fn parts(kind: AgentKind) -> Parts {
-    match kind {
-        AgentKind::Lavl => (lavl::add_nets, Agent::lavl_loss, Some(Agent::lavl_value)),
-        AgentKind::Hiql => (hiql::add_nets, Agent::hiql_loss, Some(Agent::hiql_value)),
-        AgentKind::Gcivl => (gcivl::add_nets, Agent::gcivl_loss, Some(Agent::gcivl_value)),
-        AgentKind::Gcbc => (gcbc::add_nets, Agent::gcbc_loss, None),
-        AgentKind::Gciql => (gciql::add_nets, Agent::gciql_loss, Some(Agent::gciql_value)),
-        AgentKind::Qrl => (qrl::add_nets, Agent::qrl_loss, Some(Agent::qrl_value)),
-        AgentKind::Crl => (crl::add_nets, Agent::crl_loss, None),
-        AgentKind::LavlHv => (
-            lavl_hv::add_nets,
-            Agent::lavl_hv_loss,
-            Some(Agent::lavl_hv_value),
-        ),
-    }
+/// Declares a module per row of lavl-train-config's agent table (its last field) and `parts`,
+/// which maps each agent to that module's `PARTS`: the table is the one registry, so an agent
+/// is its file and its row (trainer/README.md "Adding an agent").
+macro_rules! agent_modules {
+    ($($(#[doc = $doc:literal])*
+       $variant:ident = $name:literal, $hierarchical:literal, $defaults:path, $preset:path,
+       $module:ident;)*) => {
+        $(mod $module;)*
+
+        /// Every agent's parts, from its file.
+        fn parts(kind: AgentKind) -> Parts {
+            match kind {
+                $(AgentKind::$variant => $module::PARTS,)*
+            }
+        }
+    };
 }
+
+lavl_train_config::for_each_agent!(agent_modules);
 
 /// What an agent's `add_nets` appends its networks to: the online layout, the indices the
 /// agent's losses look its networks up by, and which networks get EMA targets.

@@ -14,6 +14,9 @@ const ALPHA_LOGIT: NetId = NetId::TrainOnly("value.alpha_logit");
 const LOG_LAMBDA: NetId = NetId::TrainOnly("lambda.log");
 const DYNAMICS: NetId = NetId::TrainOnly("dynamics");
 
+/// This agent's entry in the agent table (`add_nets`, its loss, its value).
+pub(super) const PARTS: Parts = (add_nets, Agent::qrl_loss, Some(Agent::qrl_value));
+
 /// QRL's networks: the flat actor, `phi`, IQE's mixing logit, log lambda and the dynamics
 /// model (no targets).
 pub(super) fn add_nets(b: &mut NetsBuilder<'_>) {
