@@ -338,6 +338,7 @@ fn dense_float_grouped<T: bytemuck::Pod + Default>(
     let tail = n - full * BLOCK;
     let (groups, _) = y.as_chunks_mut::<R>();
     let grouped = groups.len() * R;
+    let (biases, _) = b.as_chunks::<R>();
     let xs = &x.blocks[..x.used.min(MAX_BLOCKS)];
     for (g, ys) in groups.iter_mut().enumerate() {
         let values = w.get(g * R * n..).unwrap_or(&[]);
@@ -360,9 +361,11 @@ fn dense_float_grouped<T: bytemuck::Pod + Default>(
                 acc[1] = _mm256_fmadd_ps(w1, xv[1], acc[1]);
             }
         }
-        let sums = reduce(acc);
-        for (r, yo) in ys.iter_mut().enumerate() {
-            *yo = sums[r] + b[g * R + r];
+        if let Some(bs) = biases.get(g) {
+            let sums = reduce(acc);
+            for ((yo, s), bo) in ys.iter_mut().zip(sums).zip(bs) {
+                *yo = s + bo;
+            }
         }
     }
     let rest = w.get(grouped * n..).unwrap_or(&[]);
