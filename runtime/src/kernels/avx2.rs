@@ -97,7 +97,7 @@ impl Input {
 
 /// The sums of `R` rows against `x`: [`block_sums`] on their row-major blocks. `rows[r]` starts
 /// at row `r` and runs to the end of the matrix, so that a row's tail block can be read whole
-/// from the next row's values and masked ([`Tail::block`]) instead of copied.
+/// from the next row's values and masked ([`tail_block`]) instead of copied.
 #[inline]
 #[target_feature(enable = "avx2,fma,f16c")]
 fn float_sums<const R: usize, T: bytemuck::Pod + Default>(
