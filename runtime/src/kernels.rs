@@ -435,9 +435,9 @@ impl Grouping {
         block: BLOCK,
         whole: false,
     };
-    /// The AVX2 int8 kernel's layout: 4 rows of 16-weight blocks.
+    /// The AVX2 int8 kernel's layout: 8 rows of 16-weight blocks.
     pub(crate) const AVX2_I8: Grouping = Grouping {
-        rows: 4,
+        rows: 8,
         block: BLOCK,
         whole: false,
     };

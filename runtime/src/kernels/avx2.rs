@@ -17,6 +17,8 @@ use core::arch::x86_64::{
     _mm256_setzero_si256, _mm256_slli_epi32,
 };
 
+use core::mem::MaybeUninit;
+
 use super::{ActivationsI16, BLOCK};
 use crate::blob::MAX_WIDTH;
 
@@ -66,32 +68,52 @@ token_kernels!(Avx2 {
 
 /// A layer input in 16-value blocks as the float kernels read it, the last block zero-padded:
 /// in order for f32 and f16, each block's even values then its odd values for bf16 (whose
-/// weights are widened into even and odd registers).
+/// weights are widened into even and odd registers). Only the blocks in use are written:
+/// zeroing all 64 (and moving a returned 4 KiB struct) took a sixth of a small network's step.
 #[repr(C, align(64))]
 struct Input {
-    blocks: [[f32; BLOCK]; MAX_BLOCKS],
-    /// Blocks in use: `ceil(len / 16)`.
+    blocks: [MaybeUninit<[f32; BLOCK]>; MAX_BLOCKS],
+    /// Blocks in use, all written: `ceil(len / 16)`.
     used: usize,
 }
 
 impl Input {
+    /// An input with no blocks in use, to [`Input::fill`] in place.
+    const EMPTY: Input = Input {
+        blocks: [MaybeUninit::uninit(); MAX_BLOCKS],
+        used: 0,
+    };
+
+    /// Writes the blocks of `x` (up to `MAX_WIDTH` values).
     #[inline(always)]
-    fn new(x: &[f32], even_odd: bool) -> Input {
+    fn fill(&mut self, x: &[f32], even_odd: bool) {
         let x = &x[..x.len().min(MAX_WIDTH)];
-        let mut input = Input {
-            blocks: [[0.0; BLOCK]; MAX_BLOCKS],
-            used: x.len().div_ceil(BLOCK),
-        };
-        for (blk, xb) in input.blocks.iter_mut().zip(x.chunks(BLOCK)) {
+        let mut used = 0;
+        for (blk, xb) in self.blocks.iter_mut().zip(x.chunks(BLOCK)) {
+            let mut b = [0.0f32; BLOCK];
             if even_odd {
                 for (i, v) in xb.iter().enumerate() {
-                    blk[(i % 2) * (BLOCK / 2) + i / 2] = *v;
+                    b[(i % 2) * (BLOCK / 2) + i / 2] = *v;
                 }
             } else {
-                blk[..xb.len()].copy_from_slice(xb);
+                b[..xb.len()].copy_from_slice(xb);
             }
+            blk.write(b);
+            used += 1;
         }
-        input
+        self.used = used;
+    }
+
+    /// The blocks in use.
+    #[inline(always)]
+    fn blocks(&self) -> &[[f32; BLOCK]] {
+        let used = &self.blocks[..self.used.min(MAX_BLOCKS)];
+        #[allow(unsafe_code)]
+        // SAFETY: `fill` wrote blocks `0..used` (and `EMPTY` has none); `MaybeUninit<T>` has
+        // `T`'s layout.
+        unsafe {
+            &*(core::ptr::from_ref(used) as *const [[f32; BLOCK]])
+        }
     }
 }
 
@@ -180,7 +202,7 @@ fn block_sums<'w, const R: usize, T: Copy + Default + 'w>(
 ) -> [f32; R] {
     let full = full.min(x.used);
     let mut acc = [[_mm256_setzero_ps(); 2]; R];
-    for (k, xb) in x.blocks[..full].iter().enumerate() {
+    for (k, xb) in x.blocks()[..full].iter().enumerate() {
         let xv: [__m256; 2] = bytemuck::cast(*xb);
         for (r, acc) in acc.iter_mut().enumerate() {
             let [w0, w1] = widen(block(r, k));
@@ -189,7 +211,7 @@ fn block_sums<'w, const R: usize, T: Copy + Default + 'w>(
         }
     }
     if full < x.used {
-        let xv: [__m256; 2] = bytemuck::cast(x.blocks[full]);
+        let xv: [__m256; 2] = bytemuck::cast(x.blocks()[full]);
         for (r, acc) in acc.iter_mut().enumerate() {
             let [w0, w1] = widen(&tail(r));
             acc[0] = _mm256_fmadd_ps(w0, xv[0], acc[0]);
@@ -258,13 +280,15 @@ fn dense_float<T: bytemuck::Pod + Default>(
 
 #[target_feature(enable = "avx2,fma,f16c")]
 fn dense_f32(w: &[f32], b: &[f32], x: &[f32], y: &mut [f32]) {
-    let input = Input::new(x, false);
+    let mut input = Input::EMPTY;
+    input.fill(x, false);
     dense_float(w, b, &input, x.len(), y, |blk| bytemuck::cast(*blk));
 }
 
 #[target_feature(enable = "avx2,fma,f16c")]
 fn dense_f16(w: &[u16], b: &[f32], x: &[f32], y: &mut [f32]) {
-    let input = Input::new(x, false);
+    let mut input = Input::EMPTY;
+    input.fill(x, false);
     dense_float(w, b, &input, x.len(), y, |blk| f16_block(blk));
 }
 
@@ -297,14 +321,15 @@ fn bf16_even_odd(blk: &[u16; BLOCK]) -> [__m256; 2] {
 
 #[target_feature(enable = "avx2,fma,f16c")]
 fn dense_bf16(w: &[u16], b: &[f32], x: &[f32], y: &mut [f32]) {
-    let input = Input::new(x, true);
+    let mut input = Input::EMPTY;
+    input.fill(x, true);
     dense_float(w, b, &input, x.len(), y, |blk| bf16_even_odd(blk));
 }
 
 /// Rows per group of `Grouping::AVX2_FLOAT`.
 const FLOAT_GROUP: usize = 6;
 /// Rows per group of `Grouping::AVX2_I8`.
-const INT_GROUP: usize = 4;
+const INT_GROUP: usize = 8;
 const _: () = {
     assert!(super::Grouping::AVX2_FLOAT.rows == FLOAT_GROUP);
     assert!(super::Grouping::AVX2_FLOAT.block == BLOCK);
@@ -312,11 +337,12 @@ const _: () = {
     assert!(super::Grouping::AVX2_I8.block == BLOCK);
 };
 
-/// `y = W x + b` on the layout `Grouping::AVX2_FLOAT`: each group's blocks read in storage
-/// order, one sequential stream, then its rows' tails (each one masked load, [`tail_block`]);
-/// each row summed with the operations of [`block_sums`] (two accumulators, block by block, the
-/// zero-padded tail block last, [`reduce`]), so the same bits as [`dense_float`] on the
-/// row-major matrix. The rows after the last group are row-major.
+/// `y = W x + b` on the layout `Grouping::AVX2_FLOAT`: each row summed with the operations of
+/// [`block_sums`] (two accumulators, block by block, the zero-padded tail block last,
+/// [`reduce`]), so the same bits as [`dense_float`] on the row-major matrix. The groups whose
+/// tail reads stay inside `w` (all but perhaps the last) go through one loop over the whole
+/// matrix (`stream`: [`stream_f32`], [`stream_f16`], [`stream_bf16`]), one sequential read;
+/// the rest through [`block_sums`]. The rows after the last group are row-major.
 #[inline]
 #[target_feature(enable = "avx2,fma,f16c")]
 fn dense_float_grouped<T: bytemuck::Pod + Default>(
@@ -326,12 +352,7 @@ fn dense_float_grouped<T: bytemuck::Pod + Default>(
     n: usize,
     y: &mut [f32],
     widen: impl Fn(&[T; BLOCK]) -> [__m256; 2] + Copy,
-    group: impl Fn(
-        &mut [[__m256; 2]; FLOAT_GROUP],
-        &[[[T; BLOCK]; FLOAT_GROUP]],
-        &[[f32; BLOCK]],
-        Option<Tails<'_, T>>,
-    ),
+    stream: impl Fn(&mut [[f32; FLOAT_GROUP]], &[T], usize, &[[f32; BLOCK]]) -> usize,
 ) {
     const R: usize = FLOAT_GROUP;
     let full = (n / BLOCK).min(x.used);
@@ -339,33 +360,28 @@ fn dense_float_grouped<T: bytemuck::Pod + Default>(
     let (groups, _) = y.as_chunks_mut::<R>();
     let grouped = groups.len() * R;
     let (biases, _) = b.as_chunks::<R>();
-    let xs = &x.blocks[..x.used.min(MAX_BLOCKS)];
-    for (g, ys) in groups.iter_mut().enumerate() {
+    let streamed = stream(groups, w, n, x.blocks());
+    let mut all = groups.iter_mut().zip(biases).enumerate();
+    for (_, (ys, bs)) in all.by_ref().take(streamed) {
+        for (yo, bo) in ys.iter_mut().zip(bs) {
+            *yo += bo;
+        }
+    }
+    for (g, (ys, bs)) in all {
         let values = w.get(g * R * n..).unwrap_or(&[]);
         let (blocks, _) = values.as_chunks::<BLOCK>();
         let (blocks, _) = blocks.as_chunks::<R>();
         let blocks = &blocks[..full.min(blocks.len())];
         let tails = values.get(R * full * BLOCK..).unwrap_or(&[]);
-        let fast = Tails::new(tails, tail, R);
-        let mut acc = [[_mm256_setzero_ps(); 2]; R];
-        group(&mut acc, blocks, xs, fast);
-        if tail > 0
-            && fast.is_none()
-            && let Some(xb) = x.blocks.get(full)
-        {
-            let xv: [__m256; 2] = bytemuck::cast(*xb);
-            for (r, acc) in acc.iter_mut().enumerate() {
-                let wt = tail_block(tails.get(r * tail..).unwrap_or(&[]), tail);
-                let [w0, w1] = widen(&wt);
-                acc[0] = _mm256_fmadd_ps(w0, xv[0], acc[0]);
-                acc[1] = _mm256_fmadd_ps(w1, xv[1], acc[1]);
-            }
-        }
-        if let Some(bs) = biases.get(g) {
-            let sums = reduce(acc);
-            for ((yo, s), bo) in ys.iter_mut().zip(sums).zip(bs) {
-                *yo = s + bo;
-            }
+        let sums = block_sums::<R, T>(
+            blocks.len(),
+            |r, k| &blocks[k][r],
+            |r| tail_block(tails.get(r * tail..).unwrap_or(&[]), tail),
+            x,
+            widen,
+        );
+        for ((yo, s), bo) in ys.iter_mut().zip(sums).zip(bs) {
+            *yo = s + bo;
         }
     }
     let rest = w.get(grouped * n..).unwrap_or(&[]);
@@ -374,7 +390,8 @@ fn dense_float_grouped<T: bytemuck::Pod + Default>(
 
 #[target_feature(enable = "avx2,fma,f16c")]
 fn dense_f32_grouped(w: &[f32], b: &[f32], x: &[f32], y: &mut [f32]) {
-    let input = Input::new(x, false);
+    let mut input = Input::EMPTY;
+    input.fill(x, false);
     dense_float_grouped(
         w,
         b,
@@ -382,13 +399,14 @@ fn dense_f32_grouped(w: &[f32], b: &[f32], x: &[f32], y: &mut [f32]) {
         x.len(),
         y,
         |blk| bytemuck::cast(*blk),
-        |a, w, x, t| group_f32(a, w, x, t),
+        |o, w, n, x| stream_f32(o, w, n, x),
     );
 }
 
 #[target_feature(enable = "avx2,fma,f16c")]
 fn dense_f16_grouped(w: &[u16], b: &[f32], x: &[f32], y: &mut [f32]) {
-    let input = Input::new(x, false);
+    let mut input = Input::EMPTY;
+    input.fill(x, false);
     dense_float_grouped(
         w,
         b,
@@ -396,13 +414,14 @@ fn dense_f16_grouped(w: &[u16], b: &[f32], x: &[f32], y: &mut [f32]) {
         x.len(),
         y,
         |blk| f16_block(blk),
-        |a, w, x, t| group_f16(a, w, x, t),
+        |o, w, n, x| stream_f16(o, w, n, x),
     );
 }
 
 #[target_feature(enable = "avx2,fma,f16c")]
 fn dense_bf16_grouped(w: &[u16], b: &[f32], x: &[f32], y: &mut [f32]) {
-    let input = Input::new(x, true);
+    let mut input = Input::EMPTY;
+    input.fill(x, true);
     dense_float_grouped(
         w,
         b,
@@ -410,7 +429,7 @@ fn dense_bf16_grouped(w: &[u16], b: &[f32], x: &[f32], y: &mut [f32]) {
         x.len(),
         y,
         |blk| bf16_even_odd(blk),
-        |a, w, x, t| group_bf16(a, w, x, t),
+        |o, w, n, x| stream_bf16(o, w, n, x),
     );
 }
 
@@ -515,457 +534,315 @@ fn int_rows(
     }
 }
 
-/// The row tails of one group (`n % 16` values per row, stored one after another after the
-/// group's blocks) as the asm group loops read them: each row's tail by one 16-value load that
-/// runs into the next rows' values, ANDed with `mask` (the tail's bytes kept, the rest zeroed:
-/// the zero-padded tail block of [`block_sums`]).
-#[derive(Clone, Copy)]
-struct Tails<'a, T> {
-    values: &'a [T],
-    len: usize,
-    mask: &'a [u8],
-}
-
-impl<'a, T> Tails<'a, T> {
-    /// The tails of length `len` (1 to 15) of a group of `rows` from `values`, where every
-    /// row's 16-value read stays inside it (not so for the last group of a matrix that ends
-    /// there: [`tail_block`] copies those).
-    fn new(values: &'a [T], len: usize, rows: usize) -> Option<Tails<'a, T>> {
-        let fits = (1..BLOCK).contains(&len) && values.len() >= (rows - 1) * len + BLOCK;
-        let keep = KEEP.get(KEEP.len() / 2 - len * size_of::<T>()..)?;
-        // A 16-value mask (up to 64 bytes) lies inside KEEP for every len.
-        (fits && keep.len() >= BLOCK * size_of::<T>()).then_some(Tails {
-            values,
-            len,
-            mask: keep,
-        })
-    }
-
-    /// Bytes from one row's tail to the next's.
-    fn stride_bytes(&self) -> usize {
-        self.len * size_of::<T>()
-    }
-}
-
-/// One group of `Grouping::AVX2_FLOAT` (f32) added into `acc`: its whole blocks against `x`'s,
-/// then (where `tails` is given) each row's tail against `x`'s next block ([`Tails`]).
-#[inline]
-#[target_feature(enable = "avx2,fma,f16c")]
-fn group_f32(
-    acc: &mut [[__m256; 2]; FLOAT_GROUP],
-    w: &[[[f32; BLOCK]; FLOAT_GROUP]],
-    x: &[[f32; BLOCK]],
-    tails: Option<Tails<'_, f32>>,
-) {
-    // `x` holds the blocks and, with tails, one more: so it is made by the caller; were it
-    // shorter, fewer blocks and no tails (wrong sums, never a read out of bounds).
-    let blocks = w.len().min(x.len());
-    let tails = tails.filter(|_| x.len() > blocks);
-    let (tp, ts, mp) = match tails {
-        Some(t) => (t.values.as_ptr(), t.stride_bytes(), t.mask.as_ptr()),
-        None => (core::ptr::null(), 0, core::ptr::null()),
+/// How many of a grouped matrix's first `groups` groups (of `rows` rows of `n` values, `full`
+/// whole blocks per row and the rest a tail) lie wholly inside its `len` values with room for
+/// their tails' 16-value reads: the groups a whole-matrix loop may stream. Each row's tail is
+/// read by one 16-value load that runs into the next rows' values (masked for floats; the
+/// int8 codes past the input are zero), which the last group of a matrix may not have.
+fn streamable_groups(len: usize, groups: usize, rows: usize, n: usize, full: usize) -> usize {
+    let tail = n - (full * BLOCK).min(n);
+    let group = rows * n;
+    // The furthest value a group reads, from its start.
+    let reach = if tail == 0 {
+        group
+    } else {
+        group.max(rows * full * BLOCK + (rows - 1) * tail + BLOCK)
     };
-    let [[a0, a1], [a2, a3], [a4, a5], [a6, a7], [a8, a9], [a10, a11]] = acc;
-    #[allow(unsafe_code)]
-    // SAFETY: the loop reads `blocks` blocks of `w` and of `x` (both at least that long), the
-    // tails part (only with `tails`) `x`'s next block (`Tails::new` checked it exists) and 16
-    // values at each of the 6 row offsets of `tails.values` with their mask (`Tails::new`
-    // checked both lengths). `x`'s
-    // blocks are 64-byte aligned ([`Input`]) for `vmovaps`. It writes only its register
-    // operands and the flags. Compiled for, and only called on, AVX2 + FMA + F16C CPUs.
-    unsafe {
-        core::arch::asm!(
-            "test {k}, {k}",
-            "jz 3f",
-            "2:",
-            "vmovaps {x0}, ymmword ptr [{xp}]",
-            "vmovaps {x1}, ymmword ptr [{xp} + 32]",
-            "vfmadd231ps {a0}, {x0}, ymmword ptr [{wp} + 0]",
-            "vfmadd231ps {a1}, {x1}, ymmword ptr [{wp} + 32]",
-            "vfmadd231ps {a2}, {x0}, ymmword ptr [{wp} + 64]",
-            "vfmadd231ps {a3}, {x1}, ymmword ptr [{wp} + 96]",
-            "vfmadd231ps {a4}, {x0}, ymmword ptr [{wp} + 128]",
-            "vfmadd231ps {a5}, {x1}, ymmword ptr [{wp} + 160]",
-            "vfmadd231ps {a6}, {x0}, ymmword ptr [{wp} + 192]",
-            "vfmadd231ps {a7}, {x1}, ymmword ptr [{wp} + 224]",
-            "vfmadd231ps {a8}, {x0}, ymmword ptr [{wp} + 256]",
-            "vfmadd231ps {a9}, {x1}, ymmword ptr [{wp} + 288]",
-            "vfmadd231ps {a10}, {x0}, ymmword ptr [{wp} + 320]",
-            "vfmadd231ps {a11}, {x1}, ymmword ptr [{wp} + 352]",
-            "add {wp}, 384",
-            "add {xp}, 64",
-            "dec {k}",
-            "jnz 2b",
-            "3:",
-            "test {ts}, {ts}",
-            "jz 4f",
-            "vmovaps {x0}, ymmword ptr [{xp}]",
-            "vmovaps {x1}, ymmword ptr [{xp} + 32]",
-            "vmovups {t0}, ymmword ptr [{tp}]",
-            "vandps {t0}, {t0}, ymmword ptr [{mp}]",
-            "vmovups {t1}, ymmword ptr [{tp} + 32]",
-            "vandps {t1}, {t1}, ymmword ptr [{mp} + 32]",
-            "vfmadd231ps {a0}, {x0}, {t0}",
-            "vfmadd231ps {a1}, {x1}, {t1}",
-            "add {tp}, {ts}",
-            "vmovups {t0}, ymmword ptr [{tp}]",
-            "vandps {t0}, {t0}, ymmword ptr [{mp}]",
-            "vmovups {t1}, ymmword ptr [{tp} + 32]",
-            "vandps {t1}, {t1}, ymmword ptr [{mp} + 32]",
-            "vfmadd231ps {a2}, {x0}, {t0}",
-            "vfmadd231ps {a3}, {x1}, {t1}",
-            "add {tp}, {ts}",
-            "vmovups {t0}, ymmword ptr [{tp}]",
-            "vandps {t0}, {t0}, ymmword ptr [{mp}]",
-            "vmovups {t1}, ymmword ptr [{tp} + 32]",
-            "vandps {t1}, {t1}, ymmword ptr [{mp} + 32]",
-            "vfmadd231ps {a4}, {x0}, {t0}",
-            "vfmadd231ps {a5}, {x1}, {t1}",
-            "add {tp}, {ts}",
-            "vmovups {t0}, ymmword ptr [{tp}]",
-            "vandps {t0}, {t0}, ymmword ptr [{mp}]",
-            "vmovups {t1}, ymmword ptr [{tp} + 32]",
-            "vandps {t1}, {t1}, ymmword ptr [{mp} + 32]",
-            "vfmadd231ps {a6}, {x0}, {t0}",
-            "vfmadd231ps {a7}, {x1}, {t1}",
-            "add {tp}, {ts}",
-            "vmovups {t0}, ymmword ptr [{tp}]",
-            "vandps {t0}, {t0}, ymmword ptr [{mp}]",
-            "vmovups {t1}, ymmword ptr [{tp} + 32]",
-            "vandps {t1}, {t1}, ymmword ptr [{mp} + 32]",
-            "vfmadd231ps {a8}, {x0}, {t0}",
-            "vfmadd231ps {a9}, {x1}, {t1}",
-            "add {tp}, {ts}",
-            "vmovups {t0}, ymmword ptr [{tp}]",
-            "vandps {t0}, {t0}, ymmword ptr [{mp}]",
-            "vmovups {t1}, ymmword ptr [{tp} + 32]",
-            "vandps {t1}, {t1}, ymmword ptr [{mp} + 32]",
-            "vfmadd231ps {a10}, {x0}, {t0}",
-            "vfmadd231ps {a11}, {x1}, {t1}",
-            "add {tp}, {ts}",
-            "4:",
-            a0 = inout(ymm_reg) *a0,
-            a1 = inout(ymm_reg) *a1,
-            a2 = inout(ymm_reg) *a2,
-            a3 = inout(ymm_reg) *a3,
-            a4 = inout(ymm_reg) *a4,
-            a5 = inout(ymm_reg) *a5,
-            a6 = inout(ymm_reg) *a6,
-            a7 = inout(ymm_reg) *a7,
-            a8 = inout(ymm_reg) *a8,
-            a9 = inout(ymm_reg) *a9,
-            a10 = inout(ymm_reg) *a10,
-            a11 = inout(ymm_reg) *a11,
-            x0 = out(ymm_reg) _,
-            x1 = out(ymm_reg) _,
-            t0 = out(ymm_reg) _,
-            t1 = out(ymm_reg) _,
-            wp = inout(reg) w.as_ptr() => _,
-            xp = inout(reg) x.as_ptr() => _,
-            k = inout(reg) blocks => _,
-            tp = inout(reg) tp => _,
-            ts = in(reg) ts,
-            mp = in(reg) mp,
-            options(nostack, readonly),
-        );
+    match len.checked_sub(reach) {
+        Some(spare) if group > 0 => groups.min(spare / group + 1),
+        _ => 0,
     }
 }
 
-/// One group of `Grouping::AVX2_FLOAT` (f16) added into `acc`: its whole blocks against `x`'s,
-/// then (where `tails` is given) each row's tail against `x`'s next block ([`Tails`]).
-#[inline]
-#[target_feature(enable = "avx2,fma,f16c")]
-fn group_f16(
-    acc: &mut [[__m256; 2]; FLOAT_GROUP],
-    w: &[[[u16; BLOCK]; FLOAT_GROUP]],
-    x: &[[f32; BLOCK]],
-    tails: Option<Tails<'_, u16>>,
-) {
-    // `x` holds the blocks and, with tails, one more: so it is made by the caller; were it
-    // shorter, fewer blocks and no tails (wrong sums, never a read out of bounds).
-    let blocks = w.len().min(x.len());
-    let tails = tails.filter(|_| x.len() > blocks);
-    let (tp, ts, mp) = match tails {
-        Some(t) => (t.values.as_ptr(), t.stride_bytes(), t.mask.as_ptr()),
-        None => (core::ptr::null(), 0, core::ptr::null()),
+/// The sums of the first groups of a float matrix on `Grouping::AVX2_FLOAT`, for as many
+/// groups as [`streamable_groups`] allows, by one `asm!` loop over them all (so the weights are
+/// one sequential stream and no group pays a call). Per group: 12 accumulators zeroed; per
+/// block `x`'s two registers loaded once and each row's `$row` (its 16 weights widened and
+/// multiply-added, FMA as [`block_sums`]); with a tail, each row's `$tail` (one 16-value load
+/// at the row's tail, ANDed with `KEEP`'s mask, then as `$row`); then [`reduce`]'s adds:
+/// each row's two registers, [`sum4`] on rows 0-3 and on 4-5. Writes `out[g]`, returns the
+/// number of groups done. `$row!(even, odd, r)` and `$tail!(even, odd)` give one row's
+/// instructions as one template string (`{wp}` the weights, `{x0}`/`{x1}` the input block,
+/// `{t0}`/`{t1}` scratch, `{mp}` the tail mask, `{ts}` the tail's bytes; `$extra` operands).
+macro_rules! stream_float {
+    ($(#[$doc:meta])* $name:ident($t:ty), $stride:literal, $row:ident, $tail:ident
+     $(, $extra:ident = $val:expr)*) => {
+        $(#[$doc])*
+        #[inline]
+        #[target_feature(enable = "avx2,fma,f16c")]
+        fn $name(
+            out: &mut [[f32; FLOAT_GROUP]],
+            w: &[$t],
+            n: usize,
+            x: &[[f32; BLOCK]],
+        ) -> usize {
+            let full = (n / BLOCK).min(x.len());
+            let tail = n - full * BLOCK;
+            let groups = streamable_groups(w.len(), out.len(), FLOAT_GROUP, n, full);
+            let mask = KEEP.get(KEEP.len() / 2 - tail.min(BLOCK) * size_of::<$t>()..);
+            let Some(mask) = mask.filter(|m| m.len() >= BLOCK * size_of::<$t>()) else {
+                return 0;
+            };
+            if groups == 0 || (tail > 0 && x.len() <= full) || n > MAX_WIDTH {
+                return 0;
+            }
+            #[allow(unsafe_code)]
+            // SAFETY: group `g` reads `w` from `g * 6 * n` on: its `full` blocks of 6 x 16
+            // values, then (with a tail) 16 values at each of its 6 tails, with 16 values of
+            // the mask (checked above); `streamable_groups` checked that every read of the
+            // first `groups` groups stays inside `w`. Of `x` it reads `full` blocks and, with
+            // a tail, one more (checked above), 64-byte aligned ([`Input`]) for `vmovaps`; of
+            // `out` it writes 24 bytes per group, and `groups <= out.len()`. It writes only
+            // those, its register operands and the flags. Compiled for, and only called on,
+            // AVX2 + FMA + F16C CPUs.
+            unsafe {
+                core::arch::asm!(
+                    "2:",
+                    "vxorps {a0:x}, {a0:x}, {a0:x}",
+                    "vxorps {a1:x}, {a1:x}, {a1:x}",
+                    "vxorps {a2:x}, {a2:x}, {a2:x}",
+                    "vxorps {a3:x}, {a3:x}, {a3:x}",
+                    "vxorps {a4:x}, {a4:x}, {a4:x}",
+                    "vxorps {a5:x}, {a5:x}, {a5:x}",
+                    "vxorps {a6:x}, {a6:x}, {a6:x}",
+                    "vxorps {a7:x}, {a7:x}, {a7:x}",
+                    "vxorps {a8:x}, {a8:x}, {a8:x}",
+                    "vxorps {a9:x}, {a9:x}, {a9:x}",
+                    "vxorps {a10:x}, {a10:x}, {a10:x}",
+                    "vxorps {a11:x}, {a11:x}, {a11:x}",
+                    "mov {xp}, {xb}",
+                    "mov {k}, {full}",
+                    "test {k}, {k}",
+                    "jz 4f",
+                    "3:",
+                    "vmovaps {x0}, ymmword ptr [{xp}]",
+                    "vmovaps {x1}, ymmword ptr [{xp} + 32]",
+                    $row!(a0, a1, 0),
+                    $row!(a2, a3, 1),
+                    $row!(a4, a5, 2),
+                    $row!(a6, a7, 3),
+                    $row!(a8, a9, 4),
+                    $row!(a10, a11, 5),
+                    concat!("add {wp}, ", $stride),
+                    "add {xp}, 64",
+                    "dec {k}",
+                    "jnz 3b",
+                    "4:",
+                    "test {ts}, {ts}",
+                    "jz 5f",
+                    "vmovaps {x0}, ymmword ptr [{xp}]",
+                    "vmovaps {x1}, ymmword ptr [{xp} + 32]",
+                    $tail!(a0, a1),
+                    $tail!(a2, a3),
+                    $tail!(a4, a5),
+                    $tail!(a6, a7),
+                    $tail!(a8, a9),
+                    $tail!(a10, a11),
+                    "5:",
+                    "vaddps {a0}, {a0}, {a1}",
+                    "vaddps {a2}, {a2}, {a3}",
+                    "vaddps {a4}, {a4}, {a5}",
+                    "vaddps {a6}, {a6}, {a7}",
+                    "vaddps {a8}, {a8}, {a9}",
+                    "vaddps {a10}, {a10}, {a11}",
+                    "vhaddps {a0}, {a0}, {a2}",
+                    "vhaddps {a4}, {a4}, {a6}",
+                    "vhaddps {a0}, {a0}, {a4}",
+                    "vextractf128 {x0:x}, {a0}, 1",
+                    "vaddps {a0:x}, {a0:x}, {x0:x}",
+                    "vmovups xmmword ptr [{op}], {a0:x}",
+                    // Rows 4 and 5 as `sum4` with two zero rows: lanes 0 and 1 whatever the
+                    // other operand.
+                    "vhaddps {a8}, {a8}, {a10}",
+                    "vhaddps {a8}, {a8}, {a8}",
+                    "vextractf128 {x0:x}, {a8}, 1",
+                    "vaddps {a8:x}, {a8:x}, {x0:x}",
+                    "vmovlps qword ptr [{op} + 16], {a8:x}",
+                    "add {op}, 24",
+                    "dec {g}",
+                    "jnz 2b",
+                    a0 = out(ymm_reg) _,
+                    a1 = out(ymm_reg) _,
+                    a2 = out(ymm_reg) _,
+                    a3 = out(ymm_reg) _,
+                    a4 = out(ymm_reg) _,
+                    a5 = out(ymm_reg) _,
+                    a6 = out(ymm_reg) _,
+                    a7 = out(ymm_reg) _,
+                    a8 = out(ymm_reg) _,
+                    a9 = out(ymm_reg) _,
+                    a10 = out(ymm_reg) _,
+                    a11 = out(ymm_reg) _,
+                    x0 = out(ymm_reg) _,
+                    x1 = out(ymm_reg) _,
+                    t0 = out(ymm_reg) _,
+                    t1 = out(ymm_reg) _,
+                    wp = inout(reg) w.as_ptr() => _,
+                    xp = out(reg) _,
+                    xb = in(reg) x.as_ptr(),
+                    k = out(reg) _,
+                    full = in(reg) full,
+                    ts = in(reg) tail * size_of::<$t>(),
+                    mp = in(reg) mask.as_ptr(),
+                    op = inout(reg) out.as_mut_ptr() => _,
+                    g = inout(reg) groups => _,
+                    $($extra = in(reg) $val,)*
+                    options(nostack),
+                );
+            }
+            groups
+        }
     };
-    let [[a0, a1], [a2, a3], [a4, a5], [a6, a7], [a8, a9], [a10, a11]] = acc;
-    #[allow(unsafe_code)]
-    // SAFETY: the loop reads `blocks` blocks of `w` and of `x` (both at least that long), the
-    // tails part (only with `tails`) `x`'s next block (`Tails::new` checked it exists) and 16
-    // values at each of the 6 row offsets of `tails.values` with their mask (`Tails::new`
-    // checked both lengths). `x`'s
-    // blocks are 64-byte aligned ([`Input`]) for `vmovaps`. It writes only its register
-    // operands and the flags. Compiled for, and only called on, AVX2 + FMA + F16C CPUs.
-    unsafe {
-        core::arch::asm!(
-            "test {k}, {k}",
-            "jz 3f",
-            "2:",
-            "vmovaps {x0}, ymmword ptr [{xp}]",
-            "vmovaps {x1}, ymmword ptr [{xp} + 32]",
-            "vcvtph2ps {t0}, xmmword ptr [{wp} + 0]",
-            "vfmadd231ps {a0}, {x0}, {t0}",
-            "vcvtph2ps {t1}, xmmword ptr [{wp} + 16]",
-            "vfmadd231ps {a1}, {x1}, {t1}",
-            "vcvtph2ps {t0}, xmmword ptr [{wp} + 32]",
-            "vfmadd231ps {a2}, {x0}, {t0}",
-            "vcvtph2ps {t1}, xmmword ptr [{wp} + 48]",
-            "vfmadd231ps {a3}, {x1}, {t1}",
-            "vcvtph2ps {t0}, xmmword ptr [{wp} + 64]",
-            "vfmadd231ps {a4}, {x0}, {t0}",
-            "vcvtph2ps {t1}, xmmword ptr [{wp} + 80]",
-            "vfmadd231ps {a5}, {x1}, {t1}",
-            "vcvtph2ps {t0}, xmmword ptr [{wp} + 96]",
-            "vfmadd231ps {a6}, {x0}, {t0}",
-            "vcvtph2ps {t1}, xmmword ptr [{wp} + 112]",
-            "vfmadd231ps {a7}, {x1}, {t1}",
-            "vcvtph2ps {t0}, xmmword ptr [{wp} + 128]",
-            "vfmadd231ps {a8}, {x0}, {t0}",
-            "vcvtph2ps {t1}, xmmword ptr [{wp} + 144]",
-            "vfmadd231ps {a9}, {x1}, {t1}",
-            "vcvtph2ps {t0}, xmmword ptr [{wp} + 160]",
-            "vfmadd231ps {a10}, {x0}, {t0}",
-            "vcvtph2ps {t1}, xmmword ptr [{wp} + 176]",
-            "vfmadd231ps {a11}, {x1}, {t1}",
-            "add {wp}, 192",
-            "add {xp}, 64",
-            "dec {k}",
-            "jnz 2b",
-            "3:",
-            "test {ts}, {ts}",
-            "jz 4f",
-            "vmovaps {x0}, ymmword ptr [{xp}]",
-            "vmovaps {x1}, ymmword ptr [{xp} + 32]",
-            "vmovdqu {t0}, ymmword ptr [{tp}]",
-            "vpand {t0}, {t0}, ymmword ptr [{mp}]",
-            "vcvtph2ps {t1}, {t0:x}",
-            "vfmadd231ps {a0}, {x0}, {t1}",
-            "vextracti128 {t0:x}, {t0}, 1",
-            "vcvtph2ps {t0}, {t0:x}",
-            "vfmadd231ps {a1}, {x1}, {t0}",
-            "add {tp}, {ts}",
-            "vmovdqu {t0}, ymmword ptr [{tp}]",
-            "vpand {t0}, {t0}, ymmword ptr [{mp}]",
-            "vcvtph2ps {t1}, {t0:x}",
-            "vfmadd231ps {a2}, {x0}, {t1}",
-            "vextracti128 {t0:x}, {t0}, 1",
-            "vcvtph2ps {t0}, {t0:x}",
-            "vfmadd231ps {a3}, {x1}, {t0}",
-            "add {tp}, {ts}",
-            "vmovdqu {t0}, ymmword ptr [{tp}]",
-            "vpand {t0}, {t0}, ymmword ptr [{mp}]",
-            "vcvtph2ps {t1}, {t0:x}",
-            "vfmadd231ps {a4}, {x0}, {t1}",
-            "vextracti128 {t0:x}, {t0}, 1",
-            "vcvtph2ps {t0}, {t0:x}",
-            "vfmadd231ps {a5}, {x1}, {t0}",
-            "add {tp}, {ts}",
-            "vmovdqu {t0}, ymmword ptr [{tp}]",
-            "vpand {t0}, {t0}, ymmword ptr [{mp}]",
-            "vcvtph2ps {t1}, {t0:x}",
-            "vfmadd231ps {a6}, {x0}, {t1}",
-            "vextracti128 {t0:x}, {t0}, 1",
-            "vcvtph2ps {t0}, {t0:x}",
-            "vfmadd231ps {a7}, {x1}, {t0}",
-            "add {tp}, {ts}",
-            "vmovdqu {t0}, ymmword ptr [{tp}]",
-            "vpand {t0}, {t0}, ymmword ptr [{mp}]",
-            "vcvtph2ps {t1}, {t0:x}",
-            "vfmadd231ps {a8}, {x0}, {t1}",
-            "vextracti128 {t0:x}, {t0}, 1",
-            "vcvtph2ps {t0}, {t0:x}",
-            "vfmadd231ps {a9}, {x1}, {t0}",
-            "add {tp}, {ts}",
-            "vmovdqu {t0}, ymmword ptr [{tp}]",
-            "vpand {t0}, {t0}, ymmword ptr [{mp}]",
-            "vcvtph2ps {t1}, {t0:x}",
-            "vfmadd231ps {a10}, {x0}, {t1}",
-            "vextracti128 {t0:x}, {t0}, 1",
-            "vcvtph2ps {t0}, {t0:x}",
-            "vfmadd231ps {a11}, {x1}, {t0}",
-            "add {tp}, {ts}",
-            "4:",
-            a0 = inout(ymm_reg) *a0,
-            a1 = inout(ymm_reg) *a1,
-            a2 = inout(ymm_reg) *a2,
-            a3 = inout(ymm_reg) *a3,
-            a4 = inout(ymm_reg) *a4,
-            a5 = inout(ymm_reg) *a5,
-            a6 = inout(ymm_reg) *a6,
-            a7 = inout(ymm_reg) *a7,
-            a8 = inout(ymm_reg) *a8,
-            a9 = inout(ymm_reg) *a9,
-            a10 = inout(ymm_reg) *a10,
-            a11 = inout(ymm_reg) *a11,
-            x0 = out(ymm_reg) _,
-            x1 = out(ymm_reg) _,
-            t0 = out(ymm_reg) _,
-            t1 = out(ymm_reg) _,
-            wp = inout(reg) w.as_ptr() => _,
-            xp = inout(reg) x.as_ptr() => _,
-            k = inout(reg) blocks => _,
-            tp = inout(reg) tp => _,
-            ts = in(reg) ts,
-            mp = in(reg) mp,
-            options(nostack, readonly),
-        );
-    }
 }
 
-/// One group of `Grouping::AVX2_FLOAT` (bf16) added into `acc`: its whole blocks against `x`'s,
-/// then (where `tails` is given) each row's tail against `x`'s next block ([`Tails`]).
-#[inline]
-#[target_feature(enable = "avx2,fma,f16c")]
-fn group_bf16(
-    acc: &mut [[__m256; 2]; FLOAT_GROUP],
-    w: &[[[u16; BLOCK]; FLOAT_GROUP]],
-    x: &[[f32; BLOCK]],
-    tails: Option<Tails<'_, u16>>,
-) {
-    // `x` holds the blocks and, with tails, one more: so it is made by the caller; were it
-    // shorter, fewer blocks and no tails (wrong sums, never a read out of bounds).
-    let blocks = w.len().min(x.len());
-    let tails = tails.filter(|_| x.len() > blocks);
-    let (tp, ts, mp) = match tails {
-        Some(t) => (t.values.as_ptr(), t.stride_bytes(), t.mask.as_ptr()),
-        None => (core::ptr::null(), 0, core::ptr::null()),
+/// f32 row `r` of a block: two FMAs from memory.
+#[rustfmt::skip]
+macro_rules! f32_row {
+    ($e:ident, $o:ident, $r:literal) => {
+        concat!(
+            "vfmadd231ps {", stringify!($e), "}, {x0}, ymmword ptr [{wp} + 64*", $r, "]\n",
+            "vfmadd231ps {", stringify!($o), "}, {x1}, ymmword ptr [{wp} + 64*", $r, " + 32]"
+        )
     };
-    let [[a0, a1], [a2, a3], [a4, a5], [a6, a7], [a8, a9], [a10, a11]] = acc;
-    #[allow(unsafe_code)]
-    // SAFETY: the loop reads `blocks` blocks of `w` and of `x` (both at least that long), the
-    // tails part (only with `tails`) `x`'s next block (`Tails::new` checked it exists) and 16
-    // values at each of the 6 row offsets of `tails.values` with their mask (`Tails::new`
-    // checked both lengths), and the 32-byte odd-value mask. `x`'s
-    // blocks are 64-byte aligned ([`Input`]) for `vmovaps`. It writes only its register
-    // operands and the flags. Compiled for, and only called on, AVX2 + FMA + F16C CPUs.
-    unsafe {
-        core::arch::asm!(
-            "test {k}, {k}",
-            "jz 3f",
-            "2:",
-            "vmovaps {x0}, ymmword ptr [{xp}]",
-            "vmovaps {x1}, ymmword ptr [{xp} + 32]",
-            "vmovdqu {t0}, ymmword ptr [{wp} + 0]",
-            "vpslld {t1}, {t0}, 16",
-            "vfmadd231ps {a0}, {x0}, {t1}",
-            "vpand {t0}, {t0}, ymmword ptr [{odd}]",
-            "vfmadd231ps {a1}, {x1}, {t0}",
-            "vmovdqu {t0}, ymmword ptr [{wp} + 32]",
-            "vpslld {t1}, {t0}, 16",
-            "vfmadd231ps {a2}, {x0}, {t1}",
-            "vpand {t0}, {t0}, ymmword ptr [{odd}]",
-            "vfmadd231ps {a3}, {x1}, {t0}",
-            "vmovdqu {t0}, ymmword ptr [{wp} + 64]",
-            "vpslld {t1}, {t0}, 16",
-            "vfmadd231ps {a4}, {x0}, {t1}",
-            "vpand {t0}, {t0}, ymmword ptr [{odd}]",
-            "vfmadd231ps {a5}, {x1}, {t0}",
-            "vmovdqu {t0}, ymmword ptr [{wp} + 96]",
-            "vpslld {t1}, {t0}, 16",
-            "vfmadd231ps {a6}, {x0}, {t1}",
-            "vpand {t0}, {t0}, ymmword ptr [{odd}]",
-            "vfmadd231ps {a7}, {x1}, {t0}",
-            "vmovdqu {t0}, ymmword ptr [{wp} + 128]",
-            "vpslld {t1}, {t0}, 16",
-            "vfmadd231ps {a8}, {x0}, {t1}",
-            "vpand {t0}, {t0}, ymmword ptr [{odd}]",
-            "vfmadd231ps {a9}, {x1}, {t0}",
-            "vmovdqu {t0}, ymmword ptr [{wp} + 160]",
-            "vpslld {t1}, {t0}, 16",
-            "vfmadd231ps {a10}, {x0}, {t1}",
-            "vpand {t0}, {t0}, ymmword ptr [{odd}]",
-            "vfmadd231ps {a11}, {x1}, {t0}",
-            "add {wp}, 192",
-            "add {xp}, 64",
-            "dec {k}",
-            "jnz 2b",
-            "3:",
-            "test {ts}, {ts}",
-            "jz 4f",
-            "vmovaps {x0}, ymmword ptr [{xp}]",
-            "vmovaps {x1}, ymmword ptr [{xp} + 32]",
-            "vmovdqu {t0}, ymmword ptr [{tp}]",
-            "vpand {t0}, {t0}, ymmword ptr [{mp}]",
-            "vpslld {t1}, {t0}, 16",
-            "vfmadd231ps {a0}, {x0}, {t1}",
-            "vpand {t0}, {t0}, ymmword ptr [{odd}]",
-            "vfmadd231ps {a1}, {x1}, {t0}",
-            "add {tp}, {ts}",
-            "vmovdqu {t0}, ymmword ptr [{tp}]",
-            "vpand {t0}, {t0}, ymmword ptr [{mp}]",
-            "vpslld {t1}, {t0}, 16",
-            "vfmadd231ps {a2}, {x0}, {t1}",
-            "vpand {t0}, {t0}, ymmword ptr [{odd}]",
-            "vfmadd231ps {a3}, {x1}, {t0}",
-            "add {tp}, {ts}",
-            "vmovdqu {t0}, ymmword ptr [{tp}]",
-            "vpand {t0}, {t0}, ymmword ptr [{mp}]",
-            "vpslld {t1}, {t0}, 16",
-            "vfmadd231ps {a4}, {x0}, {t1}",
-            "vpand {t0}, {t0}, ymmword ptr [{odd}]",
-            "vfmadd231ps {a5}, {x1}, {t0}",
-            "add {tp}, {ts}",
-            "vmovdqu {t0}, ymmword ptr [{tp}]",
-            "vpand {t0}, {t0}, ymmword ptr [{mp}]",
-            "vpslld {t1}, {t0}, 16",
-            "vfmadd231ps {a6}, {x0}, {t1}",
-            "vpand {t0}, {t0}, ymmword ptr [{odd}]",
-            "vfmadd231ps {a7}, {x1}, {t0}",
-            "add {tp}, {ts}",
-            "vmovdqu {t0}, ymmword ptr [{tp}]",
-            "vpand {t0}, {t0}, ymmword ptr [{mp}]",
-            "vpslld {t1}, {t0}, 16",
-            "vfmadd231ps {a8}, {x0}, {t1}",
-            "vpand {t0}, {t0}, ymmword ptr [{odd}]",
-            "vfmadd231ps {a9}, {x1}, {t0}",
-            "add {tp}, {ts}",
-            "vmovdqu {t0}, ymmword ptr [{tp}]",
-            "vpand {t0}, {t0}, ymmword ptr [{mp}]",
-            "vpslld {t1}, {t0}, 16",
-            "vfmadd231ps {a10}, {x0}, {t1}",
-            "vpand {t0}, {t0}, ymmword ptr [{odd}]",
-            "vfmadd231ps {a11}, {x1}, {t0}",
-            "add {tp}, {ts}",
-            "4:",
-            a0 = inout(ymm_reg) *a0,
-            a1 = inout(ymm_reg) *a1,
-            a2 = inout(ymm_reg) *a2,
-            a3 = inout(ymm_reg) *a3,
-            a4 = inout(ymm_reg) *a4,
-            a5 = inout(ymm_reg) *a5,
-            a6 = inout(ymm_reg) *a6,
-            a7 = inout(ymm_reg) *a7,
-            a8 = inout(ymm_reg) *a8,
-            a9 = inout(ymm_reg) *a9,
-            a10 = inout(ymm_reg) *a10,
-            a11 = inout(ymm_reg) *a11,
-            x0 = out(ymm_reg) _,
-            x1 = out(ymm_reg) _,
-            t0 = out(ymm_reg) _,
-            t1 = out(ymm_reg) _,
-            wp = inout(reg) w.as_ptr() => _,
-            xp = inout(reg) x.as_ptr() => _,
-            k = inout(reg) blocks => _,
-            tp = inout(reg) tp => _,
-            ts = in(reg) ts,
-            mp = in(reg) mp,
-            odd = in(reg) ODD_MASK.0.as_ptr(),
-            options(nostack, readonly),
-        );
-    }
 }
 
-/// The odd-value mask of [`bf16_even_odd`] in memory, for the `vpand` of the bf16 group loop
+/// f32 row tail: two masked loads, two FMAs.
+#[rustfmt::skip]
+macro_rules! f32_tail {
+    ($e:ident, $o:ident) => {
+        concat!(
+            "vmovups {t0}, ymmword ptr [{wp}]\n",
+            "vandps {t0}, {t0}, ymmword ptr [{mp}]\n",
+            "vmovups {t1}, ymmword ptr [{wp} + 32]\n",
+            "vandps {t1}, {t1}, ymmword ptr [{mp} + 32]\n",
+            "vfmadd231ps {", stringify!($e), "}, {x0}, {t0}\n",
+            "vfmadd231ps {", stringify!($o), "}, {x1}, {t1}\n",
+            "add {wp}, {ts}"
+        )
+    };
+}
+
+/// f16 row `r` of a block: each 8 values widened by F16C, then an FMA.
+#[rustfmt::skip]
+macro_rules! f16_row {
+    ($e:ident, $o:ident, $r:literal) => {
+        concat!(
+            "vcvtph2ps {t0}, xmmword ptr [{wp} + 32*", $r, "]\n",
+            "vfmadd231ps {", stringify!($e), "}, {x0}, {t0}\n",
+            "vcvtph2ps {t1}, xmmword ptr [{wp} + 32*", $r, " + 16]\n",
+            "vfmadd231ps {", stringify!($o), "}, {x1}, {t1}"
+        )
+    };
+}
+
+/// f16 row tail: one masked 32-byte load, its halves widened.
+#[rustfmt::skip]
+macro_rules! f16_tail {
+    ($e:ident, $o:ident) => {
+        concat!(
+            "vmovdqu {t0}, ymmword ptr [{wp}]\n",
+            "vpand {t0}, {t0}, ymmword ptr [{mp}]\n",
+            "vcvtph2ps {t1}, {t0:x}\n",
+            "vfmadd231ps {", stringify!($e), "}, {x0}, {t1}\n",
+            "vextracti128 {t0:x}, {t0}, 1\n",
+            "vcvtph2ps {t0}, {t0:x}\n",
+            "vfmadd231ps {", stringify!($o), "}, {x1}, {t0}\n",
+            "add {wp}, {ts}"
+        )
+    };
+}
+
+/// bf16 row `r` of a block: one load; the even values shifted into place, the odd ones masked
+/// ([`bf16_even_odd`]; `x` is stored even then odd).
+#[rustfmt::skip]
+macro_rules! bf16_row {
+    ($e:ident, $o:ident, $r:literal) => {
+        concat!(
+            "vmovdqu {t0}, ymmword ptr [{wp} + 32*", $r, "]\n",
+            "vpslld {t1}, {t0}, 16\n",
+            "vfmadd231ps {", stringify!($e), "}, {x0}, {t1}\n",
+            "vpand {t0}, {t0}, ymmword ptr [{odd}]\n",
+            "vfmadd231ps {", stringify!($o), "}, {x1}, {t0}"
+        )
+    };
+}
+
+/// bf16 row tail: the masked load, then as [`bf16_row`].
+#[rustfmt::skip]
+macro_rules! bf16_tail {
+    ($e:ident, $o:ident) => {
+        concat!(
+            "vmovdqu {t0}, ymmword ptr [{wp}]\n",
+            "vpand {t0}, {t0}, ymmword ptr [{mp}]\n",
+            "vpslld {t1}, {t0}, 16\n",
+            "vfmadd231ps {", stringify!($e), "}, {x0}, {t1}\n",
+            "vpand {t0}, {t0}, ymmword ptr [{odd}]\n",
+            "vfmadd231ps {", stringify!($o), "}, {x1}, {t0}\n",
+            "add {wp}, {ts}"
+        )
+    };
+}
+
+stream_float!(
+    /// [`stream_float`] for f32 weights.
+    stream_f32(f32), 384, f32_row, f32_tail
+);
+stream_float!(
+    /// [`stream_float`] for f16 weights.
+    stream_f16(u16), 192, f16_row, f16_tail
+);
+stream_float!(
+    /// [`stream_float`] for bf16 weights.
+    stream_bf16(u16), 192, bf16_row, bf16_tail, odd = ODD_MASK.0.as_ptr()
+);
+
+/// The odd-value mask of [`bf16_even_odd`] in memory, for the `vpand` of the bf16 stream loop
 /// (a register for it would be the 17th).
 #[repr(C, align(32))]
 struct OddMask([u32; 8]);
 static ODD_MASK: OddMask = OddMask([0xffff_0000; 8]);
 
+/// int8 row `r` of a block: its 16 weights sign-extended, multiply-added against the codes.
+#[rustfmt::skip]
+macro_rules! i8_row {
+    ($a:ident, $r:literal) => {
+        concat!(
+            "vpmovsxbw {t}, xmmword ptr [{wp} + 16*", $r, "]\n",
+            "vpmaddwd {t}, {t}, {c}\n",
+            "vpaddd {", stringify!($a), "}, {", stringify!($a), "}, {t}"
+        )
+    };
+}
+
+/// int8 row tail: as [`i8_row`] on the 16 bytes at the row's tail.
+#[rustfmt::skip]
+macro_rules! i8_tail {
+    ($a:ident) => {
+        concat!(
+            "vpmovsxbw {t}, xmmword ptr [{wp}]\n",
+            "vpmaddwd {t}, {t}, {c}\n",
+            "vpaddd {", stringify!($a), "}, {", stringify!($a), "}, {t}\n",
+            "add {wp}, {ts}"
+        )
+    };
+}
+
+/// [`finish4`] on the eight rows of an int8 group.
+#[inline]
+#[target_feature(enable = "avx2,fma,f16c")]
+fn finish8(sums: [[i32; 4]; 2], x_scale: f32, scale: &[f32; 8], bias: &[f32; 8]) -> [f32; 8] {
+    let (s, b) = (scale.as_chunks::<4>().0, bias.as_chunks::<4>().0);
+    bytemuck::cast([
+        finish4(sums[0], x_scale, &s[0], &b[0]),
+        finish4(sums[1], x_scale, &s[1], &b[1]),
+    ])
+}
+
 /// [`dense_i8`] on the layout `Grouping::AVX2_I8`: per group of 4 rows, its blocks in storage
-/// order (one sequential stream), then its rows' tails, each widened and multiply-added as
-/// [`int_sums`] does ([`group_i8`]); exact, so the same bits. The rows after the last group are
-/// row-major.
+/// order, then its rows' tails, each widened and multiply-added as [`int_sums`] does; exact, so
+/// the same bits. The groups whose tail reads stay inside `q` (all but perhaps the last) go
+/// through one loop over the whole matrix ([`stream_i8`]), the rest one group at a time in
+/// intrinsics; the rows after the last group are row-major.
 #[target_feature(enable = "avx2,fma,f16c")]
 fn dense_i8_grouped(q: &[i8], scale: &[f32], b: &[f32], x: &[f32], y: &mut [f32]) {
     const R: usize = INT_GROUP;
@@ -979,17 +856,26 @@ fn dense_i8_grouped(q: &[i8], scale: &[f32], b: &[f32], x: &[f32], y: &mut [f32]
     let grouped = groups.len() * R;
     let (scales, _) = scale.as_chunks::<R>();
     let (biases, _) = b.as_chunks::<R>();
-    for (g, ((ys, sc), bs)) in groups.iter_mut().zip(scales).zip(biases).enumerate() {
+    let streamed = stream_i8(groups, q, n, used);
+    let mut all = groups.iter_mut().zip(scales).zip(biases).enumerate();
+    for (_, ((ys, sc), bs)) in all.by_ref().take(streamed) {
+        *ys = finish8(bytemuck::cast(*ys), xq.scale(), sc, bs);
+    }
+    for (g, ((ys, sc), bs)) in all {
         let values = q.get(g * R * n..).unwrap_or(&[]);
         let (blocks, _) = values.as_chunks::<BLOCK>();
         let (blocks, _) = blocks.as_chunks::<R>();
         let blocks = &blocks[..full.min(blocks.len())];
         let tails = values.get(R * full * BLOCK..).unwrap_or(&[]);
-        let fast = Tails::new(tails, tail, R);
         let mut acc = [_mm256_setzero_si256(); R];
-        group_i8(&mut acc, blocks, used, fast);
+        for (group, cb) in blocks.iter().zip(codes) {
+            let cv: __m256i = bytemuck::cast(*cb);
+            for (acc, wb) in acc.iter_mut().zip(group) {
+                let wv = _mm256_cvtepi8_epi16(bytemuck::cast::<[i8; BLOCK], __m128i>(*wb));
+                *acc = _mm256_add_epi32(*acc, _mm256_madd_epi16(wv, cv));
+            }
+        }
         if tail > 0
-            && fast.is_none()
             && let Some(cb) = codes.get(full)
         {
             let cv: __m256i = bytemuck::cast(*cb);
@@ -999,94 +885,120 @@ fn dense_i8_grouped(q: &[i8], scale: &[f32], b: &[f32], x: &[f32], y: &mut [f32]
                 *acc = _mm256_add_epi32(*acc, _mm256_madd_epi16(wv, cv));
             }
         }
-        *ys = finish4(int_sum4(acc), xq.scale(), sc, bs);
+        let [lo, hi] = [
+            int_sum4([acc[0], acc[1], acc[2], acc[3]]),
+            int_sum4([acc[4], acc[5], acc[6], acc[7]]),
+        ];
+        *ys = finish8(bytemuck::cast([lo, hi]), xq.scale(), sc, bs);
     }
     let (rest, at) = (q.get(grouped * n..).unwrap_or(&[]), grouped);
     int_rows(&xq, rest, &scale[at..], &b[at..], &mut y[at..], codes);
 }
 
-/// One group of `Grouping::AVX2_I8` added into `acc`: per block the codes loaded once, then per
-/// row `vpmovsxbw` of its 16 weights, `vpmaddwd` against the codes and `vpaddd`; then (with
-/// `tails`) each row's tail against the codes' next block by a 16-weight load that runs into
-/// the next rows' tails: the codes past the input are zero, so those weights add nothing (no
-/// mask needed: integer products are exact).
+/// The exact i32 sums of the first groups of an int8 matrix on `Grouping::AVX2_I8` (`n` inputs,
+/// `codes` its input's codes in blocks, the last zero-padded), for as many groups as
+/// [`streamable_groups`] allows: one `asm!` loop over them all (per block the codes loaded once,
+/// then per row `vpmovsxbw` of its 16 weights, `vpmaddwd` against the codes and `vpaddd`; per
+/// row tail the same on one 16-byte load running into the next rows' tails, which adds nothing
+/// since the codes past the input are zero), its four sums reduced as [`int_sum4`] does and stored as the `i32` bits of
+/// `out[g]` (for [`finish4`]). Returns the number of groups done.
 #[inline]
 #[target_feature(enable = "avx2,fma,f16c")]
-fn group_i8(
-    acc: &mut [__m256i; INT_GROUP],
-    w: &[[[i8; BLOCK]; INT_GROUP]],
-    codes: &[[i16; BLOCK]],
-    tails: Option<Tails<'_, i8>>,
-) {
-    // `codes` holds the blocks and, with tails, one more; were it shorter, fewer blocks and no
-    // tails (wrong sums, never a read out of bounds).
-    let blocks = w.len().min(codes.len());
-    let tails = tails.filter(|_| codes.len() > blocks);
-    let (tp, ts) = match tails {
-        Some(t) => (t.values.as_ptr(), t.stride_bytes()),
-        None => (core::ptr::null(), 0),
-    };
-    let [a0, a1, a2, a3] = acc;
+fn stream_i8(out: &mut [[f32; INT_GROUP]], w: &[i8], n: usize, codes: &[[i16; BLOCK]]) -> usize {
+    let full = (n / BLOCK).min(codes.len());
+    let tail = n - full * BLOCK;
+    if tail > 0 && codes.len() <= full {
+        return 0;
+    }
+    let groups = streamable_groups(w.len(), out.len(), INT_GROUP, n, full);
+    if groups == 0 || n > MAX_WIDTH {
+        return 0;
+    }
     #[allow(unsafe_code)]
-    // SAFETY: the loop reads `blocks` blocks of `w` and of `codes` (both at least that long),
-    // the tails part (only with `tails`) the codes' next block (checked above) and 16 bytes at
-    // each of the 4 row offsets of `tails.values` (`Tails::new` checked the length). It writes
-    // only its register operands and the flags. Compiled for, and only called on, AVX2 + FMA +
-    // F16C CPUs.
+    // SAFETY: group `g` reads `w` from `g * 4 * n` on: its `full` blocks of 4 x 16 bytes, then
+    // (with a tail) 16 bytes at each of its 4 tails; `streamable_groups` checked that every
+    // read of the first `groups` groups stays inside `w`. Of `codes` it reads `full` blocks
+    // and, with a tail, one more (checked above); of `out` it writes 16 bytes per group, and
+    // `groups <= out.len()`. It writes only those, its register operands and the flags.
+    // Compiled for, and only called on, AVX2 + FMA + F16C CPUs.
     unsafe {
         core::arch::asm!(
-            "test {k}, {k}",
-            "jz 3f",
             "2:",
+            "vpxor {a0:x}, {a0:x}, {a0:x}",
+            "vpxor {a1:x}, {a1:x}, {a1:x}",
+            "vpxor {a2:x}, {a2:x}, {a2:x}",
+            "vpxor {a3:x}, {a3:x}, {a3:x}",
+            "vpxor {a4:x}, {a4:x}, {a4:x}",
+            "vpxor {a5:x}, {a5:x}, {a5:x}",
+            "vpxor {a6:x}, {a6:x}, {a6:x}",
+            "vpxor {a7:x}, {a7:x}, {a7:x}",
+            "mov {cp}, {c0}",
+            "mov {k}, {full}",
+            "test {k}, {k}",
+            "jz 4f",
+            "3:",
             "vmovdqu {c}, ymmword ptr [{cp}]",
-            "vpmovsxbw {t}, xmmword ptr [{wp}]",
-            "vpmaddwd {t}, {t}, {c}",
-            "vpaddd {a0}, {a0}, {t}",
-            "vpmovsxbw {t}, xmmword ptr [{wp} + 16]",
-            "vpmaddwd {t}, {t}, {c}",
-            "vpaddd {a1}, {a1}, {t}",
-            "vpmovsxbw {t}, xmmword ptr [{wp} + 32]",
-            "vpmaddwd {t}, {t}, {c}",
-            "vpaddd {a2}, {a2}, {t}",
-            "vpmovsxbw {t}, xmmword ptr [{wp} + 48]",
-            "vpmaddwd {t}, {t}, {c}",
-            "vpaddd {a3}, {a3}, {t}",
-            "add {wp}, 64",
+            i8_row!(a0, 0),
+            i8_row!(a1, 1),
+            i8_row!(a2, 2),
+            i8_row!(a3, 3),
+            i8_row!(a4, 4),
+            i8_row!(a5, 5),
+            i8_row!(a6, 6),
+            i8_row!(a7, 7),
+            "add {wp}, 128",
             "add {cp}, 32",
             "dec {k}",
-            "jnz 2b",
-            "3:",
-            "test {ts}, {ts}",
-            "jz 4f",
-            "vmovdqu {c}, ymmword ptr [{cp}]",
-            "vpmovsxbw {t}, xmmword ptr [{tp}]",
-            "vpmaddwd {t}, {t}, {c}",
-            "vpaddd {a0}, {a0}, {t}",
-            "add {tp}, {ts}",
-            "vpmovsxbw {t}, xmmword ptr [{tp}]",
-            "vpmaddwd {t}, {t}, {c}",
-            "vpaddd {a1}, {a1}, {t}",
-            "add {tp}, {ts}",
-            "vpmovsxbw {t}, xmmword ptr [{tp}]",
-            "vpmaddwd {t}, {t}, {c}",
-            "vpaddd {a2}, {a2}, {t}",
-            "add {tp}, {ts}",
-            "vpmovsxbw {t}, xmmword ptr [{tp}]",
-            "vpmaddwd {t}, {t}, {c}",
-            "vpaddd {a3}, {a3}, {t}",
+            "jnz 3b",
             "4:",
-            a0 = inout(ymm_reg) *a0,
-            a1 = inout(ymm_reg) *a1,
-            a2 = inout(ymm_reg) *a2,
-            a3 = inout(ymm_reg) *a3,
+            "test {ts}, {ts}",
+            "jz 5f",
+            "vmovdqu {c}, ymmword ptr [{cp}]",
+            i8_tail!(a0),
+            i8_tail!(a1),
+            i8_tail!(a2),
+            i8_tail!(a3),
+            i8_tail!(a4),
+            i8_tail!(a5),
+            i8_tail!(a6),
+            i8_tail!(a7),
+            "5:",
+            // int_sum4 on rows 0-3 and on 4-7: two levels of horizontal adds, the halves added.
+            "vphaddd {a0}, {a0}, {a1}",
+            "vphaddd {a2}, {a2}, {a3}",
+            "vphaddd {a0}, {a0}, {a2}",
+            "vextracti128 {t:x}, {a0}, 1",
+            "vpaddd {a0:x}, {a0:x}, {t:x}",
+            "vmovdqu xmmword ptr [{op}], {a0:x}",
+            "vphaddd {a4}, {a4}, {a5}",
+            "vphaddd {a6}, {a6}, {a7}",
+            "vphaddd {a4}, {a4}, {a6}",
+            "vextracti128 {t:x}, {a4}, 1",
+            "vpaddd {a4:x}, {a4:x}, {t:x}",
+            "vmovdqu xmmword ptr [{op} + 16], {a4:x}",
+            "add {op}, 32",
+            "dec {g}",
+            "jnz 2b",
+            a0 = out(ymm_reg) _,
+            a1 = out(ymm_reg) _,
+            a2 = out(ymm_reg) _,
+            a3 = out(ymm_reg) _,
+            a4 = out(ymm_reg) _,
+            a5 = out(ymm_reg) _,
+            a6 = out(ymm_reg) _,
+            a7 = out(ymm_reg) _,
             c = out(ymm_reg) _,
             t = out(ymm_reg) _,
             wp = inout(reg) w.as_ptr() => _,
-            cp = inout(reg) codes.as_ptr() => _,
-            k = inout(reg) blocks => _,
-            tp = inout(reg) tp => _,
-            ts = in(reg) ts,
-            options(nostack, readonly),
+            cp = out(reg) _,
+            c0 = in(reg) codes.as_ptr(),
+            k = out(reg) _,
+            full = in(reg) full,
+            ts = in(reg) tail,
+            op = inout(reg) out.as_mut_ptr() => _,
+            g = inout(reg) groups => _,
+            options(nostack),
         );
     }
+    groups
 }
