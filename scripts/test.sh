@@ -92,8 +92,10 @@ if ! { rustup target list --installed 2>/dev/null | grep -qx aarch64-unknown-lin
     echo "SKIPPED: the aarch64-unknown-linux-gnu standard library is not installed and rustup could not fetch it"
 elif apt_for aarch64-linux-gnu-gcc gcc-aarch64-linux-gnu libc6-dev-arm64-cross \
     && apt_for qemu-aarch64 qemu-user; then
-    # Linker and runner: .cargo/config.toml.
+    # Linker and runner: .cargo/config.toml. QEMU's default CPU ("max") has DotProd, so
+    # Kernels::NeonDot is tested there; a Cortex-A53 has none (the NEON kernels alone).
     cargo test --release --locked -p lavl-runtime --target aarch64-unknown-linux-gnu
+    QEMU_CPU=cortex-a53 cargo test --release --locked -p lavl-runtime --target aarch64-unknown-linux-gnu
 else
     echo "SKIPPED: no aarch64 cross toolchain or qemu-aarch64 (Debian: apt-get install gcc-aarch64-linux-gnu libc6-dev-arm64-cross qemu-user)"
 fi

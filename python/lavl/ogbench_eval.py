@@ -250,7 +250,7 @@ def main(argv: Optional[list[str]] = None) -> int:
     ap.add_argument("--seed", type=int, default=0, help="seed (default 0; see the module doc)")
     ap.add_argument("--tasks", type=parse_tasks, default=[1, 2, 3, 4, 5], help="only these tasks (1..5, comma separated)")
     ap.add_argument("--max-steps", type=int, help="episode cap override (default: OGBench's, 1000 for point and ant)")
-    ap.add_argument("--kernels", default="best", choices=["best", "generic", "avx512", "avxvnni", "avx2", "neon"], help="the runtime's kernel set (default: what the CPU runs best)")
+    ap.add_argument("--kernels", default="best", choices=["best", "generic", "avx512", "avxvnni", "avx2", "neondot", "neon"], help="the runtime's kernel set (default: what the CPU runs best)")
     ap.add_argument("--any-maze", action="store_true", help="accept a blob trained on another maze of the same agent")
     ap.add_argument("--json", help="write the report here (sim-harness --json's fields)")
     ap.add_argument("--quiet", action="store_true", help="no per-episode progress on stderr")

@@ -374,7 +374,7 @@ fn weight_dtype(model: &Model<'_>) -> &'static str {
 #[pymethods]
 impl Policy {
     /// Loads a blob file (`lavl-export` output). `kernels`: `best` (what `Model::from_bytes`
-    /// picks on this CPU), `generic`, `avx512`, `avxvnni`, `avx2` or `neon`. `replan_every`: plan a subgoal
+    /// picks on this CPU), `generic`, `avx512`, `avxvnni`, `avx2`, `neondot` or `neon`. `replan_every`: plan a subgoal
     /// every k `step` calls (1, the reference behaviour, re-plans every step).
     #[staticmethod]
     #[pyo3(signature = (path, *, kernels = "best", replan_every = 1))]
@@ -474,7 +474,7 @@ impl Policy {
         Ok(d)
     }
 
-    /// The kernel set this policy runs on: `generic`, `avx512`, `avxvnni`, `avx2` or `neon`.
+    /// The kernel set this policy runs on: `generic`, `avx512`, `avxvnni`, `avx2`, `neondot` or `neon`.
     #[getter]
     fn kernels(&self) -> &'static str {
         self.inner.model().kernels().name()

@@ -44,7 +44,7 @@ def test_from_bytes_refuses_non_bytes():
 
 
 def test_kernels_argument():
-    with pytest.raises(ValueError, match=r"kernels: expected one of best, generic, avx512, avxvnni, avx2, neon, found 'fast'"):
+    with pytest.raises(ValueError, match=r"kernels: expected one of best, generic, avx512, avxvnni, avx2, neondot, neon, found 'fast'"):
         lavl.Policy.load(POINT, kernels="fast")
     assert lavl.Policy.load(POINT, kernels="generic").kernels == "generic"
 

@@ -45,7 +45,7 @@ pub(crate) use avx2::Avx2;
 #[cfg(target_arch = "x86_64")]
 pub(crate) use avx512::Avx512;
 #[cfg(target_arch = "aarch64")]
-pub(crate) use neon::Neon;
+pub(crate) use neon::{Neon, NeonDot};
 
 /// A kernel set chosen at run time, holding the token that proves this CPU runs it.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -56,6 +56,8 @@ pub(crate) enum Simd {
     AvxVnni(AvxVnni),
     /// Every dtype on AVX2 + FMA + F16C.
     Avx2(Avx2),
+    /// int8 on aarch64's dot-product extension; the other dtypes on the NEON kernels.
+    NeonDot(NeonDot),
     /// Every dtype on aarch64's NEON, the portable kernels' bits.
     Neon(Neon),
 }
@@ -76,6 +78,9 @@ macro_rules! absent_kernels {
                 None
             }
             pub(crate) fn avx2(self) -> Avx2 {
+                match self {}
+            }
+            pub(crate) fn neon(self) -> Neon {
                 match self {}
             }
             pub(crate) fn dense(self, _: &[f32], _: &[f32], _: &[f32], _: &mut [f32]) {
@@ -110,7 +115,7 @@ macro_rules! absent_kernels {
 }
 
 #[cfg(not(target_arch = "aarch64"))]
-absent_kernels!(Neon);
+absent_kernels!(Neon, NeonDot);
 
 #[cfg(not(target_arch = "x86_64"))]
 absent_kernels!(Avx2, AvxVnni, Avx512);

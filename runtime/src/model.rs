@@ -4,7 +4,7 @@ use heapless::Vec;
 
 use crate::blob::{self, DType, Header, LayerSpec, MAX_DIM, MAX_LAYERS, MAX_WIDTH, TensorRef};
 use crate::error::LoadError;
-use crate::kernels::{self, Avx2, Avx512, AvxVnni, Grouping, Layout, Neon, Simd};
+use crate::kernels::{self, Avx2, Avx512, AvxVnni, Grouping, Layout, Neon, NeonDot, Simd};
 use crate::names::{Net, Param};
 
 /// The values of a weight matrix `[out][in]` in its stored dtype (row-major unless a
@@ -94,6 +94,8 @@ impl Weights<'_> {
             (Some(Simd::Avx512(k)), Weights::I8 { q, scale }) => k.dense_i8(q, scale, b, x, y),
             (Some(Simd::AvxVnni(k)), Weights::I8 { q, scale }) => k.dense_i8(q, scale, b, x, y),
             (Some(Simd::AvxVnni(k)), w) => w.dense(Some(Simd::Avx2(k.avx2())), b, x, y),
+            (Some(Simd::NeonDot(k)), Weights::I8 { q, scale }) => k.dense_i8(q, scale, b, x, y),
+            (Some(Simd::NeonDot(k)), w) => w.dense(Some(Simd::Neon(k.neon())), b, x, y),
             (Some(Simd::Avx2(k)), Weights::F32(w)) => k.dense(w, b, x, y),
             (Some(Simd::Avx2(k)), Weights::F16(w)) => k.dense_f16(w, b, x, y),
             (Some(Simd::Avx2(k)), Weights::Bf16(w)) => k.dense_bf16(w, b, x, y),
@@ -296,8 +298,14 @@ pub enum Kernels {
     /// AVX2 + FMA + F16C for every dtype, chosen at run time: what [`Model::from_bytes`] picks
     /// on x86_64 CPUs with neither AVX-512 nor AVX-VNNI (AMD Zen 1 to 4, older Intel cores).
     Avx2,
+    /// The dot-product extension (`sdot`) for int8 layers, the NEON kernels for the other
+    /// dtypes: what [`Model::from_bytes`] picks on aarch64 CPUs that have it (Armv8.2 DotProd:
+    /// Cortex-A55 and A76 on, Neoverse, Apple), detected at run time with the `std` feature
+    /// and taken from the build's target features without it.
+    NeonDot,
     /// NEON for every dtype on aarch64, the same bits as [`Kernels::Generic`]: what
-    /// [`Model::from_bytes`] picks on aarch64 builds that target NEON (all Linux ones).
+    /// [`Model::from_bytes`] picks on aarch64 builds that target NEON (all Linux ones) when the
+    /// CPU has no DotProd.
     Neon,
 }
 
@@ -326,21 +334,24 @@ impl Kernels {
 
     /// Every kernel set, whether or not this CPU runs it: the generic one, then the run-time
     /// ones fastest first (the order [`Kernels::best`] tries them in).
-    pub const ALL: [Kernels; 5] = [
+    pub const ALL: [Kernels; 6] = [
         Kernels::Generic,
         Kernels::Avx512,
         Kernels::AvxVnni,
         Kernels::Avx2,
+        Kernels::NeonDot,
         Kernels::Neon,
     ];
 
-    /// Lower-case name for logs and benches: `generic`, `avx512`, `avxvnni`, `avx2`, `neon`.
+    /// Lower-case name for logs and benches: `generic`, `avx512`, `avxvnni`, `avx2`, `neondot`,
+    /// `neon`.
     pub fn name(self) -> &'static str {
         match self {
             Kernels::Generic => "generic",
             Kernels::Avx512 => "avx512",
             Kernels::AvxVnni => "avxvnni",
             Kernels::Avx2 => "avx2",
+            Kernels::NeonDot => "neondot",
             Kernels::Neon => "neon",
         }
     }
@@ -358,12 +369,13 @@ impl Kernels {
             Kernels::Avx512 => Some(Simd::Avx512(Avx512::detect()?)),
             Kernels::AvxVnni => Some(Simd::AvxVnni(AvxVnni::detect()?)),
             Kernels::Avx2 => Some(Simd::Avx2(Avx2::detect()?)),
+            Kernels::NeonDot => Some(Simd::NeonDot(NeonDot::detect()?)),
             Kernels::Neon => Some(Simd::Neon(Neon::detect()?)),
         })
     }
 }
 
-/// `generic`, `avx512`, `avxvnni`, `avx2`, `neon`, or `best` for [`Kernels::best`] (what command-line flags
+/// `generic`, `avx512`, `avxvnni`, `avx2`, `neondot`, `neon`, or `best` for [`Kernels::best`] (what command-line flags
 /// take).
 impl core::str::FromStr for Kernels {
     type Err = &'static str;
@@ -375,8 +387,9 @@ impl core::str::FromStr for Kernels {
             "avx512" => Ok(Kernels::Avx512),
             "avxvnni" => Ok(Kernels::AvxVnni),
             "avx2" => Ok(Kernels::Avx2),
+            "neondot" => Ok(Kernels::NeonDot),
             "neon" => Ok(Kernels::Neon),
-            _ => Err("expected one of best, generic, avx512, avxvnni, avx2, neon"),
+            _ => Err("expected one of best, generic, avx512, avxvnni, avx2, neondot, neon"),
         }
     }
 }
@@ -710,6 +723,7 @@ impl<'a> Model<'a> {
             Some(Simd::Avx512(_)) => Kernels::Avx512,
             Some(Simd::AvxVnni(_)) => Kernels::AvxVnni,
             Some(Simd::Avx2(_)) => Kernels::Avx2,
+            Some(Simd::NeonDot(_)) => Kernels::NeonDot,
             Some(Simd::Neon(_)) => Kernels::Neon,
             None => Kernels::Generic,
         }

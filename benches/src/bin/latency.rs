@@ -53,7 +53,7 @@ struct Args {
     #[arg(long, default_value_t = 0)]
     evict_bytes: usize,
     /// Dense kernels: best (what the model picks on this CPU), generic, avx512, avxvnni, avx2,
-    /// neon, or all: every set this CPU runs, one after the other (the others are listed).
+    /// neondot, neon, or all: every set this CPU runs, one after the other (the others are listed).
     #[arg(long, default_value = "best", value_parser = parse_kernels)]
     kernels: KernelChoice,
     /// Print one JSON object instead of text.

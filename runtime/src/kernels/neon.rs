@@ -1,22 +1,28 @@
 //! NEON dense kernels for aarch64 (Jetson Orin, Raspberry Pi 5, i.MX 8/9, Apple and Graviton
 //! cores): every dtype, four rows at a time so that each block of `x` is loaded once for all of
-//! them.
+//! them; and [`NeonDot`], int8 layers by the dot-product extension (`sdot`, Armv8.2's DotProd:
+//! Cortex-A55/A76 on, Neoverse, Apple), chosen at run time where the CPU has it.
 //!
 //! The same bits as the portable kernels, by construction: each row's sum is the portable
 //! kernel's arithmetic lane for lane (16 partial sums, a multiply then an add per weight, no
 //! fused multiply-add; the same halving tree; the row's last `n % 16` products summed one by one
-//! and added last), f16 widened by the portable bit conversion in integer lanes, and int8 an
-//! exact i32 sum (`smlal` of sign-extended weights against the 16-bit codes). NEON is part of
-//! every aarch64 CPU the `aarch64-unknown-linux-gnu` target runs on, so no detection is needed
-//! beyond the build's `neon` feature; the dot-product (`sdot`) and FP16 extensions are not used.
+//! and added last), f16 widened by `fcvtl` (exact for every finite binary16, and the loader
+//! rejects the others), bf16 by a shift, and int8 an exact i32 sum (`smlal` of sign-extended
+//! weights against the 16-bit codes, or `sdot` against the codes cut into three 8-bit parts).
+//! NEON is part of every aarch64 CPU the `aarch64-unknown-linux-gnu` target runs on, so it
+//! needs no detection beyond the build's `neon` feature; DotProd is detected at run time with
+//! the `std` feature (`is_aarch64_feature_detected!`), and without it taken from the build's
+//! target features (`-C target-feature=+dotprod`). The FP16 arithmetic extension is not used:
+//! a binary16 multiply-add rounds differently from the portable f32 one.
 
 use core::arch::aarch64::{
-    float32x4_t, int16x8_t, int32x4_t, uint16x4_t, uint32x4_t, vaddq_f32, vaddvq_s32, vandq_u32,
-    vdupq_n_f32, vdupq_n_s32, vdupq_n_u32, vget_high_s16, vget_low_s16, vmlal_s16, vmovl_s8,
-    vmovl_u16, vmulq_f32, vorrq_u32, vreinterpretq_f32_u32, vshll_n_u16, vshlq_n_u32,
+    float32x4_t, int8x16_t, int16x8_t, int32x4_t, uint16x4_t, uint16x8_t, vaddq_f32, vaddvq_s32,
+    vdupq_n_f32, vdupq_n_s32, vget_high_s16, vget_low_s16, vmlal_s16, vmovl_s8, vmulq_f32,
+    vreinterpretq_f32_u32, vshll_n_u16,
 };
 
-use super::{ActivationsI16, BLOCK, F16_REBIAS, f16_to_f32};
+use super::{ActivationsI16, BLOCK, f16_to_f32};
+use crate::blob::MAX_WIDTH;
 
 /// Proof that the build targets NEON; only [`Neon::detect`] makes one.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -36,6 +42,29 @@ impl Neon {
     }
 }
 
+/// Proof that the CPU runs NEON and the dot-product extension; only [`NeonDot::detect`] makes
+/// one.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub(crate) struct NeonDot(());
+
+impl NeonDot {
+    /// The token when the build targets NEON and the CPU has DotProd: asked of the OS with the
+    /// `std` feature (`is_aarch64_feature_detected!`, which reads the kernel's hwcaps), else
+    /// known only when the build targets it.
+    pub(crate) fn detect() -> Option<NeonDot> {
+        #[cfg(feature = "std")]
+        let dot = std::arch::is_aarch64_feature_detected!("dotprod");
+        #[cfg(not(feature = "std"))]
+        let dot = cfg!(target_feature = "dotprod");
+        (dot && Neon::detect().is_some()).then_some(NeonDot(()))
+    }
+
+    /// The NEON token, for the dtypes this set leaves to the NEON kernels.
+    pub(crate) fn neon(self) -> Neon {
+        Neon(())
+    }
+}
+
 // SAFETY: the token exists only in builds that target NEON (`detect`).
 token_kernels!(Neon {
     /// [`super::dense`] on NEON.
@@ -46,6 +75,12 @@ token_kernels!(Neon {
     fn dense_bf16(w: &[u16], b: &[f32], x: &[f32], y: &mut [f32]) => dense_bf16;
     /// [`super::dense_i8`] on NEON.
     fn dense_i8(q: &[i8], scale: &[f32], b: &[f32], x: &[f32], y: &mut [f32]) => dense_i8;
+});
+
+// SAFETY: the token exists only where the CPU has NEON and DotProd (`NeonDot::detect`).
+token_kernels!(NeonDot {
+    /// [`super::dense_i8`] by `sdot`.
+    fn dense_i8(q: &[i8], scale: &[f32], b: &[f32], x: &[f32], y: &mut [f32]) => dense_i8_dot;
 });
 
 #[target_feature(enable = "neon")]
@@ -91,22 +126,31 @@ fn dense_i8(q: &[i8], scale: &[f32], b: &[f32], x: &[f32], y: &mut [f32]) {
 /// A 16-value block as four 4-lane registers.
 type Block = [float32x4_t; LANES];
 
-/// binary16 block -> f32 by the portable conversion ([`f16_to_f32`]) in integer lanes: sign and
-/// the other 15 bits moved to their f32 places, then one multiply by 2^112. The same operations,
-/// hence the same bits.
+/// binary16 block -> f32 by `fcvtl`/`fcvtl2`: exact for every finite value (subnormals
+/// included), so the portable conversion's bits ([`f16_to_f32`]; the loader rejects infinities
+/// and NaNs, whose payloads `fcvtl` would quieten).
 #[inline]
 #[target_feature(enable = "neon")]
 fn widen_f16(blk: &[u16; BLOCK]) -> Block {
-    let h: [uint16x4_t; LANES] = bytemuck::cast(*blk);
+    let h: [uint16x8_t; 2] = bytemuck::cast(*blk);
     let mut out = [vdupq_n_f32(0.0); LANES];
-    for j in 0..LANES {
-        let v: uint32x4_t = vmovl_u16(h[j]);
-        let sign = vshlq_n_u32::<16>(vandq_u32(v, vdupq_n_u32(0x8000)));
-        let rest = vshlq_n_u32::<13>(vandq_u32(v, vdupq_n_u32(0x7fff)));
-        out[j] = vmulq_f32(
-            vreinterpretq_f32_u32(vorrq_u32(sign, rest)),
-            vdupq_n_f32(F16_REBIAS),
-        );
+    for (j, h) in h.into_iter().enumerate() {
+        let (lo, hi): (float32x4_t, float32x4_t);
+        #[allow(unsafe_code)]
+        // SAFETY: two conversions between registers; NEON (with its half-precision
+        // conversions, part of Armv8.0) is what the enclosing function is compiled for.
+        unsafe {
+            core::arch::asm!(
+                "fcvtl {lo:v}.4s, {h:v}.4h",
+                "fcvtl2 {hi:v}.4s, {h:v}.8h",
+                h = in(vreg) h,
+                lo = out(vreg) lo,
+                hi = out(vreg) hi,
+                options(pure, nomem, nostack),
+            );
+        }
+        out[2 * j] = lo;
+        out[2 * j + 1] = hi;
     }
     out
 }
@@ -238,4 +282,168 @@ fn int_sums<const R: usize>(rows: [&[i8]; R], codes: &[i16]) -> [i32; R] {
         out[r] = sum;
     }
     out
+}
+
+/// The codes of a layer input cut into three signed 8-bit parts for `sdot`:
+/// `code = 256 * high + 2 * mid + bit` with `high = code >> 8` (-128 to 127), `mid` the low
+/// byte's top 7 bits (0 to 127) and `bit` its lowest (0 or 1), each zero past the input.
+struct DotCodes {
+    high: [[i8; BLOCK]; MAX_WIDTH / BLOCK],
+    mid: [[i8; BLOCK]; MAX_WIDTH / BLOCK],
+    bit: [[i8; BLOCK]; MAX_WIDTH / BLOCK],
+}
+
+impl DotCodes {
+    #[inline]
+    fn of(codes: &[i16]) -> DotCodes {
+        let mut d = DotCodes {
+            high: [[0; BLOCK]; MAX_WIDTH / BLOCK],
+            mid: [[0; BLOCK]; MAX_WIDTH / BLOCK],
+            bit: [[0; BLOCK]; MAX_WIDTH / BLOCK],
+        };
+        let (h, m, b) = (
+            d.high.as_flattened_mut(),
+            d.mid.as_flattened_mut(),
+            d.bit.as_flattened_mut(),
+        );
+        for (i, c) in codes.iter().enumerate().take(MAX_WIDTH) {
+            h[i] = (c >> 8) as i8;
+            m[i] = ((c & 0xff) >> 1) as i8;
+            b[i] = (c & 1) as i8;
+        }
+        d
+    }
+}
+
+/// `acc + a . b` in each 32-bit lane over its four bytes (`sdot`).
+#[inline(always)]
+fn sdot(acc: int32x4_t, a: int8x16_t, b: int8x16_t) -> int32x4_t {
+    let mut acc = acc;
+    #[allow(unsafe_code)]
+    // SAFETY: one instruction between registers; reached only from `dense_i8_dot`, which only
+    // a `NeonDot` token (a CPU with DotProd) calls.
+    unsafe {
+        core::arch::asm!(
+            ".arch_extension dotprod",
+            "sdot {acc:v}.4s, {a:v}.16b, {b:v}.16b",
+            acc = inout(vreg) acc,
+            a = in(vreg) a,
+            b = in(vreg) b,
+            options(pure, nomem, nostack),
+        );
+    }
+    acc
+}
+
+#[target_feature(enable = "neon,dotprod")]
+fn dense_i8_dot(q: &[i8], scale: &[f32], b: &[f32], x: &[f32], y: &mut [f32]) {
+    let xq = ActivationsI16::quantise(x);
+    let n = xq.len();
+    let codes = xq.codes();
+    let parts = DotCodes::of(codes);
+    let (groups, rest) = y.as_chunks_mut::<ROWS>();
+    let mut o = 0;
+    for ys in groups {
+        let mut rows: [&[i8]; ROWS] = [&[]; ROWS];
+        for (r, row) in rows.iter_mut().enumerate() {
+            *row = q.get((o + r) * n..(o + r + 1) * n).unwrap_or(&[]);
+        }
+        let sums = dot_sums(rows, codes, &parts);
+        for r in 0..ROWS {
+            ys[r] = xq.finish(sums[r], scale[o + r], b[o + r]);
+        }
+        o += ROWS;
+    }
+    for yo in rest {
+        let row = q.get(o * n..(o + 1) * n).unwrap_or(&[]);
+        *yo = xq.finish(dot_sums([row], codes, &parts)[0], scale[o], b[o]);
+        o += 1;
+    }
+}
+
+/// `w . codes` of `R` int8 rows, exact in i32: per 16 weights three `sdot`s against the
+/// codes' parts ([`DotCodes`]), loaded once for the `R` rows, combined as
+/// `256 * high + 2 * mid + bit` (wrapping: the lanes' partial sums fit, and so does the exact
+/// total, `super::activation_code_max`); the last `n % 16` products one by one.
+#[inline]
+#[target_feature(enable = "neon,dotprod")]
+fn dot_sums<const R: usize>(rows: [&[i8]; R], codes: &[i16], parts: &DotCodes) -> [i32; R] {
+    let mut full = (codes.len() / BLOCK).min(parts.high.len());
+    for row in rows {
+        full = full.min(row.as_chunks::<BLOCK>().0.len());
+    }
+    let mut blocks: [&[[i8; BLOCK]]; R] = [&[]; R];
+    for r in 0..R {
+        blocks[r] = &rows[r].as_chunks::<BLOCK>().0[..full];
+    }
+    let mut acc = [[vdupq_n_s32(0); 3]; R];
+    let blocks_of_parts = parts.high.iter().zip(&parts.mid).zip(&parts.bit);
+    for (k, ((h, m), t)) in blocks_of_parts.take(full).enumerate() {
+        let h: int8x16_t = bytemuck::cast(*h);
+        let m: int8x16_t = bytemuck::cast(*m);
+        let t: int8x16_t = bytemuck::cast(*t);
+        for r in 0..R {
+            let w: int8x16_t = bytemuck::cast(blocks[r][k]);
+            acc[r][0] = sdot(acc[r][0], w, h);
+            acc[r][1] = sdot(acc[r][1], w, m);
+            acc[r][2] = sdot(acc[r][2], w, t);
+        }
+    }
+    let mut out = [0i32; R];
+    for r in 0..R {
+        let [h, m, t] = [
+            vaddvq_s32(acc[r][0]),
+            vaddvq_s32(acc[r][1]),
+            vaddvq_s32(acc[r][2]),
+        ];
+        let mut sum = h
+            .wrapping_mul(256)
+            .wrapping_add(m.wrapping_mul(2))
+            .wrapping_add(t);
+        let tail = rows[r].get(full * BLOCK..).unwrap_or(&[]);
+        for (a, c) in tail.iter().zip(codes.get(full * BLOCK..).unwrap_or(&[])) {
+            sum = sum.wrapping_add(*a as i32 * *c as i32);
+        }
+        out[r] = sum;
+    }
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn fcvtl_widens_every_finite_f16_as_the_portable_conversion() {
+        for bits in 0..=u16::MAX {
+            if bits & 0x7c00 == 0x7c00 {
+                continue; // infinities and NaNs: the loader rejects them
+            }
+            let blk = [bits; BLOCK];
+            #[allow(unsafe_code)]
+            // SAFETY: aarch64 Linux builds target NEON.
+            let got: [f32; BLOCK] = bytemuck::cast(unsafe { widen_f16(&blk) });
+            let want = f16_to_f32(bits);
+            for g in got {
+                assert_eq!(g.to_bits(), want.to_bits(), "f16 bits {bits:#06x}");
+            }
+        }
+    }
+
+    #[test]
+    fn dot_codes_recombine_to_every_code() {
+        for c in -32767i16..=32767 {
+            let d = DotCodes::of(&[c]);
+            let got = 256 * d.high[0][0] as i32 + 2 * d.mid[0][0] as i32 + d.bit[0][0] as i32;
+            assert_eq!(got, c as i32, "code {c}");
+        }
+    }
+
+    #[test]
+    fn dotprod_detection_agrees_with_std() {
+        assert_eq!(
+            NeonDot::detect().is_some(),
+            std::arch::is_aarch64_feature_detected!("dotprod")
+        );
+    }
 }
