@@ -492,7 +492,7 @@ pub fn dense_i8(q: &[i8], scale: &[f32], b: &[f32], x: &[f32], y: &mut [f32]) {
 }
 
 /// The largest activation code for an `n`-input int8 layer: 32767 (16 bits), lowered for
-/// `n > 516` so that `n * 128 * code` fits in an i32 and no partial sum can overflow, whatever
+/// `n > 512` so that `n * 128 * code` fits in an i32 and no partial sum can overflow, whatever
 /// the weights (the loader accepts -128).
 #[inline(always)]
 pub fn activation_code_max(n: usize) -> i32 {
@@ -503,7 +503,7 @@ pub fn activation_code_max(n: usize) -> i32 {
 /// `x` quantised for the int8 kernel: `x[i] ~ scale * code[i]`, symmetric, one scale per vector
 /// (`max |x| / activation_code_max(n)`, rounded to nearest). Its error, half a step per element
 /// plus the f32 rounding of `x / scale` (at most 0.533 steps: 2^-16 of the largest
-/// activation for layers up to 516 inputs, 2^-15 up to 1024), is some 256 times smaller than
+/// activation for layers up to 512 inputs, 2^-15 up to 1024), is some 256 times smaller than
 /// that of the int8 weights, whose codes have 8 bits; it lets each multiply-add be an i16 x i8
 /// integer product, summed exactly in i32 (`vpmaddwd`, or VNNI's `vpdpbusd` on its two bytes).
 pub fn quantise_activations(x: &[f32], code: &mut [i16]) -> f32 {

@@ -34,7 +34,7 @@ fn same_as_single_core(arch: &RandomArch, replan_every: u32) {
 
 /// A model stored grouped (forced, so on any CPU), every layout and dtype: its grouped layers
 /// split on group boundaries, unevenly where the rows allow (40 rows: 24 and 16 in 8-row
-/// groups, 24 and 16 in 4-row ones, 24 and 16 in 6-row ones with 4 of the 16 a row-major rest),
+/// groups (AVX-512's bf16 and AVX2's int8), 24 and 16 in 6-row ones with 4 of the 16 a row-major rest),
 /// and give the row-major model's bits.
 #[test]
 fn grouped_storage_gives_the_single_core_bits() {

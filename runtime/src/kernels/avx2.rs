@@ -340,7 +340,8 @@ const _: () = {
 /// `y = W x + b` on the layout `Grouping::AVX2_FLOAT`: each row summed with the operations of
 /// [`block_sums`] (two accumulators, block by block, the zero-padded tail block last,
 /// [`reduce`]), so the same bits as [`dense_float`] on the row-major matrix. The groups whose
-/// tail reads stay inside `w` (all but perhaps the last) go through one loop over the whole
+/// tail reads stay inside `w` (all but the last, or the last few for very short rows, of a
+/// matrix with no rows after its groups) go through one loop over the whole
 /// matrix (`stream`: [`stream_f32`], [`stream_f16`], [`stream_bf16`]), one sequential read;
 /// the rest through [`block_sums`]. The rows after the last group are row-major.
 #[inline]
@@ -561,7 +562,8 @@ fn streamable_groups(len: usize, groups: usize, rows: usize, n: usize, full: usi
 /// multiply-added, FMA as [`block_sums`]); with a tail, each row's `$tail` (one 16-value load
 /// at the row's tail, ANDed with `KEEP`'s mask, then as `$row`); then [`reduce`]'s adds:
 /// each row's two registers, [`sum4`] on rows 0-3 and on 4-5. Writes `out[g]`, returns the
-/// number of groups done. `$row!(even, odd, r)` and `$tail!(even, odd)` give one row's
+/// number of groups done. `$row!(a, b, r)` and `$tail!(a, b)` (the row's two accumulators:
+/// its block's first and second 8 lanes, or its even and odd values for bf16) give one row's
 /// instructions as one template string (`{wp}` the weights, `{x0}`/`{x1}` the input block,
 /// `{t0}`/`{t1}` scratch, `{mp}` the tail mask, `{ts}` the tail's bytes; `$extra` operands).
 macro_rules! stream_float {
@@ -591,10 +593,10 @@ macro_rules! stream_float {
             // values, then (with a tail) 16 values at each of its 6 tails, with 16 values of
             // the mask (checked above); `streamable_groups` checked that every read of the
             // first `groups` groups stays inside `w`. Of `x` it reads `full` blocks and, with
-            // a tail, one more (checked above), 64-byte aligned ([`Input`]) for `vmovaps`; of
-            // `out` it writes 24 bytes per group, and `groups <= out.len()`. It writes only
-            // those, its register operands and the flags. Compiled for, and only called on,
-            // AVX2 + FMA + F16C CPUs.
+            // a tail, one more (checked above), by unaligned loads (`Input` aligns them
+            // anyway); of `out` it writes 24 bytes per group, and `groups <= out.len()`. It
+            // writes only those, its register operands and the flags. Compiled for, and only
+            // called on, AVX2 + FMA + F16C CPUs.
             unsafe {
                 core::arch::asm!(
                     "2:",
@@ -615,8 +617,8 @@ macro_rules! stream_float {
                     "test {k}, {k}",
                     "jz 4f",
                     "3:",
-                    "vmovaps {x0}, ymmword ptr [{xp}]",
-                    "vmovaps {x1}, ymmword ptr [{xp} + 32]",
+                    "vmovups {x0}, ymmword ptr [{xp}]",
+                    "vmovups {x1}, ymmword ptr [{xp} + 32]",
                     $row!(a0, a1, 0),
                     $row!(a2, a3, 1),
                     $row!(a4, a5, 2),
@@ -630,8 +632,8 @@ macro_rules! stream_float {
                     "4:",
                     "test {ts}, {ts}",
                     "jz 5f",
-                    "vmovaps {x0}, ymmword ptr [{xp}]",
-                    "vmovaps {x1}, ymmword ptr [{xp} + 32]",
+                    "vmovups {x0}, ymmword ptr [{xp}]",
+                    "vmovups {x1}, ymmword ptr [{xp} + 32]",
                     $tail!(a0, a1),
                     $tail!(a2, a3),
                     $tail!(a4, a5),
@@ -838,9 +840,10 @@ fn finish8(sums: [[i32; 4]; 2], x_scale: f32, scale: &[f32; 8], bias: &[f32; 8])
     ])
 }
 
-/// [`dense_i8`] on the layout `Grouping::AVX2_I8`: per group of 4 rows, its blocks in storage
+/// [`dense_i8`] on the layout `Grouping::AVX2_I8`: per group of 8 rows, its blocks in storage
 /// order, then its rows' tails, each widened and multiply-added as [`int_sums`] does; exact, so
-/// the same bits. The groups whose tail reads stay inside `q` (all but perhaps the last) go
+/// the same bits. The groups whose tail reads stay inside `q` (all but the last few, at most,
+/// of a matrix with no rows after its groups) go
 /// through one loop over the whole matrix ([`stream_i8`]), the rest one group at a time in
 /// intrinsics; the rows after the last group are row-major.
 #[target_feature(enable = "avx2,fma,f16c")]
@@ -900,8 +903,9 @@ fn dense_i8_grouped(q: &[i8], scale: &[f32], b: &[f32], x: &[f32], y: &mut [f32]
 /// [`streamable_groups`] allows: one `asm!` loop over them all (per block the codes loaded once,
 /// then per row `vpmovsxbw` of its 16 weights, `vpmaddwd` against the codes and `vpaddd`; per
 /// row tail the same on one 16-byte load running into the next rows' tails, which adds nothing
-/// since the codes past the input are zero), its four sums reduced as [`int_sum4`] does and stored as the `i32` bits of
-/// `out[g]` (for [`finish4`]). Returns the number of groups done.
+/// since the codes past the input are zero), its eight sums reduced four at a time as
+/// [`int_sum4`] does and stored as the `i32` bits of `out[g]` (for [`finish8`]). Returns the
+/// number of groups done.
 #[inline]
 #[target_feature(enable = "avx2,fma,f16c")]
 fn stream_i8(out: &mut [[f32; INT_GROUP]], w: &[i8], n: usize, codes: &[[i16; BLOCK]]) -> usize {
@@ -915,10 +919,10 @@ fn stream_i8(out: &mut [[f32; INT_GROUP]], w: &[i8], n: usize, codes: &[[i16; BL
         return 0;
     }
     #[allow(unsafe_code)]
-    // SAFETY: group `g` reads `w` from `g * 4 * n` on: its `full` blocks of 4 x 16 bytes, then
-    // (with a tail) 16 bytes at each of its 4 tails; `streamable_groups` checked that every
+    // SAFETY: group `g` reads `w` from `g * 8 * n` on: its `full` blocks of 8 x 16 bytes, then
+    // (with a tail) 16 bytes at each of its 8 tails; `streamable_groups` checked that every
     // read of the first `groups` groups stays inside `w`. Of `codes` it reads `full` blocks
-    // and, with a tail, one more (checked above); of `out` it writes 16 bytes per group, and
+    // and, with a tail, one more (checked above); of `out` it writes 32 bytes per group, and
     // `groups <= out.len()`. It writes only those, its register operands and the flags.
     // Compiled for, and only called on, AVX2 + FMA + F16C CPUs.
     unsafe {

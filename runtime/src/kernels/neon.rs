@@ -316,12 +316,13 @@ impl DotCodes {
 }
 
 /// `acc + a . b` in each 32-bit lane over its four bytes (`sdot`).
-#[inline(always)]
+#[inline]
+#[target_feature(enable = "neon,dotprod")]
 fn sdot(acc: int32x4_t, a: int8x16_t, b: int8x16_t) -> int32x4_t {
     let mut acc = acc;
     #[allow(unsafe_code)]
-    // SAFETY: one instruction between registers; reached only from `dense_i8_dot`, which only
-    // a `NeonDot` token (a CPU with DotProd) calls.
+    // SAFETY: one instruction between registers, of DotProd, which the function is compiled
+    // for (so only DotProd code, reached through a `NeonDot` token, calls it).
     unsafe {
         core::arch::asm!(
             ".arch_extension dotprod",
@@ -440,10 +441,18 @@ mod tests {
     }
 
     #[test]
-    fn dotprod_detection_agrees_with_std() {
+    fn best_is_the_dotprod_set_exactly_where_the_cpu_has_dotprod() {
+        // The order of `Kernels::ALL` and the detection wiring: NeonDot where the OS reports
+        // DotProd (QEMU's default CPU), plain NEON where it does not (QEMU_CPU=cortex-a53).
+        let want = if std::arch::is_aarch64_feature_detected!("dotprod") {
+            crate::Kernels::NeonDot
+        } else {
+            crate::Kernels::Neon
+        };
+        assert_eq!(crate::Kernels::best(), want);
         assert_eq!(
-            NeonDot::detect().is_some(),
-            std::arch::is_aarch64_feature_detected!("dotprod")
+            crate::Kernels::NeonDot.available(),
+            want == crate::Kernels::NeonDot
         );
     }
 }
