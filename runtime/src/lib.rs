@@ -7,7 +7,8 @@
 //! crate); loading checks every byte of it and refuses what does not fit with a [`LoadError`]
 //! that names the field. A step refuses a non-finite input with a [`StepError`] and leaves the
 //! output untouched, so the caller's last action stays in place. The dense kernels (portable,
-//! and AVX2, AVX-VNNI, AVX-512 or NEON chosen at run time: [`Kernels`]) and the latency tables
+//! and AVX2, AVX-VNNI, AVX-512, NEON or NEON with DotProd chosen at run time: [`Kernels`]) and
+//! the latency tables
 //! are described in the crate's README.
 //!
 //! ```rust
