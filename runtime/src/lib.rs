@@ -8,8 +8,7 @@
 //! that names the field. A step refuses a non-finite input with a [`StepError`] and leaves the
 //! output untouched, so the caller's last action stays in place. The dense kernels (portable,
 //! and AVX2, AVX-VNNI, AVX-512, NEON or NEON with DotProd chosen at run time: [`Kernels`]) and
-//! the latency tables
-//! are described in the crate's README.
+//! the latency tables are described in the crate's README.
 //!
 //! ```rust
 //! use lavl_runtime::{Model, Policy, StepError};
