@@ -434,10 +434,8 @@ fn dense_bf16_grouped(w: &[u16], b: &[f32], x: &[f32], y: &mut [f32]) {
     );
 }
 
-/// `w . codes` of `R` int8 rows (`n` weights each), exact in i32: per 16 weights one
-/// `vpmovsxbw` and one `vpmaddwd` (16 products summed in pairs into 8 i32 lanes), the codes
-/// loaded once for the `R` rows. The padded codes are zero, so a row's zero-padded tail block
-/// adds nothing else. No partial sum overflows (`super::activation_code_max`).
+/// `w . codes` of `R` int8 rows (`n` weights each, row-major), exact in i32: [`int_block_sums`]
+/// on their blocks, then [`int_sum4`].
 #[inline]
 #[target_feature(enable = "avx2,fma,f16c")]
 fn int_sums<const R: usize>(rows: [&[i8]; R], n: usize, codes: &[[i16; BLOCK]]) -> [i32; R] {
@@ -450,28 +448,53 @@ fn int_sums<const R: usize>(rows: [&[i8]; R], n: usize, codes: &[[i16; BLOCK]]) 
     for r in 0..R {
         blocks[r] = &rows[r].as_chunks::<BLOCK>().0[..full];
     }
-    let mut acc = [_mm256_setzero_si256(); 4];
-    for (k, cb) in codes[..full].iter().enumerate() {
-        let cv: __m256i = bytemuck::cast(*cb);
-        for r in 0..R {
-            let wv = _mm256_cvtepi8_epi16(bytemuck::cast::<[i8; BLOCK], __m128i>(blocks[r][k]));
-            acc[r] = _mm256_add_epi32(acc[r], _mm256_madd_epi16(wv, cv));
-        }
-    }
-    if !n.is_multiple_of(BLOCK)
-        && let Some(cb) = codes.get(full)
-    {
-        let cv: __m256i = bytemuck::cast(*cb);
-        for r in 0..R {
-            let wt = tail_block(rows[r].get(full * BLOCK..).unwrap_or(&[]), n - full * BLOCK);
-            let wv = _mm256_cvtepi8_epi16(bytemuck::cast::<[i8; BLOCK], __m128i>(wt));
-            acc[r] = _mm256_add_epi32(acc[r], _mm256_madd_epi16(wv, cv));
-        }
-    }
-    let all = int_sum4(acc);
+    let tail = n - full * BLOCK;
+    let acc = int_block_sums::<R>(
+        full,
+        |r, k| &blocks[r][k],
+        |r| tail_block(rows[r].get(full * BLOCK..).unwrap_or(&[]), tail),
+        tail > 0,
+        codes,
+    );
+    let mut four = [_mm256_setzero_si256(); 4];
+    four[..R].copy_from_slice(&acc);
+    let all = int_sum4(four);
     let mut out = [0i32; R];
     out.copy_from_slice(&all[..R]);
     out
+}
+
+/// The 8-lane partial sums of `R` int8 rows whose `k`-th 16-weight block is `block(r, k)` (for
+/// `k < full`) and, with `has_tail`, whose zero-padded last block is `tail(r)`, wherever they
+/// are stored (the int8 [`block_sums`]): per 16 weights one `vpmovsxbw` and one `vpmaddwd`
+/// (16 products summed in pairs into 8 i32 lanes) against the codes, loaded once for the `R`
+/// rows. The padded codes are zero, so a row's zero-padded tail block adds nothing else. No
+/// partial sum overflows (`super::activation_code_max`).
+#[inline]
+#[target_feature(enable = "avx2,fma,f16c")]
+fn int_block_sums<'w, const R: usize>(
+    full: usize,
+    block: impl Fn(usize, usize) -> &'w [i8; BLOCK],
+    tail: impl Fn(usize) -> [i8; BLOCK],
+    has_tail: bool,
+    codes: &[[i16; BLOCK]],
+) -> [__m256i; R] {
+    let mut acc = [_mm256_setzero_si256(); R];
+    for (k, cb) in codes[..full.min(codes.len())].iter().enumerate() {
+        let cv: __m256i = bytemuck::cast(*cb);
+        for (r, acc) in acc.iter_mut().enumerate() {
+            let wv = _mm256_cvtepi8_epi16(bytemuck::cast::<[i8; BLOCK], __m128i>(*block(r, k)));
+            *acc = _mm256_add_epi32(*acc, _mm256_madd_epi16(wv, cv));
+        }
+    }
+    if has_tail && let Some(cb) = codes.get(full) {
+        let cv: __m256i = bytemuck::cast(*cb);
+        for (r, acc) in acc.iter_mut().enumerate() {
+            let wv = _mm256_cvtepi8_epi16(bytemuck::cast::<[i8; BLOCK], __m128i>(tail(r)));
+            *acc = _mm256_add_epi32(*acc, _mm256_madd_epi16(wv, cv));
+        }
+    }
+    acc
 }
 
 /// Four rows' lane sums in one register (wrapping i32: exact, since the true sums fit).
@@ -870,24 +893,13 @@ fn dense_i8_grouped(q: &[i8], scale: &[f32], b: &[f32], x: &[f32], y: &mut [f32]
         let (blocks, _) = blocks.as_chunks::<R>();
         let blocks = &blocks[..full.min(blocks.len())];
         let tails = values.get(R * full * BLOCK..).unwrap_or(&[]);
-        let mut acc = [_mm256_setzero_si256(); R];
-        for (group, cb) in blocks.iter().zip(codes) {
-            let cv: __m256i = bytemuck::cast(*cb);
-            for (acc, wb) in acc.iter_mut().zip(group) {
-                let wv = _mm256_cvtepi8_epi16(bytemuck::cast::<[i8; BLOCK], __m128i>(*wb));
-                *acc = _mm256_add_epi32(*acc, _mm256_madd_epi16(wv, cv));
-            }
-        }
-        if tail > 0
-            && let Some(cb) = codes.get(full)
-        {
-            let cv: __m256i = bytemuck::cast(*cb);
-            for (r, acc) in acc.iter_mut().enumerate() {
-                let wt = tail_block(tails.get(r * tail..).unwrap_or(&[]), tail);
-                let wv = _mm256_cvtepi8_epi16(bytemuck::cast::<[i8; BLOCK], __m128i>(wt));
-                *acc = _mm256_add_epi32(*acc, _mm256_madd_epi16(wv, cv));
-            }
-        }
+        let acc = int_block_sums::<R>(
+            blocks.len(),
+            |r, k| &blocks[k][r],
+            |r| tail_block(tails.get(r * tail..).unwrap_or(&[]), tail),
+            tail > 0,
+            codes,
+        );
         let [lo, hi] = [
             int_sum4([acc[0], acc[1], acc[2], acc[3]]),
             int_sum4([acc[4], acc[5], acc[6], acc[7]]),

@@ -101,8 +101,33 @@ fn dense_bf16(w: &[u16], b: &[f32], x: &[f32], y: &mut [f32]) {
 #[target_feature(enable = "neon")]
 fn dense_i8(q: &[i8], scale: &[f32], b: &[f32], x: &[f32], y: &mut [f32]) {
     let xq = ActivationsI16::quantise(x);
-    let n = xq.len();
     let codes = xq.codes();
+    int8_rows(
+        &xq,
+        q,
+        scale,
+        b,
+        y,
+        |rows| int_sums(rows, codes),
+        |row| int_sums([row], codes)[0],
+    );
+}
+
+/// The outputs of a row-major int8 matrix `q`, `ROWS` rows at a time by `sums` and the rest
+/// one by one by `sum` (each row's exact integer sum against `xq`'s codes), finished by
+/// [`ActivationsI16::finish`].
+#[inline]
+#[target_feature(enable = "neon")]
+fn int8_rows(
+    xq: &ActivationsI16,
+    q: &[i8],
+    scale: &[f32],
+    b: &[f32],
+    y: &mut [f32],
+    sums: impl Fn([&[i8]; ROWS]) -> [i32; ROWS],
+    sum: impl Fn(&[i8]) -> i32,
+) {
+    let n = xq.len();
     let (groups, rest) = y.as_chunks_mut::<ROWS>();
     let mut o = 0;
     for ys in groups {
@@ -110,15 +135,15 @@ fn dense_i8(q: &[i8], scale: &[f32], b: &[f32], x: &[f32], y: &mut [f32]) {
         for (r, row) in rows.iter_mut().enumerate() {
             *row = q.get((o + r) * n..(o + r + 1) * n).unwrap_or(&[]);
         }
-        let sums = int_sums(rows, codes);
+        let s = sums(rows);
         for r in 0..ROWS {
-            ys[r] = xq.finish(sums[r], scale[o + r], b[o + r]);
+            ys[r] = xq.finish(s[r], scale[o + r], b[o + r]);
         }
         o += ROWS;
     }
     for yo in rest {
         let row = q.get(o * n..(o + 1) * n).unwrap_or(&[]);
-        *yo = xq.finish(int_sums([row], codes)[0], scale[o], b[o]);
+        *yo = xq.finish(sum(row), scale[o], b[o]);
         o += 1;
     }
 }
@@ -339,27 +364,17 @@ fn sdot(acc: int32x4_t, a: int8x16_t, b: int8x16_t) -> int32x4_t {
 #[target_feature(enable = "neon,dotprod")]
 fn dense_i8_dot(q: &[i8], scale: &[f32], b: &[f32], x: &[f32], y: &mut [f32]) {
     let xq = ActivationsI16::quantise(x);
-    let n = xq.len();
     let codes = xq.codes();
     let parts = DotCodes::of(codes);
-    let (groups, rest) = y.as_chunks_mut::<ROWS>();
-    let mut o = 0;
-    for ys in groups {
-        let mut rows: [&[i8]; ROWS] = [&[]; ROWS];
-        for (r, row) in rows.iter_mut().enumerate() {
-            *row = q.get((o + r) * n..(o + r + 1) * n).unwrap_or(&[]);
-        }
-        let sums = dot_sums(rows, codes, &parts);
-        for r in 0..ROWS {
-            ys[r] = xq.finish(sums[r], scale[o + r], b[o + r]);
-        }
-        o += ROWS;
-    }
-    for yo in rest {
-        let row = q.get(o * n..(o + 1) * n).unwrap_or(&[]);
-        *yo = xq.finish(dot_sums([row], codes, &parts)[0], scale[o], b[o]);
-        o += 1;
-    }
+    int8_rows(
+        &xq,
+        q,
+        scale,
+        b,
+        y,
+        |rows| dot_sums(rows, codes, &parts),
+        |row| dot_sums([row], codes, &parts)[0],
+    );
 }
 
 /// `w . codes` of `R` int8 rows, exact in i32: per 16 weights three `sdot`s against the
