@@ -483,7 +483,8 @@ impl Grouping {
 // Not inlined: inside the per-network loop LLVM vectorised the block loop only 2 wide.
 #[inline(never)]
 pub fn dense_i8(q: &[i8], scale: &[f32], b: &[f32], x: &[f32], y: &mut [f32]) {
-    let xq = ActivationsI16::quantise(x);
+    let mut xq = ActivationsI16::empty();
+    xq.fill(x);
     let n = xq.len();
     let codes = xq.codes();
     for (o, (yo, row)) in y.iter_mut().zip(q.chunks_exact(n.max(1))).enumerate() {
@@ -553,21 +554,51 @@ impl ActivationScale {
     }
 }
 
-/// A layer input quantised for the portable int8 kernel.
+/// A layer input quantised for the int8 kernels, in 16-code blocks, the last zero-padded. Only
+/// the blocks in use are written, in place ([`ActivationsI16::empty`], then
+/// [`ActivationsI16::fill`]): zeroing all 1024 codes every int8 layer was a fixed cost of the
+/// step whatever the width.
+#[repr(C, align(32))]
 pub(crate) struct ActivationsI16 {
-    codes: [i16; MAX_WIDTH],
+    codes: [core::mem::MaybeUninit<i16>; MAX_WIDTH],
+    /// Codes written: `len` rounded up to a whole block.
+    written: usize,
     len: usize,
     scale: f32,
 }
 
 impl ActivationsI16 {
-    /// Quantises `x` (at most `MAX_WIDTH` elements are read; the loader bounds every width).
+    /// No codes, to [`ActivationsI16::fill`] in place. The `const` block matters: rustc
+    /// 1.95 zeroes `[MaybeUninit::uninit(); N]` (a 2 KiB `memset` per call).
     #[inline(always)]
-    pub(crate) fn quantise(x: &[f32]) -> Self {
-        let len = x.len().min(MAX_WIDTH);
-        let mut codes = [0i16; MAX_WIDTH];
-        let scale = quantise_activations(&x[..len], &mut codes);
-        ActivationsI16 { codes, len, scale }
+    pub(crate) fn empty() -> ActivationsI16 {
+        ActivationsI16 {
+            codes: [const { core::mem::MaybeUninit::uninit() }; MAX_WIDTH],
+            written: 0,
+            len: 0,
+            scale: 0.0,
+        }
+    }
+
+    /// Quantises `x` as [`quantise_activations`] does (at most `MAX_WIDTH` elements are read;
+    /// the loader bounds every width).
+    #[inline(always)]
+    pub(crate) fn fill(&mut self, x: &[f32]) {
+        let x = &x[..x.len().min(MAX_WIDTH)];
+        let q = ActivationScale::of(x);
+        // Two flat loops, which vectorise as `quantise_activations`' does (a loop per block
+        // did not).
+        let written = x.len().next_multiple_of(BLOCK).min(MAX_WIDTH);
+        let (codes, pad) = self.codes[..written].split_at_mut(x.len());
+        for (c, v) in codes.iter_mut().zip(x) {
+            c.write(q.code(*v));
+        }
+        for c in pad {
+            c.write(0);
+        }
+        self.written = written;
+        self.len = x.len();
+        self.scale = q.scale;
     }
 
     /// Elements quantised.
@@ -579,14 +610,25 @@ impl ActivationsI16 {
     /// The codes, `len` of them.
     #[inline(always)]
     pub(crate) fn codes(&self) -> &[i16] {
-        &self.codes[..self.len]
+        &self.written_codes()[..self.len.min(self.written)]
     }
 
-    /// All `MAX_WIDTH` codes: the `len` of the input, then zeros.
-    #[cfg(target_arch = "x86_64")]
+    /// The codes in blocks of 16: the `len` of the input, then zeros to the end of its last
+    /// block.
     #[inline(always)]
-    pub(crate) fn padded_codes(&self) -> &[i16] {
-        &self.codes
+    pub(crate) fn padded_codes(&self) -> &[[i16; BLOCK]] {
+        self.written_codes().as_chunks::<BLOCK>().0
+    }
+
+    #[inline(always)]
+    fn written_codes(&self) -> &[i16] {
+        let written = &self.codes[..self.written.min(MAX_WIDTH)];
+        #[allow(unsafe_code)]
+        // SAFETY: `fill` wrote codes `0..written` (and `empty` none); `MaybeUninit<T>` has
+        // `T`'s layout.
+        unsafe {
+            &*(core::ptr::from_ref(written) as *const [i16])
+        }
     }
 
     /// The scale of the codes (`x ~ scale * code`).

@@ -78,11 +78,16 @@ struct Input {
 }
 
 impl Input {
-    /// An input with no blocks in use, to [`Input::fill`] in place.
-    const EMPTY: Input = Input {
-        blocks: [MaybeUninit::uninit(); MAX_BLOCKS],
-        used: 0,
-    };
+    /// An input with no blocks in use, to [`Input::fill`] in place. A function with a
+    /// `const` block: rustc 1.95 zeroes `[MaybeUninit::uninit(); N]` and a constant holding it
+    /// (a 4 KiB `memset` per call).
+    #[inline(always)]
+    fn empty() -> Input {
+        Input {
+            blocks: [const { MaybeUninit::uninit() }; MAX_BLOCKS],
+            used: 0,
+        }
+    }
 
     /// Writes the blocks of `x` (up to `MAX_WIDTH` values).
     #[inline(always)]
@@ -109,7 +114,7 @@ impl Input {
     fn blocks(&self) -> &[[f32; BLOCK]] {
         let used = &self.blocks[..self.used.min(MAX_BLOCKS)];
         #[allow(unsafe_code)]
-        // SAFETY: `fill` wrote blocks `0..used` (and `EMPTY` has none); `MaybeUninit<T>` has
+        // SAFETY: `fill` wrote blocks `0..used` (and `empty` none); `MaybeUninit<T>` has
         // `T`'s layout.
         unsafe {
             &*(core::ptr::from_ref(used) as *const [[f32; BLOCK]])
@@ -280,14 +285,14 @@ fn dense_float<T: bytemuck::Pod + Default>(
 
 #[target_feature(enable = "avx2,fma,f16c")]
 fn dense_f32(w: &[f32], b: &[f32], x: &[f32], y: &mut [f32]) {
-    let mut input = Input::EMPTY;
+    let mut input = Input::empty();
     input.fill(x, false);
     dense_float(w, b, &input, x.len(), y, |blk| bytemuck::cast(*blk));
 }
 
 #[target_feature(enable = "avx2,fma,f16c")]
 fn dense_f16(w: &[u16], b: &[f32], x: &[f32], y: &mut [f32]) {
-    let mut input = Input::EMPTY;
+    let mut input = Input::empty();
     input.fill(x, false);
     dense_float(w, b, &input, x.len(), y, |blk| f16_block(blk));
 }
@@ -321,7 +326,7 @@ fn bf16_even_odd(blk: &[u16; BLOCK]) -> [__m256; 2] {
 
 #[target_feature(enable = "avx2,fma,f16c")]
 fn dense_bf16(w: &[u16], b: &[f32], x: &[f32], y: &mut [f32]) {
-    let mut input = Input::EMPTY;
+    let mut input = Input::empty();
     input.fill(x, true);
     dense_float(w, b, &input, x.len(), y, |blk| bf16_even_odd(blk));
 }
@@ -391,7 +396,7 @@ fn dense_float_grouped<T: bytemuck::Pod + Default>(
 
 #[target_feature(enable = "avx2,fma,f16c")]
 fn dense_f32_grouped(w: &[f32], b: &[f32], x: &[f32], y: &mut [f32]) {
-    let mut input = Input::EMPTY;
+    let mut input = Input::empty();
     input.fill(x, false);
     dense_float_grouped(
         w,
@@ -406,7 +411,7 @@ fn dense_f32_grouped(w: &[f32], b: &[f32], x: &[f32], y: &mut [f32]) {
 
 #[target_feature(enable = "avx2,fma,f16c")]
 fn dense_f16_grouped(w: &[u16], b: &[f32], x: &[f32], y: &mut [f32]) {
-    let mut input = Input::EMPTY;
+    let mut input = Input::empty();
     input.fill(x, false);
     dense_float_grouped(
         w,
@@ -421,7 +426,7 @@ fn dense_f16_grouped(w: &[u16], b: &[f32], x: &[f32], y: &mut [f32]) {
 
 #[target_feature(enable = "avx2,fma,f16c")]
 fn dense_bf16_grouped(w: &[u16], b: &[f32], x: &[f32], y: &mut [f32]) {
-    let mut input = Input::EMPTY;
+    let mut input = Input::empty();
     input.fill(x, true);
     dense_float_grouped(
         w,
@@ -522,8 +527,9 @@ fn finish4(sums: [i32; 4], x_scale: f32, scale: &[f32; 4], bias: &[f32; 4]) -> [
 #[target_feature(enable = "avx2,fma,f16c")]
 fn dense_i8(q: &[i8], scale: &[f32], b: &[f32], x: &[f32], y: &mut [f32]) {
     // Quantised here, in 8-lane registers: the same codes as every kernel set.
-    let xq = ActivationsI16::quantise(x);
-    let (codes, _) = xq.padded_codes().as_chunks::<BLOCK>();
+    let mut xq = ActivationsI16::empty();
+    xq.fill(x);
+    let codes = xq.padded_codes();
     int_rows(&xq, q, scale, b, y, codes);
 }
 
@@ -872,9 +878,10 @@ fn finish8(sums: [[i32; 4]; 2], x_scale: f32, scale: &[f32; 8], bias: &[f32; 8])
 #[target_feature(enable = "avx2,fma,f16c")]
 fn dense_i8_grouped(q: &[i8], scale: &[f32], b: &[f32], x: &[f32], y: &mut [f32]) {
     const R: usize = INT_GROUP;
-    let xq = ActivationsI16::quantise(x);
+    let mut xq = ActivationsI16::empty();
+    xq.fill(x);
     let n = xq.len();
-    let (codes, _) = xq.padded_codes().as_chunks::<BLOCK>();
+    let codes = xq.padded_codes();
     let full = (n / BLOCK).min(codes.len());
     let tail = n - full * BLOCK;
     let used = &codes[..n.div_ceil(BLOCK).min(codes.len())];

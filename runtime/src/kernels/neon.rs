@@ -100,7 +100,8 @@ fn dense_bf16(w: &[u16], b: &[f32], x: &[f32], y: &mut [f32]) {
 
 #[target_feature(enable = "neon")]
 fn dense_i8(q: &[i8], scale: &[f32], b: &[f32], x: &[f32], y: &mut [f32]) {
-    let xq = ActivationsI16::quantise(x);
+    let mut xq = ActivationsI16::empty();
+    xq.fill(x);
     let codes = xq.codes();
     int8_rows(
         &xq,
@@ -363,7 +364,8 @@ fn sdot(acc: int32x4_t, a: int8x16_t, b: int8x16_t) -> int32x4_t {
 
 #[target_feature(enable = "neon,dotprod")]
 fn dense_i8_dot(q: &[i8], scale: &[f32], b: &[f32], x: &[f32], y: &mut [f32]) {
-    let xq = ActivationsI16::quantise(x);
+    let mut xq = ActivationsI16::empty();
+    xq.fill(x);
     let codes = xq.codes();
     let parts = DotCodes::of(codes);
     int8_rows(
