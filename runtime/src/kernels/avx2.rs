@@ -335,6 +335,11 @@ fn dense_bf16(w: &[u16], b: &[f32], x: &[f32], y: &mut [f32]) {
 const FLOAT_GROUP: usize = 6;
 /// Rows per group of `Grouping::AVX2_I8`.
 const INT_GROUP: usize = 8;
+/// How far ahead of its reads, in bytes, each stream loop prefetches its weights (every line
+/// of them, once). The hardware prefetchers stop at each 4 KiB page and the weights come from
+/// L3 every step; the figures are in the runtime README ("On an AVX2-only CPU"). A prefetch
+/// past the end of the weights is harmless: it never faults.
+const PREFETCH_AHEAD: usize = 1536;
 const _: () = {
     assert!(super::Grouping::AVX2_FLOAT.rows == FLOAT_GROUP);
     assert!(super::Grouping::AVX2_FLOAT.block == BLOCK);
@@ -596,8 +601,8 @@ fn streamable_groups(len: usize, groups: usize, rows: usize, n: usize, full: usi
 /// instructions as one template string (`{wp}` the weights, `{x0}`/`{x1}` the input block,
 /// `{t0}`/`{t1}` scratch, `{mp}` the tail mask, `{ts}` the tail's bytes; `$extra` operands).
 macro_rules! stream_float {
-    ($(#[$doc:meta])* $name:ident($t:ty), $stride:literal, $row:ident, $tail:ident
-     $(, $extra:ident = $val:expr)*) => {
+    ($(#[$doc:meta])* $name:ident($t:ty), $stride:literal, [$($line:literal)*], $row:ident,
+     $tail:ident $(, $extra:ident = $val:expr)*) => {
         $(#[$doc])*
         #[inline]
         #[target_feature(enable = "avx2,fma,f16c")]
@@ -646,6 +651,7 @@ macro_rules! stream_float {
                     "test {k}, {k}",
                     "jz 4f",
                     "3:",
+                    $(concat!("prefetcht0 [{wp} + {ahead} + 64*", $line, "]"),)*
                     "vmovups {x0}, ymmword ptr [{xp}]",
                     "vmovups {x1}, ymmword ptr [{xp} + 32]",
                     $row!(a0, a1, 0),
@@ -717,6 +723,7 @@ macro_rules! stream_float {
                     mp = in(reg) mask.as_ptr(),
                     op = inout(reg) out.as_mut_ptr() => _,
                     g = inout(reg) groups => _,
+                    ahead = const PREFETCH_AHEAD,
                     $($extra = in(reg) $val,)*
                     options(nostack),
                 );
@@ -816,15 +823,15 @@ macro_rules! bf16_tail {
 
 stream_float!(
     /// [`stream_float`] for f32 weights.
-    stream_f32(f32), 384, f32_row, f32_tail
+    stream_f32(f32), 384, [0 1 2 3 4 5], f32_row, f32_tail
 );
 stream_float!(
     /// [`stream_float`] for f16 weights.
-    stream_f16(u16), 192, f16_row, f16_tail
+    stream_f16(u16), 192, [0 1 2], f16_row, f16_tail
 );
 stream_float!(
     /// [`stream_float`] for bf16 weights.
-    stream_bf16(u16), 192, bf16_row, bf16_tail, odd = ODD_MASK.0.as_ptr()
+    stream_bf16(u16), 192, [0 1 2], bf16_row, bf16_tail, odd = ODD_MASK.0.as_ptr()
 );
 
 /// The odd-value mask of [`bf16_even_odd`] in memory, for the `vpand` of the bf16 stream loop
@@ -960,6 +967,8 @@ fn stream_i8(out: &mut [[f32; INT_GROUP]], w: &[i8], n: usize, codes: &[[i16; BL
             "test {k}, {k}",
             "jz 4f",
             "3:",
+            "prefetcht0 [{wp} + {ahead}]",
+            "prefetcht0 [{wp} + {ahead} + 64]",
             "vmovdqu {c}, ymmword ptr [{cp}]",
             i8_row!(a0, 0),
             i8_row!(a1, 1),
@@ -1020,6 +1029,7 @@ fn stream_i8(out: &mut [[f32; INT_GROUP]], w: &[i8], n: usize, codes: &[[i16; BL
             ts = in(reg) tail,
             op = inout(reg) out.as_mut_ptr() => _,
             g = inout(reg) groups => _,
+            ahead = const PREFETCH_AHEAD,
             options(nostack),
         );
     }
