@@ -8,7 +8,8 @@
 //! - f32: one `vfmadd231ps` per 8 weights, from memory;
 //! - f16: `vcvtph2ps` of 8 weights from memory, then `vfmadd231ps`;
 //! - bf16: one 32-byte load of 16 weights, `vpslld` (even) and `vpand` (odd), two `vfmadd231ps`;
-//! - i8: `vpmovsxbw` of 16 weights from memory, `vpmaddwd` against the 16-bit codes, `vpaddd`.
+//! - i8: `vpmovsxbw` of 16 weights from memory, `vpmaddwd` against the 16-bit codes, `vpaddd`;
+//! - and, for comparison, f16 widened by integer shifts and masks instead of `vcvtph2ps`.
 //!
 //! It prints the time per weight and, times the paper-sized policy's step parameters (its
 //! weights plus some 0.5% of biases and LayerNorm parameters), the step's arithmetic floor.
@@ -136,6 +137,44 @@ mix!(bf16_mix,
             "vfmadd231ps ymm12, ymm5, ymm14",
             "vfmadd231ps ymm13, ymm3, ymm13",
 );
+// 64 weights per iteration: f16 widened by integer shifts and masks instead of `vcvtph2ps`
+// (an alternative the kernels do not use: each half's sign and 15 magnitude bits moved into
+// place, the 2^112 exponent offset left to be applied to the activations), to compare.
+#[rustfmt::skip]
+mix!(f16_shift_mix,
+            "vmovdqu ymm0, ymmword ptr [{p} + 0]",
+            "vpslld ymm5, ymm0, 16",
+            "vpsrad ymm5, ymm5, 3",
+            "vpsrad ymm0, ymm0, 3",
+            "vpand ymm5, ymm5, ymm15",
+            "vpand ymm0, ymm0, ymm15",
+            "vfmadd231ps ymm6, ymm5, ymm14",
+            "vfmadd231ps ymm7, ymm0, ymm13",
+            "vmovdqu ymm1, ymmword ptr [{p} + 32]",
+            "vpslld ymm5, ymm1, 16",
+            "vpsrad ymm5, ymm5, 3",
+            "vpsrad ymm1, ymm1, 3",
+            "vpand ymm5, ymm5, ymm15",
+            "vpand ymm1, ymm1, ymm15",
+            "vfmadd231ps ymm8, ymm5, ymm14",
+            "vfmadd231ps ymm9, ymm1, ymm13",
+            "vmovdqu ymm2, ymmword ptr [{p} + 64]",
+            "vpslld ymm5, ymm2, 16",
+            "vpsrad ymm5, ymm5, 3",
+            "vpsrad ymm2, ymm2, 3",
+            "vpand ymm5, ymm5, ymm15",
+            "vpand ymm2, ymm2, ymm15",
+            "vfmadd231ps ymm10, ymm5, ymm14",
+            "vfmadd231ps ymm11, ymm2, ymm13",
+            "vmovdqu ymm3, ymmword ptr [{p} + 96]",
+            "vpslld ymm5, ymm3, 16",
+            "vpsrad ymm5, ymm5, 3",
+            "vpsrad ymm3, ymm3, 3",
+            "vpand ymm5, ymm5, ymm15",
+            "vpand ymm3, ymm3, ymm15",
+            "vfmadd231ps ymm12, ymm5, ymm14",
+            "vfmadd231ps ymm13, ymm3, ymm13",
+);
 // 128 weights per iteration.
 #[rustfmt::skip]
 mix!(i8_mix,
@@ -196,9 +235,10 @@ fn run(args: &Args) -> Result<()> {
         args.random
     );
     println!("| --- | --- | --- | --- | --- | --- |");
-    let mixes: [Mix; 4] = [
+    let mixes: [Mix; 5] = [
         ("f32", DType::F32, f32_mix, 64),
         ("f16", DType::F16, f16_mix, 64),
+        ("f16, by shifts (not used)", DType::F16, f16_shift_mix, 64),
         ("bf16", DType::BF16, bf16_mix, 64),
         ("i8", DType::I8, i8_mix, 128),
     ];
