@@ -58,6 +58,8 @@ LAVL_REFERENCE_DIR="$reference" LAVL_SIM_HARNESS="${LAVL_SIM_HARNESS:-${CARGO_TA
 rm -rf "$reference"
 # The results bookkeeping of scripts/results.sh on synthetic records.
 python3 scripts/results_table.py selftest
+# The value-profile reader of docs/results.md's task-2 diagnosis, on synthetic files.
+python3 scripts/value_cells.py selftest
 
 step "no_std build: lavl-runtime for thumbv7em-none-eabihf"
 thumb=no

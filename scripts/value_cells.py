@@ -2,6 +2,7 @@
 """Mean V(s, g) per maze cell along a path, from a value landscape's files.
 
 Usage: scripts/value_cells.py STATES.npz VALUES.npy CELL...
+       scripts/value_cells.py selftest      (synthetic files with known means; CI runs it)
 
 STATES.npz is what `sim-harness value-states` writes (its `observations`, one row per grid
 point, start with the point's xy); VALUES.npy is V for each row (`lavl-train value` for a
@@ -46,10 +47,54 @@ def read_npy(data: bytes, what: str):
     return header["shape"], struct.unpack(f"<{count}{fmt}", body[:size])
 
 
+def write_npy(values, shape) -> bytes:
+    """A little-endian float32 C-order .npy (version 1) of `values`."""
+    header = repr({"descr": "<f4", "fortran_order": False, "shape": tuple(shape)}).encode()
+    header += b" " * (-(10 + len(header) + 1) % 64) + b"\n"
+    return (b"\x93NUMPY\x01\x00" + struct.pack("<H", len(header)) + header
+            + struct.pack(f"<{len(values)}f", *values))
+
+
+def selftest() -> None:
+    """Cell means of a synthetic grid against hand-computed ones."""
+    import io
+    import os
+    import tempfile
+    # Grid points at cell (1, 1)'s centre (0, 0), 0.5 and 1.5 from it, and at cell (2, 3)'s
+    # centre (8, 4); D = 3 (xy and one more coordinate, ignored).
+    rows = [(0.0, 0.0, 9.0), (0.5, -0.5, 9.0), (1.5, 0.0, 9.0), (8.0, 4.0, 9.0)]
+    values = [-1.0, -3.0, -100.0, -7.5]
+    with tempfile.TemporaryDirectory() as d:
+        states, vals = os.path.join(d, "s.npz"), os.path.join(d, "v.npy")
+        with zipfile.ZipFile(states, "w") as z:
+            z.writestr("observations.npy", write_npy([c for r in rows for c in r], (4, 3)))
+        with open(vals, "wb") as f:
+            f.write(write_npy(values, (4,)))
+        out = io.StringIO()
+        stdout, sys.stdout = sys.stdout, out
+        try:
+            report(states, vals, ["1,1", "2,3"])
+        finally:
+            sys.stdout = stdout
+    lines = out.getvalue().splitlines()
+    # (1, 1): the points within 1 unit are the first two (the third is 1.5 away): mean -2.0.
+    expected = ["| (1, 1) | (0, 0) | -2.0 | 2 |", "| (2, 3) | (8, 4) | -7.5 | 1 |"]
+    if lines[2:] != expected:
+        sys.exit(f"value_cells selftest: expected {expected}, found {lines[2:]}")
+    print("value_cells selftest: ok")
+
+
 def main() -> None:
+    if sys.argv[1:] == ["selftest"]:
+        selftest()
+        return
     if len(sys.argv) < 4:
         sys.exit(__doc__)
-    states, values, cells = sys.argv[1], sys.argv[2], sys.argv[3:]
+    report(sys.argv[1], sys.argv[2], sys.argv[3:])
+
+
+def report(states: str, values: str, cells: list) -> None:
+    """Prints the table of mean V per cell."""
     with zipfile.ZipFile(states) as z:
         shape, obs = read_npy(z.read("observations.npy"), f"{states}: observations")
     vshape, v = read_npy(open(values, "rb").read(), values)
