@@ -615,6 +615,7 @@ impl ActivationsI16 {
 
     /// The codes in blocks of 16: the `len` of the input, then zeros to the end of its last
     /// block.
+    #[cfg(target_arch = "x86_64")]
     #[inline(always)]
     pub(crate) fn padded_codes(&self) -> &[[i16; BLOCK]] {
         self.written_codes().as_chunks::<BLOCK>().0

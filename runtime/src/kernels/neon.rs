@@ -20,6 +20,7 @@ use core::arch::aarch64::{
     vdupq_n_f32, vdupq_n_s32, vget_high_s16, vget_low_s16, vmlal_s16, vmovl_s8, vmulq_f32,
     vreinterpretq_f32_u32, vshll_n_u16,
 };
+use core::mem::MaybeUninit;
 
 use super::{ActivationsI16, BLOCK, f16_to_f32};
 use crate::blob::MAX_WIDTH;
@@ -312,32 +313,51 @@ fn int_sums<const R: usize>(rows: [&[i8]; R], codes: &[i16]) -> [i32; R] {
 
 /// The codes of a layer input cut into three signed 8-bit parts for `sdot`:
 /// `code = 256 * high + 2 * mid + bit` with `high = code >> 8` (-128 to 127), `mid` the low
-/// byte's top 7 bits (0 to 127) and `bit` its lowest (0 or 1), each zero past the input.
+/// byte's top 7 bits (0 to 127) and `bit` its lowest (0 or 1). Only the input's whole 16-code
+/// blocks are cut (`dot_sums` takes the rest one product at a time), and only those are
+/// written: zeroing all three 1 KiB arrays was a fixed cost per int8 layer.
 struct DotCodes {
-    high: [[i8; BLOCK]; MAX_WIDTH / BLOCK],
-    mid: [[i8; BLOCK]; MAX_WIDTH / BLOCK],
-    bit: [[i8; BLOCK]; MAX_WIDTH / BLOCK],
+    high: [MaybeUninit<[i8; BLOCK]>; MAX_WIDTH / BLOCK],
+    mid: [MaybeUninit<[i8; BLOCK]>; MAX_WIDTH / BLOCK],
+    bit: [MaybeUninit<[i8; BLOCK]>; MAX_WIDTH / BLOCK],
+    /// Blocks written in each array.
+    full: usize,
 }
 
 impl DotCodes {
     #[inline]
     fn of(codes: &[i16]) -> DotCodes {
+        // `const` blocks: rustc 1.95 zeroes `[MaybeUninit::uninit(); N]`.
         let mut d = DotCodes {
-            high: [[0; BLOCK]; MAX_WIDTH / BLOCK],
-            mid: [[0; BLOCK]; MAX_WIDTH / BLOCK],
-            bit: [[0; BLOCK]; MAX_WIDTH / BLOCK],
+            high: [const { MaybeUninit::uninit() }; MAX_WIDTH / BLOCK],
+            mid: [const { MaybeUninit::uninit() }; MAX_WIDTH / BLOCK],
+            bit: [const { MaybeUninit::uninit() }; MAX_WIDTH / BLOCK],
+            full: 0,
         };
-        let (h, m, b) = (
-            d.high.as_flattened_mut(),
-            d.mid.as_flattened_mut(),
-            d.bit.as_flattened_mut(),
-        );
-        for (i, c) in codes.iter().enumerate().take(MAX_WIDTH) {
-            h[i] = (c >> 8) as i8;
-            m[i] = ((c & 0xff) >> 1) as i8;
-            b[i] = (c & 1) as i8;
+        let (whole, _) = codes.as_chunks::<BLOCK>();
+        let parts = d.high.iter_mut().zip(&mut d.mid).zip(&mut d.bit);
+        for (((h, m), b), c) in parts.zip(whole) {
+            h.write(c.map(|c| (c >> 8) as i8));
+            m.write(c.map(|c| ((c & 0xff) >> 1) as i8));
+            b.write(c.map(|c| (c & 1) as i8));
+            d.full += 1;
         }
         d
+    }
+
+    /// The written blocks of `high`, `mid` and `bit`.
+    #[inline(always)]
+    fn blocks(&self) -> [&[[i8; BLOCK]]; 3] {
+        let written = |a: &[MaybeUninit<[i8; BLOCK]>; MAX_WIDTH / BLOCK]| {
+            let a = &a[..self.full.min(MAX_WIDTH / BLOCK)];
+            #[allow(unsafe_code)]
+            // SAFETY: `of` wrote blocks `0..full` of each array; `MaybeUninit<T>` has `T`'s
+            // layout.
+            unsafe {
+                &*(core::ptr::from_ref(a) as *const [[i8; BLOCK]])
+            }
+        };
+        [written(&self.high), written(&self.mid), written(&self.bit)]
     }
 }
 
@@ -386,7 +406,8 @@ fn dense_i8_dot(q: &[i8], scale: &[f32], b: &[f32], x: &[f32], y: &mut [f32]) {
 #[inline]
 #[target_feature(enable = "neon,dotprod")]
 fn dot_sums<const R: usize>(rows: [&[i8]; R], codes: &[i16], parts: &DotCodes) -> [i32; R] {
-    let mut full = (codes.len() / BLOCK).min(parts.high.len());
+    let [high, mid, bit] = parts.blocks();
+    let mut full = (codes.len() / BLOCK).min(high.len());
     for row in rows {
         full = full.min(row.as_chunks::<BLOCK>().0.len());
     }
@@ -395,7 +416,7 @@ fn dot_sums<const R: usize>(rows: [&[i8]; R], codes: &[i16], parts: &DotCodes) -
         blocks[r] = &rows[r].as_chunks::<BLOCK>().0[..full];
     }
     let mut acc = [[vdupq_n_s32(0); 3]; R];
-    let blocks_of_parts = parts.high.iter().zip(&parts.mid).zip(&parts.bit);
+    let blocks_of_parts = high.iter().zip(mid).zip(bit);
     for (k, ((h, m), t)) in blocks_of_parts.take(full).enumerate() {
         let h: int8x16_t = bytemuck::cast(*h);
         let m: int8x16_t = bytemuck::cast(*m);
@@ -451,9 +472,12 @@ mod tests {
     #[test]
     fn dot_codes_recombine_to_every_code() {
         for c in -32767i16..=32767 {
-            let d = DotCodes::of(&[c]);
-            let got = 256 * d.high[0][0] as i32 + 2 * d.mid[0][0] as i32 + d.bit[0][0] as i32;
-            assert_eq!(got, c as i32, "code {c}");
+            let d = DotCodes::of(&[c; BLOCK]);
+            let [h, m, b] = d.blocks();
+            for j in 0..BLOCK {
+                let got = 256 * h[0][j] as i32 + 2 * m[0][j] as i32 + b[0][j] as i32;
+                assert_eq!(got, c as i32, "code {c}");
+            }
         }
     }
 
