@@ -67,6 +67,8 @@ if rustup target list --installed 2>/dev/null | grep -qx thumbv7em-none-eabihf \
     || rustup target add thumbv7em-none-eabihf; then
     thumb=yes
     cargo build --release --locked -p lavl-runtime --target thumbv7em-none-eabihf
+    # The host's clippy does not see code that only these targets compile (or leave unused).
+    cargo clippy --release --locked -p lavl-runtime --target thumbv7em-none-eabihf -- -D warnings
 else
     echo "SKIPPED: the thumbv7em-none-eabihf standard library is not installed and rustup could not fetch it"
 fi
@@ -96,6 +98,7 @@ elif apt_for aarch64-linux-gnu-gcc gcc-aarch64-linux-gnu libc6-dev-arm64-cross \
     && apt_for qemu-aarch64 qemu-user; then
     # Linker and runner: .cargo/config.toml. QEMU's default CPU ("max") has DotProd, so
     # Kernels::NeonDot is tested there; a Cortex-A53 has none (the NEON kernels alone).
+    cargo clippy --release --locked -p lavl-runtime --target aarch64-unknown-linux-gnu --all-targets -- -D warnings
     cargo test --release --locked -p lavl-runtime --target aarch64-unknown-linux-gnu
     QEMU_CPU=cortex-a53 cargo test --release --locked -p lavl-runtime --target aarch64-unknown-linux-gnu
 else
