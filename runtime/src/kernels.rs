@@ -625,10 +625,9 @@ impl ActivationsI16 {
     fn written_codes(&self) -> &[i16] {
         let written = &self.codes[..self.written.min(MAX_WIDTH)];
         #[allow(unsafe_code)]
-        // SAFETY: `fill` wrote codes `0..written` (and `empty` none); `MaybeUninit<T>` has
-        // `T`'s layout.
+        // SAFETY: `fill` wrote codes `0..written` (and `empty` none).
         unsafe {
-            &*(core::ptr::from_ref(written) as *const [i16])
+            written.assume_init_ref()
         }
     }
 

@@ -114,10 +114,9 @@ impl Input {
     fn blocks(&self) -> &[[f32; BLOCK]] {
         let used = &self.blocks[..self.used.min(MAX_BLOCKS)];
         #[allow(unsafe_code)]
-        // SAFETY: `fill` wrote blocks `0..used` (and `empty` none); `MaybeUninit<T>` has
-        // `T`'s layout.
+        // SAFETY: `fill` wrote blocks `0..used` (and `empty` none).
         unsafe {
-            &*(core::ptr::from_ref(used) as *const [[f32; BLOCK]])
+            used.assume_init_ref()
         }
     }
 }

@@ -348,16 +348,16 @@ impl DotCodes {
     /// The written blocks of `high`, `mid` and `bit`.
     #[inline(always)]
     fn blocks(&self) -> [&[[i8; BLOCK]]; 3] {
-        let written = |a: &[MaybeUninit<[i8; BLOCK]>; MAX_WIDTH / BLOCK]| {
-            let a = &a[..self.full.min(MAX_WIDTH / BLOCK)];
-            #[allow(unsafe_code)]
-            // SAFETY: `of` wrote blocks `0..full` of each array; `MaybeUninit<T>` has `T`'s
-            // layout.
-            unsafe {
-                &*(core::ptr::from_ref(a) as *const [[i8; BLOCK]])
-            }
-        };
-        [written(&self.high), written(&self.mid), written(&self.bit)]
+        let n = self.full.min(MAX_WIDTH / BLOCK);
+        #[allow(unsafe_code)]
+        // SAFETY: `of` wrote blocks `0..full` of each array.
+        unsafe {
+            [
+                self.high[..n].assume_init_ref(),
+                self.mid[..n].assume_init_ref(),
+                self.bit[..n].assume_init_ref(),
+            ]
+        }
     }
 }
 
