@@ -10,11 +10,12 @@
 
 use core::arch::x86_64::{
     __cpuid_count, __m128, __m128i, __m256, __m256i, _mm_add_epi32, _mm_add_ps, _mm_cvtepi32_ps,
-    _mm_mul_ps, _mm_set1_ps, _mm256_add_epi32, _mm256_add_ps, _mm256_and_si256,
-    _mm256_castps256_ps128, _mm256_castsi256_ps, _mm256_castsi256_si128, _mm256_cvtepi8_epi16,
-    _mm256_cvtph_ps, _mm256_extractf128_ps, _mm256_extracti128_si256, _mm256_fmadd_ps,
-    _mm256_hadd_epi32, _mm256_hadd_ps, _mm256_madd_epi16, _mm256_set1_epi32, _mm256_setzero_ps,
-    _mm256_setzero_si256, _mm256_slli_epi32,
+    _mm_mul_ps, _mm_set1_ps, _mm256_add_epi32, _mm256_add_ps, _mm256_and_si256, _mm256_castpd_ps,
+    _mm256_castps_pd, _mm256_castps256_ps128, _mm256_castsi256_ps, _mm256_castsi256_si128,
+    _mm256_cvtepi8_epi16, _mm256_cvtph_ps, _mm256_extractf128_ps, _mm256_extracti128_si256,
+    _mm256_fmadd_ps, _mm256_hadd_epi32, _mm256_hadd_ps, _mm256_madd_epi16, _mm256_permute4x64_pd,
+    _mm256_set1_epi32, _mm256_setzero_ps, _mm256_setzero_si256, _mm256_shuffle_ps,
+    _mm256_slli_epi32,
 };
 
 use core::mem::MaybeUninit;
@@ -89,24 +90,26 @@ impl Input {
         }
     }
 
-    /// Writes the blocks of `x` (up to `MAX_WIDTH` values).
-    #[inline(always)]
+    /// Writes the blocks of `x` (up to `MAX_WIDTH` values): the whole blocks moved (or split
+    /// into even and odd by two shuffles each) straight into place, the tail block padded.
+    /// Element by element it cost a 512-wide layer more than the rest of its fixed work (the
+    /// figures are in the runtime README, "On an AVX2-only CPU").
+    #[inline]
+    #[target_feature(enable = "avx2,fma,f16c")]
     fn fill(&mut self, x: &[f32], even_odd: bool) {
         let x = &x[..x.len().min(MAX_WIDTH)];
-        let mut used = 0;
-        for (blk, xb) in self.blocks.iter_mut().zip(x.chunks(BLOCK)) {
-            let mut b = [0.0f32; BLOCK];
-            if even_odd {
-                for (i, v) in xb.iter().enumerate() {
-                    b[(i % 2) * (BLOCK / 2) + i / 2] = *v;
-                }
-            } else {
-                b[..xb.len()].copy_from_slice(xb);
-            }
-            blk.write(b);
-            used += 1;
+        let (whole, rest) = x.as_chunks::<BLOCK>();
+        let mut blocks = self.blocks.iter_mut();
+        // `whole` first: `zip` takes from its left side first, so `blocks` is left at the tail's.
+        for (xb, blk) in whole.iter().zip(blocks.by_ref()) {
+            blk.write(if even_odd { even_then_odd(xb) } else { *xb });
         }
-        self.used = used;
+        if let (Some(blk), false) = (blocks.next(), rest.is_empty()) {
+            let mut b = [0.0f32; BLOCK];
+            b[..rest.len()].copy_from_slice(rest);
+            blk.write(if even_odd { even_then_odd(&b) } else { b });
+        }
+        self.used = x.len().div_ceil(BLOCK);
     }
 
     /// The blocks in use.
@@ -119,6 +122,21 @@ impl Input {
             used.assume_init_ref()
         }
     }
+}
+
+/// A block's even values, then its odd ones: `vshufps` picks them within each 128-bit half
+/// and `vpermpd` puts the halves' pairs in order.
+#[inline]
+#[target_feature(enable = "avx2,fma,f16c")]
+fn even_then_odd(xb: &[f32; BLOCK]) -> [f32; BLOCK] {
+    let [a, b]: [__m256; 2] = bytemuck::cast(*xb);
+    let even = _mm256_castpd_ps(_mm256_permute4x64_pd::<0b11_01_10_00>(_mm256_castps_pd(
+        _mm256_shuffle_ps::<0b10_00_10_00>(a, b),
+    )));
+    let odd = _mm256_castpd_ps(_mm256_permute4x64_pd::<0b11_01_10_00>(_mm256_castps_pd(
+        _mm256_shuffle_ps::<0b11_01_11_01>(a, b),
+    )));
+    bytemuck::cast([even, odd])
 }
 
 /// The sums of `R` rows against `x`: [`block_sums`] on their row-major blocks. `rows[r]` starts
