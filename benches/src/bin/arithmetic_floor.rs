@@ -9,7 +9,8 @@
 //! - f16: `vcvtph2ps` of 8 weights from memory, then `vfmadd231ps`;
 //! - bf16: one 32-byte load of 16 weights, `vpslld` (even) and `vpand` (odd), two `vfmadd231ps`;
 //! - i8: `vpmovsxbw` of 16 weights from memory, `vpmaddwd` against the 16-bit codes, `vpaddd`;
-//! - and, for comparison, f16 widened by integer shifts and masks instead of `vcvtph2ps`.
+//! - and, for comparison, f16 widened by integer shifts and masks instead of `vcvtph2ps`, and
+//!   bf16 by interleaving with zeros (`vpunpcklwd`/`vpunpckhwd`) instead of the shift and mask.
 //!
 //! It prints the time per weight and, times the paper-sized policy's step parameters (its
 //! weights plus some 0.5% of biases and LayerNorm parameters), the step's arithmetic floor.
@@ -137,6 +138,29 @@ mix!(bf16_mix,
             "vfmadd231ps ymm12, ymm5, ymm14",
             "vfmadd231ps ymm13, ymm3, ymm13",
 );
+// 64 weights per iteration: bf16 widened by interleaving each 16-bit value with a zero word
+// (`vpunpcklwd` / `vpunpckhwd` against a zero register, the weights from memory), an
+// alternative the kernels do not use (it would need the input in another order), to compare
+// with the shift and the mask.
+#[rustfmt::skip]
+mix!(bf16_unpack_mix,
+            "vpunpcklwd ymm0, ymm15, ymmword ptr [{p} + 0]",
+            "vfmadd231ps ymm6, ymm0, ymm14",
+            "vpunpckhwd ymm1, ymm15, ymmword ptr [{p} + 0]",
+            "vfmadd231ps ymm7, ymm1, ymm13",
+            "vpunpcklwd ymm2, ymm15, ymmword ptr [{p} + 32]",
+            "vfmadd231ps ymm8, ymm2, ymm14",
+            "vpunpckhwd ymm3, ymm15, ymmword ptr [{p} + 32]",
+            "vfmadd231ps ymm9, ymm3, ymm13",
+            "vpunpcklwd ymm0, ymm15, ymmword ptr [{p} + 64]",
+            "vfmadd231ps ymm10, ymm0, ymm14",
+            "vpunpckhwd ymm1, ymm15, ymmword ptr [{p} + 64]",
+            "vfmadd231ps ymm11, ymm1, ymm13",
+            "vpunpcklwd ymm2, ymm15, ymmword ptr [{p} + 96]",
+            "vfmadd231ps ymm12, ymm2, ymm14",
+            "vpunpckhwd ymm3, ymm15, ymmword ptr [{p} + 96]",
+            "vfmadd231ps ymm13, ymm3, ymm13",
+);
 // 64 weights per iteration: f16 widened by integer shifts and masks instead of `vcvtph2ps`
 // (an alternative the kernels do not use: each half's sign and 15 magnitude bits moved into
 // place, the 2^112 exponent offset left to be applied to the activations), to compare.
@@ -235,11 +259,17 @@ fn run(args: &Args) -> Result<()> {
         args.random
     );
     println!("| --- | --- | --- | --- | --- | --- |");
-    let mixes: [Mix; 5] = [
+    let mixes: [Mix; 6] = [
         ("f32", DType::F32, f32_mix, 64),
         ("f16", DType::F16, f16_mix, 64),
         ("f16, by shifts (not used)", DType::F16, f16_shift_mix, 64),
         ("bf16", DType::BF16, bf16_mix, 64),
+        (
+            "bf16, by unpacking (not used)",
+            DType::BF16,
+            bf16_unpack_mix,
+            64,
+        ),
         ("i8", DType::I8, i8_mix, 128),
     ];
     for (name, dtype, mix, per_iteration) in mixes {

@@ -92,8 +92,8 @@ impl Input {
 
     /// Writes the blocks of `x` (up to `MAX_WIDTH` values): the whole blocks moved (or split
     /// into even and odd by two shuffles each) straight into place, the tail block padded.
-    /// Element by element it cost a 512-wide layer more than the rest of its fixed work (the
-    /// figures are in the runtime README, "On an AVX2-only CPU").
+    /// Element by element it was most of a 512-wide bf16 layer's fixed cost (the A/B is in the
+    /// runtime README, "On an AVX2-only CPU").
     #[inline]
     #[target_feature(enable = "avx2,fma,f16c")]
     fn fill(&mut self, x: &[f32], even_odd: bool) {
