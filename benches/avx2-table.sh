@@ -14,6 +14,7 @@ cd "$(dirname "${BASH_SOURCE[0]}")/.."
 STEPS=${1:-1000000}
 RUNS=${2:-3}
 cargo build --release -p lavl-benches --bin latency --bin read_bandwidth --quiet
+benches/machine.sh
 BIN=${CARGO_TARGET_DIR:-target}/release
 time_one() { # dtype kernels layout -> median us
     "$BIN/latency" --random antmaze --dtype "$1" --kernels "$2" --layout "$3" --pin 1 \

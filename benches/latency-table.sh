@@ -12,6 +12,7 @@ cd "$(dirname "${BASH_SOURCE[0]}")/.."
 STEPS=${1:-1000000}
 EVICT_STEPS=${2:-100000}
 cargo build --release -p lavl-benches --bin latency --quiet
+benches/machine.sh
 BIN=${CARGO_TARGET_DIR:-target}/release/latency
 
 # policy dtype kernels threads evict_bytes steps

@@ -14,6 +14,7 @@ WIDTHS=("$@")
 RUNS=${RUNS:-3}
 [[ $RUNS =~ ^[1-9][0-9]*$ ]] || { echo "RUNS: expected a count of 1 or more, found '$RUNS'" >&2; exit 2; }
 cargo build --release -p lavl-benches --bin latency --quiet
+benches/machine.sh
 BIN=${CARGO_TARGET_DIR:-target}/release/latency
 
 SUMMARY='
