@@ -9,8 +9,9 @@
 //! - f16: `vcvtph2ps` of 8 weights from memory, then `vfmadd231ps`;
 //! - bf16: one 32-byte load of 16 weights, `vpslld` (even) and `vpand` (odd), two `vfmadd231ps`;
 //! - i8: `vpmovsxbw` of 16 weights from memory, `vpmaddwd` against the 16-bit codes, `vpaddd`;
-//! - and, for comparison, f16 widened by integer shifts and masks instead of `vcvtph2ps`, and
-//!   bf16 by interleaving with zeros (`vpunpcklwd`/`vpunpckhwd`) instead of the shift and mask.
+//! - and, for comparison, f16 widened by integer shifts and masks instead of `vcvtph2ps`, half
+//!   of it one way and half the other, and bf16 by interleaving with zeros
+//!   (`vpunpcklwd`/`vpunpckhwd`) instead of the shift and mask.
 //!
 //! It prints the time per weight and, times the paper-sized policy's step parameters (its
 //! weights plus some 0.5% of biases and LayerNorm parameters), the step's arithmetic floor.
@@ -199,6 +200,38 @@ mix!(f16_shift_mix,
             "vfmadd231ps ymm12, ymm5, ymm14",
             "vfmadd231ps ymm13, ymm3, ymm13",
 );
+// 64 weights per iteration: half of them widened by `vcvtph2ps`, half by the shifts and masks
+// above, to compare: on Zen 2 `vcvtph2ps` takes the FMA units' ports and the shifts have one
+// port of their own, so a loop that splits its rows between the two ways could issue faster
+// than either alone (the kernels do not: the shifted half needs its own copy of the input
+// scaled by 2^112, two more registers than the 16 the loop has).
+#[rustfmt::skip]
+mix!(f16_half_shift_mix,
+            "vcvtph2ps ymm0, xmmword ptr [{p} + 0]",
+            "vfmadd231ps ymm6, ymm0, ymm14",
+            "vcvtph2ps ymm1, xmmword ptr [{p} + 16]",
+            "vfmadd231ps ymm7, ymm1, ymm14",
+            "vcvtph2ps ymm2, xmmword ptr [{p} + 32]",
+            "vfmadd231ps ymm8, ymm2, ymm14",
+            "vcvtph2ps ymm3, xmmword ptr [{p} + 48]",
+            "vfmadd231ps ymm9, ymm3, ymm14",
+            "vmovdqu ymm0, ymmword ptr [{p} + 64]",
+            "vpslld ymm5, ymm0, 16",
+            "vpsrad ymm5, ymm5, 3",
+            "vpsrad ymm0, ymm0, 3",
+            "vpand ymm5, ymm5, ymm15",
+            "vpand ymm0, ymm0, ymm15",
+            "vfmadd231ps ymm10, ymm5, ymm14",
+            "vfmadd231ps ymm11, ymm0, ymm13",
+            "vmovdqu ymm1, ymmword ptr [{p} + 96]",
+            "vpslld ymm5, ymm1, 16",
+            "vpsrad ymm5, ymm5, 3",
+            "vpsrad ymm1, ymm1, 3",
+            "vpand ymm5, ymm5, ymm15",
+            "vpand ymm1, ymm1, ymm15",
+            "vfmadd231ps ymm12, ymm5, ymm14",
+            "vfmadd231ps ymm13, ymm1, ymm13",
+);
 // 128 weights per iteration.
 #[rustfmt::skip]
 mix!(i8_mix,
@@ -259,10 +292,16 @@ fn run(args: &Args) -> Result<()> {
         args.random
     );
     println!("| --- | --- | --- | --- | --- | --- |");
-    let mixes: [Mix; 6] = [
+    let mixes: [Mix; 7] = [
         ("f32", DType::F32, f32_mix, 64),
         ("f16", DType::F16, f16_mix, 64),
         ("f16, by shifts (not used)", DType::F16, f16_shift_mix, 64),
+        (
+            "f16, half by shifts (not used)",
+            DType::F16,
+            f16_half_shift_mix,
+            64,
+        ),
         ("bf16", DType::BF16, bf16_mix, 64),
         (
             "bf16, by unpacking (not used)",
