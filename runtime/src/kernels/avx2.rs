@@ -362,6 +362,8 @@ const _: () = {
     assert!(super::Grouping::AVX2_FLOAT.block == BLOCK);
     assert!(super::Grouping::AVX2_I8.rows == INT_GROUP);
     assert!(super::Grouping::AVX2_I8.block == BLOCK);
+    // `Input::fill` counts a tail block only where the widest input leaves room for one.
+    assert!(MAX_WIDTH.is_multiple_of(BLOCK));
 };
 
 /// `y = W x + b` on the layout `Grouping::AVX2_FLOAT`: each row summed with the operations of
