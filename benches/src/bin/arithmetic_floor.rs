@@ -201,9 +201,9 @@ mix!(f16_shift_mix,
             "vfmadd231ps ymm13, ymm3, ymm13",
 );
 // 64 weights per iteration: half of them widened by `vcvtph2ps`, half by the shifts and masks
-// above, to compare: on Zen 2 `vcvtph2ps` takes the FMA units' ports and the shifts have one
-// port of their own, so a loop that splits its rows between the two ways could issue faster
-// than either alone (the kernels do not: the shifted half needs its own copy of the input
+// above, to compare: where `vcvtph2ps` competes with the FMAs for their ports and the shifts do
+// not (as the rows suggest on Zen 2), a loop that splits its rows between the two ways issues
+// faster than either alone (the kernels do not: the shifted half needs its own copy of the input
 // scaled by 2^112, two more registers than the 16 the loop has).
 #[rustfmt::skip]
 mix!(f16_half_shift_mix,

@@ -92,8 +92,8 @@ impl Input {
 
     /// Writes the blocks of `x` (up to `MAX_WIDTH` values): the whole blocks moved (or split
     /// into even and odd by two shuffles each) straight into place, the tail block padded.
-    /// Element by element it was most of a 512-wide bf16 layer's fixed cost (the A/B is in the
-    /// runtime README, "On an AVX2-only CPU").
+    /// Element by element (as it was) the split ran as a scalar loop; the A/B is in the runtime
+    /// README, "On an AVX2-only CPU".
     #[inline]
     #[target_feature(enable = "avx2,fma,f16c")]
     fn fill(&mut self, x: &[f32], even_odd: bool) {
@@ -362,7 +362,7 @@ const _: () = {
     assert!(super::Grouping::AVX2_FLOAT.block == BLOCK);
     assert!(super::Grouping::AVX2_I8.rows == INT_GROUP);
     assert!(super::Grouping::AVX2_I8.block == BLOCK);
-    // `Input::fill` counts a tail block only where the widest input leaves room for one.
+    // `Input::fill` writes `ceil(len / BLOCK)` blocks: there must be room for the tail block.
     assert!(MAX_WIDTH.is_multiple_of(BLOCK));
 };
 
