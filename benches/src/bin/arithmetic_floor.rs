@@ -68,7 +68,7 @@ type Mix = (&'static str, DType, fn(u64), u64);
 /// `iterations` passes of one dtype's instruction mix over [`WEIGHTS`] (`{p}`), with
 /// [`MASKS`] in `rsi`.
 macro_rules! mix {
-    ($name:ident, $($line:literal,)*) => {
+    ($name:ident, $($row:ident($($arg:tt)*)),* $(,)?) => {
         #[cfg(target_arch = "x86_64")]
         #[inline(never)]
         fn $name(iterations: u64) {
@@ -89,7 +89,7 @@ macro_rules! mix {
                     "vxorps xmm12, xmm12, xmm12", "vxorps xmm13, xmm13, xmm13",
                     "vmovaps ymm14, ymm2", "vxorps xmm15, xmm15, xmm15",
                     "2:",
-                    $($line,)*
+                    $($row!($($arg)*),)*
                     "dec {n}",
                     "jnz 2b",
                     p = in(reg) WEIGHTS.0.as_ptr(),
@@ -109,239 +109,195 @@ macro_rules! mix {
 // The float loops are one block of a 6-row group as the stream loops run it: per row two
 // accumulators (12 in all, `ymm4`-`ymm15`, enough independent sums to hide the FMA's
 // latency), the input block in `ymm2`/`ymm3`, `ymm0`/`ymm1` for the widened weights. 96
-// weights per iteration.
-#[rustfmt::skip]
-mix!(f32_mix,
-    "vfmadd231ps ymm4, ymm2, ymmword ptr [{p} + 0]",
-    "vfmadd231ps ymm5, ymm3, ymmword ptr [{p} + 32]",
-    "vfmadd231ps ymm6, ymm2, ymmword ptr [{p} + 64]",
-    "vfmadd231ps ymm7, ymm3, ymmword ptr [{p} + 96]",
-    "vfmadd231ps ymm8, ymm2, ymmword ptr [{p} + 128]",
-    "vfmadd231ps ymm9, ymm3, ymmword ptr [{p} + 160]",
-    "vfmadd231ps ymm10, ymm2, ymmword ptr [{p} + 192]",
-    "vfmadd231ps ymm11, ymm3, ymmword ptr [{p} + 224]",
-    "vfmadd231ps ymm12, ymm2, ymmword ptr [{p} + 256]",
-    "vfmadd231ps ymm13, ymm3, ymmword ptr [{p} + 288]",
-    "vfmadd231ps ymm14, ymm2, ymmword ptr [{p} + 320]",
-    "vfmadd231ps ymm15, ymm3, ymmword ptr [{p} + 352]",
+// weights per iteration. Each `*_row!(e, o, r)` is row `r`'s instructions as the kernel's
+// macro of the same name in runtime/src/kernels/avx2.rs gives them, into accumulators `e`, `o`.
+
+/// f32: two FMAs from memory.
+macro_rules! f32_row {
+    ($e:ident, $o:ident, $r:literal) => {
+        concat!(
+            "vfmadd231ps ",
+            stringify!($e),
+            ", ymm2, ymmword ptr [{p} + 64*",
+            $r,
+            "]\n",
+            "vfmadd231ps ",
+            stringify!($o),
+            ", ymm3, ymmword ptr [{p} + 64*",
+            $r,
+            " + 32]"
+        )
+    };
+}
+
+/// f16: each 8 weights widened by `vcvtph2ps` from memory, then an FMA.
+macro_rules! f16_row {
+    ($e:ident, $o:ident, $r:literal) => {
+        concat!(
+            "vcvtph2ps ymm0, xmmword ptr [{p} + 32*",
+            $r,
+            "]\n",
+            "vfmadd231ps ",
+            stringify!($e),
+            ", ymm2, ymm0\n",
+            "vcvtph2ps ymm1, xmmword ptr [{p} + 32*",
+            $r,
+            " + 16]\n",
+            "vfmadd231ps ",
+            stringify!($o),
+            ", ymm3, ymm1"
+        )
+    };
+}
+
+/// f16 widened by integer shifts and masks instead of `vcvtph2ps` (an alternative the kernels
+/// do not use: each half's sign and 15 magnitude bits moved into place, the 2^112 exponent
+/// offset left to be applied to the activations).
+macro_rules! f16_shift_row {
+    ($e:ident, $o:ident, $r:literal) => {
+        concat!(
+            "vmovdqu ymm0, ymmword ptr [{p} + 32*",
+            $r,
+            "]\n",
+            "vpslld ymm1, ymm0, 16\n",
+            "vpsrad ymm1, ymm1, 3\n",
+            "vpand ymm1, ymm1, ymmword ptr [rsi + 32]\n",
+            "vfmadd231ps ",
+            stringify!($e),
+            ", ymm2, ymm1\n",
+            "vpsrad ymm0, ymm0, 3\n",
+            "vpand ymm0, ymm0, ymmword ptr [rsi + 32]\n",
+            "vfmadd231ps ",
+            stringify!($o),
+            ", ymm3, ymm0"
+        )
+    };
+}
+
+/// bf16: one load; the even values shifted into place, the odd ones masked.
+macro_rules! bf16_row {
+    ($e:ident, $o:ident, $r:literal) => {
+        concat!(
+            "vmovdqu ymm0, ymmword ptr [{p} + 32*",
+            $r,
+            "]\n",
+            "vpslld ymm1, ymm0, 16\n",
+            "vfmadd231ps ",
+            stringify!($e),
+            ", ymm2, ymm1\n",
+            "vpand ymm0, ymm0, ymmword ptr [rsi]\n",
+            "vfmadd231ps ",
+            stringify!($o),
+            ", ymm3, ymm0"
+        )
+    };
+}
+
+/// bf16 widened by interleaving each 16-bit value with a zero word (`vpunpcklwd` /
+/// `vpunpckhwd` against `ymm1`, zero, the weights from memory): an alternative the kernels do
+/// not use (it would need the input in another order).
+macro_rules! bf16_unpack_row {
+    ($e:ident, $o:ident, $r:literal) => {
+        concat!(
+            "vpunpcklwd ymm0, ymm1, ymmword ptr [{p} + 32*",
+            $r,
+            "]\n",
+            "vfmadd231ps ",
+            stringify!($e),
+            ", ymm2, ymm0\n",
+            "vpunpckhwd ymm0, ymm1, ymmword ptr [{p} + 32*",
+            $r,
+            "]\n",
+            "vfmadd231ps ",
+            stringify!($o),
+            ", ymm3, ymm0"
+        )
+    };
+}
+
+/// int8: `vpmovsxbw` of 16 weights, `vpmaddwd` against the codes (`ymm14`), `vpaddd` into the
+/// row's accumulator.
+macro_rules! i8_row {
+    ($a:ident, $r:literal) => {
+        concat!(
+            "vpmovsxbw ymm0, xmmword ptr [{p} + 16*",
+            $r,
+            "]\n",
+            "vpmaddwd ymm0, ymm0, ymm14\n",
+            "vpaddd ",
+            stringify!($a),
+            ", ",
+            stringify!($a),
+            ", ymm0"
+        )
+    };
+}
+
+/// One block of a 6-row float group, row `r` by the `r`-th row macro.
+macro_rules! float_mix {
+    ($name:ident, $r0:ident, $r1:ident, $r2:ident, $r3:ident, $r4:ident, $r5:ident) => {
+        mix!(
+            $name,
+            $r0(ymm4, ymm5, 0),
+            $r1(ymm6, ymm7, 1),
+            $r2(ymm8, ymm9, 2),
+            $r3(ymm10, ymm11, 3),
+            $r4(ymm12, ymm13, 4),
+            $r5(ymm14, ymm15, 5),
+        );
+    };
+}
+
+float_mix!(
+    f32_mix, f32_row, f32_row, f32_row, f32_row, f32_row, f32_row
 );
-#[rustfmt::skip]
-mix!(f16_mix,
-    "vcvtph2ps ymm0, xmmword ptr [{p} + 0]",
-    "vfmadd231ps ymm4, ymm2, ymm0",
-    "vcvtph2ps ymm1, xmmword ptr [{p} + 16]",
-    "vfmadd231ps ymm5, ymm3, ymm1",
-    "vcvtph2ps ymm0, xmmword ptr [{p} + 32]",
-    "vfmadd231ps ymm6, ymm2, ymm0",
-    "vcvtph2ps ymm1, xmmword ptr [{p} + 48]",
-    "vfmadd231ps ymm7, ymm3, ymm1",
-    "vcvtph2ps ymm0, xmmword ptr [{p} + 64]",
-    "vfmadd231ps ymm8, ymm2, ymm0",
-    "vcvtph2ps ymm1, xmmword ptr [{p} + 80]",
-    "vfmadd231ps ymm9, ymm3, ymm1",
-    "vcvtph2ps ymm0, xmmword ptr [{p} + 96]",
-    "vfmadd231ps ymm10, ymm2, ymm0",
-    "vcvtph2ps ymm1, xmmword ptr [{p} + 112]",
-    "vfmadd231ps ymm11, ymm3, ymm1",
-    "vcvtph2ps ymm0, xmmword ptr [{p} + 128]",
-    "vfmadd231ps ymm12, ymm2, ymm0",
-    "vcvtph2ps ymm1, xmmword ptr [{p} + 144]",
-    "vfmadd231ps ymm13, ymm3, ymm1",
-    "vcvtph2ps ymm0, xmmword ptr [{p} + 160]",
-    "vfmadd231ps ymm14, ymm2, ymm0",
-    "vcvtph2ps ymm1, xmmword ptr [{p} + 176]",
-    "vfmadd231ps ymm15, ymm3, ymm1",
+float_mix!(
+    f16_mix, f16_row, f16_row, f16_row, f16_row, f16_row, f16_row
 );
-// f16 widened by integer shifts and masks instead of `vcvtph2ps` (an alternative the kernels do
-// not use: each half's sign and 15 magnitude bits moved into place, the 2^112 exponent offset
-// left to be applied to the activations), to compare.
-#[rustfmt::skip]
-mix!(f16_shift_mix,
-    "vmovdqu ymm0, ymmword ptr [{p} + 0]",
-    "vpslld ymm1, ymm0, 16",
-    "vpsrad ymm1, ymm1, 3",
-    "vpand ymm1, ymm1, ymmword ptr [rsi + 32]",
-    "vfmadd231ps ymm4, ymm2, ymm1",
-    "vpsrad ymm0, ymm0, 3",
-    "vpand ymm0, ymm0, ymmword ptr [rsi + 32]",
-    "vfmadd231ps ymm5, ymm3, ymm0",
-    "vmovdqu ymm0, ymmword ptr [{p} + 32]",
-    "vpslld ymm1, ymm0, 16",
-    "vpsrad ymm1, ymm1, 3",
-    "vpand ymm1, ymm1, ymmword ptr [rsi + 32]",
-    "vfmadd231ps ymm6, ymm2, ymm1",
-    "vpsrad ymm0, ymm0, 3",
-    "vpand ymm0, ymm0, ymmword ptr [rsi + 32]",
-    "vfmadd231ps ymm7, ymm3, ymm0",
-    "vmovdqu ymm0, ymmword ptr [{p} + 64]",
-    "vpslld ymm1, ymm0, 16",
-    "vpsrad ymm1, ymm1, 3",
-    "vpand ymm1, ymm1, ymmword ptr [rsi + 32]",
-    "vfmadd231ps ymm8, ymm2, ymm1",
-    "vpsrad ymm0, ymm0, 3",
-    "vpand ymm0, ymm0, ymmword ptr [rsi + 32]",
-    "vfmadd231ps ymm9, ymm3, ymm0",
-    "vmovdqu ymm0, ymmword ptr [{p} + 96]",
-    "vpslld ymm1, ymm0, 16",
-    "vpsrad ymm1, ymm1, 3",
-    "vpand ymm1, ymm1, ymmword ptr [rsi + 32]",
-    "vfmadd231ps ymm10, ymm2, ymm1",
-    "vpsrad ymm0, ymm0, 3",
-    "vpand ymm0, ymm0, ymmword ptr [rsi + 32]",
-    "vfmadd231ps ymm11, ymm3, ymm0",
-    "vmovdqu ymm0, ymmword ptr [{p} + 128]",
-    "vpslld ymm1, ymm0, 16",
-    "vpsrad ymm1, ymm1, 3",
-    "vpand ymm1, ymm1, ymmword ptr [rsi + 32]",
-    "vfmadd231ps ymm12, ymm2, ymm1",
-    "vpsrad ymm0, ymm0, 3",
-    "vpand ymm0, ymm0, ymmword ptr [rsi + 32]",
-    "vfmadd231ps ymm13, ymm3, ymm0",
-    "vmovdqu ymm0, ymmword ptr [{p} + 160]",
-    "vpslld ymm1, ymm0, 16",
-    "vpsrad ymm1, ymm1, 3",
-    "vpand ymm1, ymm1, ymmword ptr [rsi + 32]",
-    "vfmadd231ps ymm14, ymm2, ymm1",
-    "vpsrad ymm0, ymm0, 3",
-    "vpand ymm0, ymm0, ymmword ptr [rsi + 32]",
-    "vfmadd231ps ymm15, ymm3, ymm0",
+float_mix!(
+    f16_shift_mix,
+    f16_shift_row,
+    f16_shift_row,
+    f16_shift_row,
+    f16_shift_row,
+    f16_shift_row,
+    f16_shift_row
 );
 // Rows 0-2 widened by `vcvtph2ps`, rows 3-5 by the shifts and masks, to compare: where
 // `vcvtph2ps` competes with the FMAs for their ports and the shifts do not (as the rows suggest
 // on Zen 2), a loop that splits its rows between the two ways issues faster than either alone.
-#[rustfmt::skip]
-mix!(f16_half_shift_mix,
-    "vcvtph2ps ymm0, xmmword ptr [{p} + 0]",
-    "vfmadd231ps ymm4, ymm2, ymm0",
-    "vcvtph2ps ymm1, xmmword ptr [{p} + 16]",
-    "vfmadd231ps ymm5, ymm3, ymm1",
-    "vcvtph2ps ymm0, xmmword ptr [{p} + 32]",
-    "vfmadd231ps ymm6, ymm2, ymm0",
-    "vcvtph2ps ymm1, xmmword ptr [{p} + 48]",
-    "vfmadd231ps ymm7, ymm3, ymm1",
-    "vcvtph2ps ymm0, xmmword ptr [{p} + 64]",
-    "vfmadd231ps ymm8, ymm2, ymm0",
-    "vcvtph2ps ymm1, xmmword ptr [{p} + 80]",
-    "vfmadd231ps ymm9, ymm3, ymm1",
-    "vmovdqu ymm0, ymmword ptr [{p} + 96]",
-    "vpslld ymm1, ymm0, 16",
-    "vpsrad ymm1, ymm1, 3",
-    "vpand ymm1, ymm1, ymmword ptr [rsi + 32]",
-    "vfmadd231ps ymm10, ymm2, ymm1",
-    "vpsrad ymm0, ymm0, 3",
-    "vpand ymm0, ymm0, ymmword ptr [rsi + 32]",
-    "vfmadd231ps ymm11, ymm3, ymm0",
-    "vmovdqu ymm0, ymmword ptr [{p} + 128]",
-    "vpslld ymm1, ymm0, 16",
-    "vpsrad ymm1, ymm1, 3",
-    "vpand ymm1, ymm1, ymmword ptr [rsi + 32]",
-    "vfmadd231ps ymm12, ymm2, ymm1",
-    "vpsrad ymm0, ymm0, 3",
-    "vpand ymm0, ymm0, ymmword ptr [rsi + 32]",
-    "vfmadd231ps ymm13, ymm3, ymm0",
-    "vmovdqu ymm0, ymmword ptr [{p} + 160]",
-    "vpslld ymm1, ymm0, 16",
-    "vpsrad ymm1, ymm1, 3",
-    "vpand ymm1, ymm1, ymmword ptr [rsi + 32]",
-    "vfmadd231ps ymm14, ymm2, ymm1",
-    "vpsrad ymm0, ymm0, 3",
-    "vpand ymm0, ymm0, ymmword ptr [rsi + 32]",
-    "vfmadd231ps ymm15, ymm3, ymm0",
+float_mix!(
+    f16_half_shift_mix,
+    f16_row,
+    f16_row,
+    f16_row,
+    f16_shift_row,
+    f16_shift_row,
+    f16_shift_row
 );
-// bf16: one load per row; the even values shifted into place, the odd ones masked.
-#[rustfmt::skip]
-mix!(bf16_mix,
-    "vmovdqu ymm0, ymmword ptr [{p} + 0]",
-    "vpslld ymm1, ymm0, 16",
-    "vfmadd231ps ymm4, ymm2, ymm1",
-    "vpand ymm0, ymm0, ymmword ptr [rsi]",
-    "vfmadd231ps ymm5, ymm3, ymm0",
-    "vmovdqu ymm0, ymmword ptr [{p} + 32]",
-    "vpslld ymm1, ymm0, 16",
-    "vfmadd231ps ymm6, ymm2, ymm1",
-    "vpand ymm0, ymm0, ymmword ptr [rsi]",
-    "vfmadd231ps ymm7, ymm3, ymm0",
-    "vmovdqu ymm0, ymmword ptr [{p} + 64]",
-    "vpslld ymm1, ymm0, 16",
-    "vfmadd231ps ymm8, ymm2, ymm1",
-    "vpand ymm0, ymm0, ymmword ptr [rsi]",
-    "vfmadd231ps ymm9, ymm3, ymm0",
-    "vmovdqu ymm0, ymmword ptr [{p} + 96]",
-    "vpslld ymm1, ymm0, 16",
-    "vfmadd231ps ymm10, ymm2, ymm1",
-    "vpand ymm0, ymm0, ymmword ptr [rsi]",
-    "vfmadd231ps ymm11, ymm3, ymm0",
-    "vmovdqu ymm0, ymmword ptr [{p} + 128]",
-    "vpslld ymm1, ymm0, 16",
-    "vfmadd231ps ymm12, ymm2, ymm1",
-    "vpand ymm0, ymm0, ymmword ptr [rsi]",
-    "vfmadd231ps ymm13, ymm3, ymm0",
-    "vmovdqu ymm0, ymmword ptr [{p} + 160]",
-    "vpslld ymm1, ymm0, 16",
-    "vfmadd231ps ymm14, ymm2, ymm1",
-    "vpand ymm0, ymm0, ymmword ptr [rsi]",
-    "vfmadd231ps ymm15, ymm3, ymm0",
+float_mix!(
+    bf16_mix, bf16_row, bf16_row, bf16_row, bf16_row, bf16_row, bf16_row
 );
-// bf16 widened by interleaving each 16-bit value with a zero word (`vpunpcklwd` /
-// `vpunpckhwd` against a zero register, the weights from memory; this leaves ymm15, row 5's
-// second accumulator, holding its sums, which costs the same), an alternative the kernels do
-// not use (it would need the input in another order), to compare with the shift and the mask.
-#[rustfmt::skip]
-mix!(bf16_unpack_mix,
-    "vpunpcklwd ymm0, ymm1, ymmword ptr [{p} + 0]",
-    "vfmadd231ps ymm4, ymm2, ymm0",
-    "vpunpckhwd ymm0, ymm1, ymmword ptr [{p} + 0]",
-    "vfmadd231ps ymm5, ymm3, ymm0",
-    "vpunpcklwd ymm0, ymm1, ymmword ptr [{p} + 32]",
-    "vfmadd231ps ymm6, ymm2, ymm0",
-    "vpunpckhwd ymm0, ymm1, ymmword ptr [{p} + 32]",
-    "vfmadd231ps ymm7, ymm3, ymm0",
-    "vpunpcklwd ymm0, ymm1, ymmword ptr [{p} + 64]",
-    "vfmadd231ps ymm8, ymm2, ymm0",
-    "vpunpckhwd ymm0, ymm1, ymmword ptr [{p} + 64]",
-    "vfmadd231ps ymm9, ymm3, ymm0",
-    "vpunpcklwd ymm0, ymm1, ymmword ptr [{p} + 96]",
-    "vfmadd231ps ymm10, ymm2, ymm0",
-    "vpunpckhwd ymm0, ymm1, ymmword ptr [{p} + 96]",
-    "vfmadd231ps ymm11, ymm3, ymm0",
-    "vpunpcklwd ymm0, ymm1, ymmword ptr [{p} + 128]",
-    "vfmadd231ps ymm12, ymm2, ymm0",
-    "vpunpckhwd ymm0, ymm1, ymmword ptr [{p} + 128]",
-    "vfmadd231ps ymm13, ymm3, ymm0",
-    "vpunpcklwd ymm0, ymm1, ymmword ptr [{p} + 160]",
-    "vfmadd231ps ymm14, ymm2, ymm0",
-    "vpunpckhwd ymm0, ymm1, ymmword ptr [{p} + 160]",
-    "vfmadd231ps ymm15, ymm3, ymm0",
+float_mix!(
+    bf16_unpack_mix,
+    bf16_unpack_row,
+    bf16_unpack_row,
+    bf16_unpack_row,
+    bf16_unpack_row,
+    bf16_unpack_row,
+    bf16_unpack_row
 );
-// int8: one block of an 8-row group as `stream_i8` runs it: per row `vpmovsxbw` of 16 weights,
-// `vpmaddwd` against the codes (`ymm14`), `vpaddd` into the row's accumulator. 128 weights per
-// iteration.
-#[rustfmt::skip]
-mix!(i8_mix,
-    "vpmovsxbw ymm0, xmmword ptr [{p} + 0]",
-    "vpmaddwd ymm0, ymm0, ymm14",
-    "vpaddd ymm4, ymm4, ymm0",
-    "vpmovsxbw ymm0, xmmword ptr [{p} + 16]",
-    "vpmaddwd ymm0, ymm0, ymm14",
-    "vpaddd ymm5, ymm5, ymm0",
-    "vpmovsxbw ymm0, xmmword ptr [{p} + 32]",
-    "vpmaddwd ymm0, ymm0, ymm14",
-    "vpaddd ymm6, ymm6, ymm0",
-    "vpmovsxbw ymm0, xmmword ptr [{p} + 48]",
-    "vpmaddwd ymm0, ymm0, ymm14",
-    "vpaddd ymm7, ymm7, ymm0",
-    "vpmovsxbw ymm0, xmmword ptr [{p} + 64]",
-    "vpmaddwd ymm0, ymm0, ymm14",
-    "vpaddd ymm8, ymm8, ymm0",
-    "vpmovsxbw ymm0, xmmword ptr [{p} + 80]",
-    "vpmaddwd ymm0, ymm0, ymm14",
-    "vpaddd ymm9, ymm9, ymm0",
-    "vpmovsxbw ymm0, xmmword ptr [{p} + 96]",
-    "vpmaddwd ymm0, ymm0, ymm14",
-    "vpaddd ymm10, ymm10, ymm0",
-    "vpmovsxbw ymm0, xmmword ptr [{p} + 112]",
-    "vpmaddwd ymm0, ymm0, ymm14",
-    "vpaddd ymm11, ymm11, ymm0",
+// One block of an 8-row group as `stream_i8` runs it. 128 weights per iteration.
+mix!(
+    i8_mix,
+    i8_row(ymm4, 0),
+    i8_row(ymm5, 1),
+    i8_row(ymm6, 2),
+    i8_row(ymm7, 3),
+    i8_row(ymm8, 4),
+    i8_row(ymm9, 5),
+    i8_row(ymm10, 6),
+    i8_row(ymm11, 7),
 );
 
 /// `iterations` passes of 64 dependent integer adds (one cycle each on every x86_64 core),
