@@ -239,14 +239,19 @@ for ds in "${DS_LIST[@]}"; do
     states=$RUNS/$tag/states.npz
     traj=$RUNS/$tag/traj.npz
     mkdir -p "$RUNS/$tag"
-    # Shared per-dataset files under a lock, so two instances (e.g. one per core with different
-    # --agents) do not make them at the same time.
-    exec 9> "$RUNS/$tag/.lock"
-    flock 9
+    # Shared files under locks, so two instances (e.g. one per core with different --agents, or
+    # different RUNS folders over the same dataset) do not make them at the same time: the
+    # dataset's lock lives beside it in DATA, the run folder's files under the run folder's.
+    mkdir -p "$DATA"
+    exec 8> "$data.lock"
+    flock 8
     if [[ ! -e $data ]]; then
         log "dataset $tag"
         run "$SIM_HARNESS" generate --env "$ds" --seed 0 "${gen_gait[@]}" "${gen_dart[@]}" "${GEN_ARGS[@]}" --quiet --out "$data"
     fi
+    flock -u 8
+    exec 9> "$RUNS/$tag/.lock"
+    flock 9
     [[ -e $states ]] || run "$SIM_HARNESS" value-states --env "$ds" --task 1 --out "$states"
     [[ -e $traj ]] || run "$SIM_HARNESS" trajectories --env "$ds" "${gen_gait[@]}" --episodes "$TRAJ_EPISODES" --seed 0 --quiet --out "$traj"
     flock -u 9

@@ -1031,7 +1031,12 @@ mod tests {
                     layout: Layout::Grouped(g),
                 }
                 .dense(k, &b, &x, &mut got);
-                assert_eq!(want.map(f32::to_bits), [0; 12], "{k:?} {rows:?}: row-major");
+                // The AVX-512 row-major kernels read a row's tail as its last whole block, the
+                // overlap zeroed in `x`, and those lanes add w * +0 = -0 here: for them the case
+                // gives -0 whatever the layout, and only the equality below says something.
+                if !matches!(k, Some(Simd::Avx512(_))) {
+                    assert_eq!(want.map(f32::to_bits), [0; 12], "{k:?} {rows:?}: row-major");
+                }
                 assert_eq!(
                     got.map(f32::to_bits),
                     want.map(f32::to_bits),

@@ -17,12 +17,14 @@ use core::arch::x86_64::{
     __cpuid_count, __m256i, __m512, __m512i, _mm_add_ps, _mm_cvtepi32_ps, _mm_mul_ps,
     _mm_set1_epi32, _mm_set1_ps, _mm_sub_epi32, _mm512_add_epi32, _mm512_add_ps, _mm512_and_si512,
     _mm512_castsi512_ps, _mm512_castsi512_si128, _mm512_cvtph_ps, _mm512_fmadd_ps,
-    _mm512_maskz_loadu_epi8, _mm512_permutexvar_epi32, _mm512_permutexvar_ps,
-    _mm512_reduce_add_epi32, _mm512_reduce_add_ps, _mm512_set1_epi8, _mm512_set1_epi32,
-    _mm512_setr_epi32, _mm512_setzero_ps, _mm512_setzero_si512, _mm512_shuffle_epi32,
-    _mm512_shuffle_f32x4, _mm512_shuffle_i32x4, _mm512_shuffle_ps, _mm512_slli_epi32,
-    _mm512_xor_si512,
+    _mm512_maskz_loadu_epi8, _mm512_permutex2var_ps, _mm512_permutexvar_epi32,
+    _mm512_permutexvar_ps, _mm512_reduce_add_epi32, _mm512_reduce_add_ps, _mm512_set1_epi8,
+    _mm512_set1_epi32, _mm512_setr_epi32, _mm512_setzero_ps, _mm512_setzero_si512,
+    _mm512_shuffle_epi32, _mm512_shuffle_f32x4, _mm512_shuffle_i32x4, _mm512_shuffle_ps,
+    _mm512_slli_epi32, _mm512_xor_si512,
 };
+
+use core::mem::MaybeUninit;
 
 use super::bytes::{ActivationBytes, BYTE_BLOCK};
 use super::cpu::os_saves;
@@ -263,43 +265,73 @@ fn dense_f16(w: &[u16], b: &[f32], x: &[f32], y: &mut [f32]) {
     });
 }
 
-/// `x` split for the bf16 kernel: per 32-element block, the even and the odd elements.
+/// `x` split for the bf16 kernel: per 32-element block, the even and the odd elements. Only the
+/// blocks in use are written, each by two `vpermt2ps`, in place: zeroing all 16 (4 KiB) and
+/// splitting element by element was a fixed cost of every bf16 layer (the A/B is in the runtime
+/// README, "On an AVX-512 CPU (Zen 4)").
 #[repr(C, align(64))]
 struct EvenOdd {
-    blocks: [[[f32; BLOCK]; 2]; MAX_WIDTH / (2 * BLOCK)],
+    blocks: [MaybeUninit<[[f32; BLOCK]; 2]>; MAX_WIDTH / (2 * BLOCK)],
     /// The last partial block moved to the end of a block (zeros before it), split likewise.
     tail: [[f32; BLOCK]; 2],
     len: usize,
 }
 
 impl EvenOdd {
+    /// A split with no blocks in use, to [`EvenOdd::fill`] in place. The `const` block keeps
+    /// rustc from zeroing the uninitialised array (a `memset`, as `avx2::Input` found).
     #[inline(always)]
-    fn split(x: &[f32]) -> EvenOdd {
-        let len = x.len().min(MAX_WIDTH);
-        let mut e = EvenOdd {
-            blocks: [[[0.0; BLOCK]; 2]; MAX_WIDTH / (2 * BLOCK)],
+    fn empty() -> EvenOdd {
+        EvenOdd {
+            blocks: [const { MaybeUninit::uninit() }; MAX_WIDTH / (2 * BLOCK)],
             tail: [[0.0; BLOCK]; 2],
-            len,
-        };
+            len: 0,
+        }
+    }
+
+    /// Splits `x` (at most `MAX_WIDTH` values are read; the loader bounds every width).
+    #[inline]
+    #[target_feature(enable = "avx512f,avx512bw")]
+    fn fill(&mut self, x: &[f32]) {
+        let len = x.len().min(MAX_WIDTH);
         let (full, rest) = x[..len].as_chunks::<{ 2 * BLOCK }>();
-        for (blk, xb) in e.blocks.iter_mut().zip(full) {
-            for j in 0..BLOCK {
-                blk[0][j] = xb[2 * j];
-                blk[1][j] = xb[2 * j + 1];
-            }
+        for (blk, xb) in self.blocks.iter_mut().zip(full) {
+            blk.write(even_and_odd(xb));
         }
         let mut end = [0.0f32; 2 * BLOCK];
-        end[2 * BLOCK - rest.len()..].copy_from_slice(rest);
         if len < 2 * BLOCK {
-            end = [0.0; 2 * BLOCK];
             end[..rest.len()].copy_from_slice(rest);
+        } else {
+            end[2 * BLOCK - rest.len()..].copy_from_slice(rest);
         }
-        for j in 0..BLOCK {
-            e.tail[0][j] = end[2 * j];
-            e.tail[1][j] = end[2 * j + 1];
-        }
-        e
+        self.tail = even_and_odd(&end);
+        self.len = len;
     }
+
+    /// The whole blocks: `len / 32` of them, all written by `fill`.
+    #[inline(always)]
+    fn blocks(&self) -> &[[[f32; BLOCK]; 2]] {
+        let used = &self.blocks[..(self.len / (2 * BLOCK)).min(self.blocks.len())];
+        #[allow(unsafe_code)]
+        // SAFETY: `fill` wrote blocks `0..len / 32` (and `empty` none, with `len` 0).
+        unsafe {
+            used.assume_init_ref()
+        }
+    }
+}
+
+/// A 32-value block's even values and its odd ones, each gathered from both halves by one
+/// `vpermt2ps`.
+#[inline]
+#[target_feature(enable = "avx512f,avx512bw")]
+fn even_and_odd(xb: &[f32; 2 * BLOCK]) -> [[f32; BLOCK]; 2] {
+    let [lo, hi]: [__m512; 2] = bytemuck::cast(*xb);
+    let even = _mm512_setr_epi32(0, 2, 4, 6, 8, 10, 12, 14, 16, 18, 20, 22, 24, 26, 28, 30);
+    let odd = _mm512_setr_epi32(1, 3, 5, 7, 9, 11, 13, 15, 17, 19, 21, 23, 25, 27, 29, 31);
+    bytemuck::cast([
+        _mm512_permutex2var_ps(lo, even, hi),
+        _mm512_permutex2var_ps(lo, odd, hi),
+    ])
 }
 
 /// The sums of `R` bf16 rows of `xs.len` values, a 32-value block at a time
@@ -309,7 +341,8 @@ impl EvenOdd {
 #[target_feature(enable = "avx512f,avx512bw")]
 fn bf16_sums<const R: usize>(rows: [&[u16]; R], xs: &EvenOdd) -> [f32; R] {
     const PAIR: usize = 2 * BLOCK;
-    let n_full = (xs.len / PAIR).min(xs.blocks.len());
+    let blocks = xs.blocks();
+    let n_full = blocks.len();
     // Each row's whole blocks, exactly `n_full` of them (rows hold `xs.len` values), so the
     // loop indexes them without a check or a fallback per block.
     let mut full: [&[[u16; PAIR]]; R] = [&[]; R];
@@ -317,7 +350,7 @@ fn bf16_sums<const R: usize>(rows: [&[u16]; R], xs: &EvenOdd) -> [f32; R] {
         full[r] = &rows[r].as_chunks::<PAIR>().0[..n_full];
     }
     let mut acc = [_mm512_setzero_ps(); R];
-    for (k, [xe, xo]) in xs.blocks[..n_full].iter().enumerate() {
+    for (k, [xe, xo]) in blocks.iter().enumerate() {
         let (xe, xo) = (f32x16(xe), f32x16(xo));
         for r in 0..R {
             acc[r] = bf16_block_fma(acc[r], full[r][k], xe, xo);
@@ -355,7 +388,9 @@ fn bf16_block_fma(acc: __m512, wb: [u16; 2 * BLOCK], xe: __m512, xo: __m512) -> 
 
 #[target_feature(enable = "avx512f,avx512bw")]
 fn dense_bf16(w: &[u16], b: &[f32], x: &[f32], y: &mut [f32]) {
-    let xs = EvenOdd::split(x);
+    let mut xs = EvenOdd::empty();
+    xs.fill(x);
+    let xs = &xs;
     let n = xs.len;
     let (groups, rest) = y.as_chunks_mut::<ROWS>();
     let mut o = 0;
@@ -364,14 +399,14 @@ fn dense_bf16(w: &[u16], b: &[f32], x: &[f32], y: &mut [f32]) {
         for (r, row) in rows.iter_mut().enumerate() {
             *row = &w[(o + r) * n..(o + r + 1) * n];
         }
-        let sums = bf16_sums::<ROWS>(rows, &xs);
+        let sums = bf16_sums::<ROWS>(rows, xs);
         for r in 0..ROWS {
             ys[r] = sums[r] + b[o + r];
         }
         o += ROWS;
     }
     for yo in rest {
-        *yo = bf16_sums::<1>([&w[o * n..(o + 1) * n]], &xs)[0] + b[o];
+        *yo = bf16_sums::<1>([&w[o * n..(o + 1) * n]], xs)[0] + b[o];
         o += 1;
     }
 }
@@ -386,8 +421,10 @@ fn dense_bf16_grouped(w: &[u16], b: &[f32], x: &[f32], y: &mut [f32]) {
     const G: super::Grouping = super::Grouping::AVX512_BF16;
     const _: () = assert!(PAIR == G.block && ROWS == G.rows && G.whole);
     debug_assert!(w.len() == x.len() * y.len() && G.fits(y.len(), x.len()));
-    let xs = EvenOdd::split(x);
-    let n_full = (xs.len / PAIR).min(xs.blocks.len());
+    let mut xs = EvenOdd::empty();
+    xs.fill(x);
+    let x_blocks = xs.blocks();
+    let n_full = x_blocks.len();
     let (groups, _) = y.as_chunks_mut::<ROWS>();
     let (biases, _) = b.as_chunks::<ROWS>();
     let (blocks, _) = w.as_chunks::<PAIR>();
@@ -397,7 +434,7 @@ fn dense_bf16_grouped(w: &[u16], b: &[f32], x: &[f32], y: &mut [f32]) {
             return;
         };
         let mut acc = [_mm512_setzero_ps(); ROWS];
-        for (blk, [xe, xo]) in group.iter().zip(&xs.blocks[..n_full]) {
+        for (blk, [xe, xo]) in group.iter().zip(x_blocks) {
             let (xe, xo) = (f32x16(xe), f32x16(xo));
             for r in 0..ROWS {
                 acc[r] = bf16_block_fma(acc[r], blk[r], xe, xo);
