@@ -9,13 +9,13 @@
 //!
 //! - f32: per row two `vfmadd231ps` of 8 weights each, from memory;
 //! - f16: per row `vcvtph2ps` of 8 weights from memory, then `vfmadd231ps`, twice;
-//! - bf16: per row one 32-byte load of 16 weights, `vpslld` (even) and `vpand` with the mask
-//!   in memory (odd), two `vfmadd231ps`;
+//! - bf16: per row `vpunpcklwd` and `vpunpckhwd` of 16 weights from memory against a zero
+//!   register, each then `vfmadd231ps`;
 //! - i8: per row `vpmovsxbw` of 16 weights from memory, `vpmaddwd` against the 16-bit codes,
 //!   `vpaddd`;
 //! - and, for comparison, f16 widened by integer shifts and masks instead of `vcvtph2ps`, half
-//!   of the rows one way and half the other, and bf16 by interleaving with zeros
-//!   (`vpunpcklwd`/`vpunpckhwd`) instead of the shift and mask.
+//!   of the rows one way and half the other, and bf16 by the shift and mask the kernels used
+//!   before (one load, `vpslld` for the even values, `vpand` with a mask in memory for the odd).
 //!
 //! It prints the time per weight and, times the paper-sized policy's step parameters (its
 //! weights plus some 0.5% of biases and LayerNorm parameters), the step's arithmetic floor.
@@ -54,8 +54,8 @@ struct Weights([u8; 512]);
 
 static WEIGHTS: Weights = Weights([0x3c; 512]);
 
-/// The masks the loops AND with, as the kernels keep them in memory: bf16's odd values
-/// (`0xffff0000`), then the f16 shifts' sign and 15 magnitude bits (`0x8fffe000`).
+/// The masks the loops AND with, in memory: bf16's odd values (`0xffff0000`, for the shift and
+/// mask row), then the f16 shifts' sign and 15 magnitude bits (`0x8fffe000`).
 #[repr(C, align(32))]
 struct Masks([[u32; 8]; 2]);
 
@@ -108,9 +108,10 @@ macro_rules! mix {
 
 // The float loops are one block of a 6-row group as the stream loops run it: per row two
 // accumulators (12 in all, `ymm4`-`ymm15`, enough independent sums to hide the FMA's
-// latency), the input block in `ymm2`/`ymm3`, `ymm0`/`ymm1` for the widened weights. 96
-// weights per iteration. Each `*_row!(e, o, r)` is row `r`'s instructions as the kernel's
-// macro of the same name in runtime/src/kernels/avx2.rs gives them, into accumulators `e`, `o`.
+// latency), the input block in `ymm2`/`ymm3`, `ymm0`/`ymm1` for the widened weights (bf16's
+// unpacking: `ymm1` the zero it unpacks against). 96 weights per iteration. Each
+// `*_row!(e, o, r)` of a row the kernels use is row `r`'s instructions as the kernel's macro of
+// the same name in runtime/src/kernels/avx2.rs gives them, into accumulators `e`, `o`.
 
 /// f32: two FMAs from memory.
 macro_rules! f32_row {
@@ -174,8 +175,9 @@ macro_rules! f16_shift_row {
     };
 }
 
-/// bf16: one load; the even values shifted into place, the odd ones masked.
-macro_rules! bf16_row {
+/// bf16 the way the kernels did before unpacking: one load; the even values shifted into place,
+/// the odd ones masked.
+macro_rules! bf16_shift_row {
     ($e:ident, $o:ident, $r:literal) => {
         concat!(
             "vmovdqu ymm0, ymmword ptr [{p} + 32*",
@@ -193,10 +195,9 @@ macro_rules! bf16_row {
     };
 }
 
-/// bf16 widened by interleaving each 16-bit value with a zero word (`vpunpcklwd` /
-/// `vpunpckhwd` against `ymm1`, zero, the weights from memory): an alternative the kernels do
-/// not use (it would need the input in another order).
-macro_rules! bf16_unpack_row {
+/// bf16 as the kernels' `bf16_row`: each 16-bit value interleaved with a zero word
+/// (`vpunpcklwd` / `vpunpckhwd` against `ymm1`, zero, the weights from memory).
+macro_rules! bf16_row {
     ($e:ident, $o:ident, $r:literal) => {
         concat!(
             "vpunpcklwd ymm0, ymm1, ymmword ptr [{p} + 32*",
@@ -279,13 +280,13 @@ float_mix!(
     bf16_mix, bf16_row, bf16_row, bf16_row, bf16_row, bf16_row, bf16_row
 );
 float_mix!(
-    bf16_unpack_mix,
-    bf16_unpack_row,
-    bf16_unpack_row,
-    bf16_unpack_row,
-    bf16_unpack_row,
-    bf16_unpack_row,
-    bf16_unpack_row
+    bf16_shift_mix,
+    bf16_shift_row,
+    bf16_shift_row,
+    bf16_shift_row,
+    bf16_shift_row,
+    bf16_shift_row,
+    bf16_shift_row
 );
 // One block of an 8-row group as `stream_i8` runs it. 128 weights per iteration.
 mix!(
@@ -382,9 +383,9 @@ fn run(args: &Args) -> Result<()> {
         ),
         ("bf16", DType::BF16, bf16_mix, 96),
         (
-            "bf16, by unpacking (not used)",
+            "bf16, by shift and mask (not used)",
             DType::BF16,
-            bf16_unpack_mix,
+            bf16_shift_mix,
             96,
         ),
         ("i8", DType::I8, i8_mix, 128),

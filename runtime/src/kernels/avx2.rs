@@ -10,12 +10,11 @@
 
 use core::arch::x86_64::{
     __cpuid_count, __m128, __m128i, __m256, __m256i, _mm_add_epi32, _mm_add_ps, _mm_cvtepi32_ps,
-    _mm_mul_ps, _mm_set1_ps, _mm256_add_epi32, _mm256_add_ps, _mm256_and_si256, _mm256_castpd_ps,
-    _mm256_castps_pd, _mm256_castps256_ps128, _mm256_castsi256_ps, _mm256_castsi256_si128,
-    _mm256_cvtepi8_epi16, _mm256_cvtph_ps, _mm256_extractf128_ps, _mm256_extracti128_si256,
-    _mm256_fmadd_ps, _mm256_hadd_epi32, _mm256_hadd_ps, _mm256_madd_epi16, _mm256_permute4x64_pd,
-    _mm256_set1_epi32, _mm256_setzero_ps, _mm256_setzero_si256, _mm256_shuffle_ps,
-    _mm256_slli_epi32,
+    _mm_mul_ps, _mm_set1_ps, _mm256_add_epi32, _mm256_add_ps, _mm256_castps256_ps128,
+    _mm256_castsi256_ps, _mm256_castsi256_si128, _mm256_cvtepi8_epi16, _mm256_cvtph_ps,
+    _mm256_extractf128_ps, _mm256_extracti128_si256, _mm256_fmadd_ps, _mm256_hadd_epi32,
+    _mm256_hadd_ps, _mm256_madd_epi16, _mm256_permute2f128_ps, _mm256_setzero_ps,
+    _mm256_setzero_si256, _mm256_unpackhi_epi16, _mm256_unpacklo_epi16,
 };
 
 use core::mem::MaybeUninit;
@@ -68,8 +67,8 @@ token_kernels!(Avx2 {
 });
 
 /// A layer input in 16-value blocks as the float kernels read it, the last block zero-padded:
-/// in order for f32 and f16, each block's even values then its odd values for bf16 (whose
-/// weights are widened into even and odd registers). Only the blocks in use are written:
+/// in order for f32 and f16, for bf16 in the order [`bf16_block`] widens its weights into
+/// (values 0-3 and 8-11, then 4-7 and 12-15). Only the blocks in use are written:
 /// zeroing all 64 (and moving a returned 4 KiB struct) took a sixth of a small network's step.
 #[repr(C, align(64))]
 struct Input {
@@ -90,24 +89,24 @@ impl Input {
         }
     }
 
-    /// Writes the blocks of `x` (up to `MAX_WIDTH` values): the whole blocks moved (or split
-    /// into even and odd by two shuffles each) straight into place, the tail block padded.
-    /// Element by element (as it was) the split ran as a scalar loop; the A/B is in the runtime
+    /// Writes the blocks of `x` (up to `MAX_WIDTH` values): the whole blocks moved (or put in
+    /// bf16's order, two permutes each) straight into place, the tail block padded. Element by
+    /// element (as it once was) a reordering ran as a scalar loop; the A/B is in the runtime
     /// README, "On an AVX2-only CPU".
     #[inline]
     #[target_feature(enable = "avx2,fma,f16c")]
-    fn fill(&mut self, x: &[f32], even_odd: bool) {
+    fn fill(&mut self, x: &[f32], bf16: bool) {
         let x = &x[..x.len().min(MAX_WIDTH)];
         let (whole, rest) = x.as_chunks::<BLOCK>();
         let mut blocks = self.blocks.iter_mut();
         // `whole` first: `zip` takes from its left side first, so `blocks` is left at the tail's.
         for (xb, blk) in whole.iter().zip(blocks.by_ref()) {
-            blk.write(if even_odd { even_then_odd(xb) } else { *xb });
+            blk.write(if bf16 { bf16_order(xb) } else { *xb });
         }
         if let (Some(blk), false) = (blocks.next(), rest.is_empty()) {
             let mut b = [0.0f32; BLOCK];
             b[..rest.len()].copy_from_slice(rest);
-            blk.write(if even_odd { even_then_odd(&b) } else { b });
+            blk.write(if bf16 { bf16_order(&b) } else { b });
         }
         self.used = x.len().div_ceil(BLOCK);
     }
@@ -124,19 +123,16 @@ impl Input {
     }
 }
 
-/// A block's even values, then its odd ones: `vshufps` picks them within each 128-bit half
-/// and `vpermpd` puts the halves' pairs in order.
+/// A block in [`bf16_block`]'s order: values 0-3 and 8-11, then 4-7 and 12-15 (the 128-bit
+/// halves of its two registers regrouped by two `vperm2f128`).
 #[inline]
 #[target_feature(enable = "avx2,fma,f16c")]
-fn even_then_odd(xb: &[f32; BLOCK]) -> [f32; BLOCK] {
+fn bf16_order(xb: &[f32; BLOCK]) -> [f32; BLOCK] {
     let [a, b]: [__m256; 2] = bytemuck::cast(*xb);
-    let even = _mm256_castpd_ps(_mm256_permute4x64_pd::<0b11_01_10_00>(_mm256_castps_pd(
-        _mm256_shuffle_ps::<0b10_00_10_00>(a, b),
-    )));
-    let odd = _mm256_castpd_ps(_mm256_permute4x64_pd::<0b11_01_10_00>(_mm256_castps_pd(
-        _mm256_shuffle_ps::<0b11_01_11_01>(a, b),
-    )));
-    bytemuck::cast([even, odd])
+    bytemuck::cast([
+        _mm256_permute2f128_ps::<0x20>(a, b),
+        _mm256_permute2f128_ps::<0x31>(a, b),
+    ])
 }
 
 /// The sums of `R` rows against `x`: [`block_sums`] on their row-major blocks. `rows[r]` starts
@@ -326,26 +322,27 @@ fn f16_block(blk: &[u16; BLOCK]) -> [__m256; 2] {
     ]
 }
 
-/// A 16-value bf16 block read as 8 u32 lanes: shifted left 16 bits each lane's even value is an
-/// f32, masked to its top half the odd one (two instructions per 16 values, where a widening
-/// move and a shift take two per 8).
+/// A 16-value bf16 block widened exactly: each value interleaved with a zero word below it
+/// (`vpunpcklwd` / `vpunpckhwd` against zero) is its f32, values 0-3 and 8-11 in the first
+/// register and 4-7 and 12-15 in the second (each 128-bit half unpacked on its own). One
+/// instruction per 8 values, which can take the weights from memory: cheaper than a shift and a
+/// mask on Zen 4, the same on Zen 2 (`arithmetic_floor`, runtime README).
 #[inline]
 #[target_feature(enable = "avx2,fma,f16c")]
-fn bf16_even_odd(blk: &[u16; BLOCK]) -> [__m256; 2] {
+fn bf16_block(blk: &[u16; BLOCK]) -> [__m256; 2] {
     let v: __m256i = bytemuck::cast(*blk);
-    let even = _mm256_castsi256_ps(_mm256_slli_epi32::<16>(v));
-    let odd = _mm256_castsi256_ps(_mm256_and_si256(
-        v,
-        _mm256_set1_epi32(0xffff_0000u32 as i32),
-    ));
-    [even, odd]
+    let zero = _mm256_setzero_si256();
+    [
+        _mm256_castsi256_ps(_mm256_unpacklo_epi16(zero, v)),
+        _mm256_castsi256_ps(_mm256_unpackhi_epi16(zero, v)),
+    ]
 }
 
 #[target_feature(enable = "avx2,fma,f16c")]
 fn dense_bf16(w: &[u16], b: &[f32], x: &[f32], y: &mut [f32]) {
     let mut input = Input::empty();
     input.fill(x, true);
-    dense_float(w, b, &input, x.len(), y, |blk| bf16_even_odd(blk));
+    dense_float(w, b, &input, x.len(), y, |blk| bf16_block(blk));
 }
 
 /// Rows per group of `Grouping::AVX2_FLOAT`.
@@ -458,7 +455,7 @@ fn dense_bf16_grouped(w: &[u16], b: &[f32], x: &[f32], y: &mut [f32]) {
         &input,
         x.len(),
         y,
-        |blk| bf16_even_odd(blk),
+        |blk| bf16_block(blk),
         |o, w, n, x| stream_bf16(o, w, n, x),
     );
 }
@@ -616,9 +613,10 @@ fn streamable_groups(len: usize, groups: usize, rows: usize, n: usize, full: usi
 /// at the row's tail, ANDed with `KEEP`'s mask, then as `$row`); then [`reduce`]'s adds:
 /// each row's two registers, [`sum4`] on rows 0-3 and on 4-5. Writes `out[g]`, returns the
 /// number of groups done. `$row!(a, b, r)` and `$tail!(a, b)` (the row's two accumulators:
-/// its block's first and second 8 lanes, or its even and odd values for bf16) give one row's
-/// instructions as one template string (`{wp}` the weights, `{x0}`/`{x1}` the input block,
-/// `{t0}`/`{t1}` scratch, `{mp}` the tail mask, `{ts}` the tail's bytes; `$extra` operands).
+/// its block's first and second 8 lanes, or for bf16 the two registers [`bf16_block`] widens
+/// into) give one row's instructions as one template string (`{wp}` the weights, `{x0}`/`{x1}`
+/// the input block, `{t0}`/`{t1}` scratch, `{t1}` zero on entry (bf16 keeps it so, as the zero
+/// it unpacks against), `{mp}` the tail mask, `{ts}` the tail's bytes; `$extra` operands).
 macro_rules! stream_float {
     ($(#[$doc:meta])* $name:ident($t:ty), $stride:literal, [$($line:literal)*], $row:ident,
      $tail:ident $(, $extra:ident = $val:expr)*) => {
@@ -652,6 +650,7 @@ macro_rules! stream_float {
             // called on, AVX2 + FMA + F16C CPUs.
             unsafe {
                 core::arch::asm!(
+                    "vpxor {t1:x}, {t1:x}, {t1:x}",
                     "2:",
                     "vxorps {a0:x}, {a0:x}, {a0:x}",
                     "vxorps {a1:x}, {a1:x}, {a1:x}",
@@ -809,31 +808,33 @@ macro_rules! f16_tail {
     };
 }
 
-/// bf16 row `r` of a block: one load; the even values shifted into place, the odd ones masked
-/// ([`bf16_even_odd`]; `x` is stored even then odd).
+/// bf16 row `r` of a block: each half unpacked against zero (`{t1}`) from memory, then an FMA
+/// ([`bf16_block`]; `x` is stored in its order).
 #[rustfmt::skip]
 macro_rules! bf16_row {
     ($e:ident, $o:ident, $r:literal) => {
         concat!(
-            "vmovdqu {t0}, ymmword ptr [{wp} + 32*", $r, "]\n",
-            "vpslld {t1}, {t0}, 16\n",
-            "vfmadd231ps {", stringify!($e), "}, {x0}, {t1}\n",
-            "vpand {t0}, {t0}, ymmword ptr [{odd}]\n",
+            "vpunpcklwd {t0}, {t1}, ymmword ptr [{wp} + 32*", $r, "]\n",
+            "vfmadd231ps {", stringify!($e), "}, {x0}, {t0}\n",
+            "vpunpckhwd {t0}, {t1}, ymmword ptr [{wp} + 32*", $r, "]\n",
             "vfmadd231ps {", stringify!($o), "}, {x1}, {t0}"
         )
     };
 }
 
-/// bf16 row tail: the masked load, then as [`bf16_row`].
+/// bf16 row tail: the masked load, unpacked as [`bf16_row`]; loaded and masked once per half,
+/// since `{t1}` must stay zero and no third scratch register is free.
 #[rustfmt::skip]
 macro_rules! bf16_tail {
     ($e:ident, $o:ident) => {
         concat!(
             "vmovdqu {t0}, ymmword ptr [{wp}]\n",
             "vpand {t0}, {t0}, ymmword ptr [{mp}]\n",
-            "vpslld {t1}, {t0}, 16\n",
-            "vfmadd231ps {", stringify!($e), "}, {x0}, {t1}\n",
-            "vpand {t0}, {t0}, ymmword ptr [{odd}]\n",
+            "vpunpcklwd {t0}, {t1}, {t0}\n",
+            "vfmadd231ps {", stringify!($e), "}, {x0}, {t0}\n",
+            "vmovdqu {t0}, ymmword ptr [{wp}]\n",
+            "vpand {t0}, {t0}, ymmword ptr [{mp}]\n",
+            "vpunpckhwd {t0}, {t1}, {t0}\n",
             "vfmadd231ps {", stringify!($o), "}, {x1}, {t0}\n",
             "add {wp}, {ts}"
         )
@@ -850,14 +851,8 @@ stream_float!(
 );
 stream_float!(
     /// [`stream_float`] for bf16 weights.
-    stream_bf16(u16), 192, [0 1 2], bf16_row, bf16_tail, odd = ODD_MASK.0.as_ptr()
+    stream_bf16(u16), 192, [0 1 2], bf16_row, bf16_tail
 );
-
-/// The odd-value mask of [`bf16_even_odd`] in memory, for the `vpand` of the bf16 stream loop
-/// (a register for it would be the 17th).
-#[repr(C, align(32))]
-struct OddMask([u32; 8]);
-static ODD_MASK: OddMask = OddMask([0xffff_0000; 8]);
 
 /// int8 row `r` of a block: its 16 weights sign-extended, multiply-added against the codes.
 #[rustfmt::skip]
