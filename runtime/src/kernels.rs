@@ -432,6 +432,13 @@ impl Grouping {
         block: 32,
         whole: true,
     };
+    /// The AVX-512 f16 kernel's layout: 8 rows, 16-value (32-byte) blocks, whole groups and
+    /// blocks only.
+    pub(crate) const AVX512_F16: Grouping = Grouping {
+        rows: 8,
+        block: BLOCK,
+        whole: true,
+    };
     /// The AVX2 float kernels' layout (f32, f16, bf16): 6 rows of 16-value blocks, whose two
     /// 8-lane sums each, the input's two registers and two for the widened weights take all 16
     /// `ymm` registers.
@@ -921,6 +928,7 @@ mod tests {
     fn grouped_index_is_a_permutation_in_reading_order() {
         for (g, out, n) in [
             (Grouping::AVX512_BF16, 16, 64),
+            (Grouping::AVX512_F16, 16, 48),
             (Grouping::AVX2_FLOAT, 14, 48),
             (Grouping::AVX2_FLOAT, 14, 42),
             (Grouping::AVX2_I8, 9, 32),
@@ -1051,6 +1059,7 @@ mod tests {
         fn grouped_storage_gives_the_row_major_bits_on_every_kernel_set(
             (g, (out, w, b, x)) in proptest::sample::select(std::vec![
                 Grouping::AVX512_BF16,
+                Grouping::AVX512_F16,
                 Grouping::AVX2_FLOAT,
                 Grouping::AVX2_I8,
             ])

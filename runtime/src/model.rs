@@ -168,6 +168,9 @@ impl<'a> Matrix<'a> {
             (Some(Simd::Avx512(k)), Weights::Bf16(w)) if g == Grouping::AVX512_BF16 => {
                 k.dense_bf16_grouped(w, b, x, y)
             }
+            (Some(Simd::Avx512(k)), Weights::F16(w)) if g == Grouping::AVX512_F16 => {
+                k.dense_f16_grouped(w, b, x, y)
+            }
             (
                 Some(Simd::AvxVnni(k)),
                 w @ (Weights::F32(_) | Weights::F16(_) | Weights::Bf16(_)),
@@ -315,6 +318,7 @@ impl Kernels {
     pub(crate) fn grouping(self, dtype: DType) -> Option<Grouping> {
         match (self, dtype) {
             (Kernels::Avx512, DType::BF16) => Some(Grouping::AVX512_BF16),
+            (Kernels::Avx512, DType::F16) => Some(Grouping::AVX512_F16),
             (Kernels::Avx2 | Kernels::AvxVnni, DType::F32 | DType::F16 | DType::BF16) => {
                 Some(Grouping::AVX2_FLOAT)
             }

@@ -368,7 +368,7 @@ fn grouping_arch(dtype: lavl_runtime::blob::DType) -> lavl_runtime::random::Rand
 fn grouped_in_arch(kernels: Kernels, dtype: lavl_runtime::blob::DType) -> usize {
     use lavl_runtime::blob::DType;
     match (kernels, dtype) {
-        (Kernels::Avx512, DType::BF16) => 2 + 2 + 2 + 3 + 3,
+        (Kernels::Avx512, DType::F16 | DType::BF16) => 2 + 2 + 2 + 3 + 3,
         (Kernels::Avx2, _) => 4 + 3 + 4 + 4 + 4,
         (Kernels::AvxVnni, DType::F32 | DType::F16 | DType::BF16) => 4 + 3 + 4 + 4 + 4,
         _ => 0,

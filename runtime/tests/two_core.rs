@@ -39,6 +39,7 @@ fn same_as_single_core(arch: &RandomArch, replan_every: u32) {
 #[test]
 fn grouped_storage_gives_the_single_core_bits() {
     for (layouts, dtype) in [
+        (Kernels::Avx512, DType::F16),
         (Kernels::Avx512, DType::BF16),
         (Kernels::Avx2, DType::F32),
         (Kernels::Avx2, DType::F16),

@@ -78,6 +78,9 @@ token_kernels!(Avx512 {
     fn dense_f16(w: &[u16], b: &[f32], x: &[f32], y: &mut [f32]) => dense_f16;
     /// [`super::dense_bf16`] on AVX-512.
     fn dense_bf16(w: &[u16], b: &[f32], x: &[f32], y: &mut [f32]) => dense_bf16;
+    /// [`Avx512::dense_f16`] on the layout `Grouping::AVX512_F16`: the same sums as on the
+    /// row-major matrix, read as one sequential stream.
+    fn dense_f16_grouped(w: &[u16], b: &[f32], x: &[f32], y: &mut [f32]) => dense_f16_grouped;
     /// [`Avx512::dense_bf16`] on the layout `Grouping::AVX512_BF16`: the same sums as on
     /// the row-major matrix, read as one sequential stream.
     fn dense_bf16_grouped(w: &[u16], b: &[f32], x: &[f32], y: &mut [f32]) => dense_bf16_grouped;
@@ -258,11 +261,50 @@ fn dense_f32(w: &[f32], b: &[f32], x: &[f32], y: &mut [f32]) {
     dense_float(w, b, x, y, f32x16);
 }
 
+/// A 16-value f16 block widened by one `vcvtph2ps` (exact, like `super::f16_to_f32`).
+#[inline]
+#[target_feature(enable = "avx512f,avx512bw")]
+fn f16x16(h: &[u16; BLOCK]) -> __m512 {
+    _mm512_cvtph_ps(bytemuck::cast::<[u16; BLOCK], __m256i>(*h))
+}
+
 #[target_feature(enable = "avx512f,avx512bw")]
 fn dense_f16(w: &[u16], b: &[f32], x: &[f32], y: &mut [f32]) {
-    dense_float(w, b, x, y, |h| {
-        _mm512_cvtph_ps(bytemuck::cast::<[u16; BLOCK], __m256i>(*h))
-    });
+    dense_float(w, b, x, y, |h| f16x16(h));
+}
+
+/// The grouped f16 kernel: per group of 8 rows, its 16-value blocks in storage order (block `k`
+/// of rows 0..8, then block `k + 1`), each row's sum built block by block with the operations of
+/// [`float_sums`] on the row-major matrix (whole blocks and groups only: `Grouping::fits`), so
+/// the same bits. A group's weights are one sequential stream, where the row-major kernel reads
+/// 8 streams that each end after a row.
+#[target_feature(enable = "avx512f,avx512bw")]
+fn dense_f16_grouped(w: &[u16], b: &[f32], x: &[f32], y: &mut [f32]) {
+    const G: super::Grouping = super::Grouping::AVX512_F16;
+    const _: () = assert!(BLOCK == G.block && ROWS == G.rows && G.whole);
+    debug_assert!(w.len() == x.len() * y.len() && G.fits(y.len(), x.len()));
+    let (x_blocks, _) = x.as_chunks::<BLOCK>();
+    let n_full = x_blocks.len();
+    let (groups, _) = y.as_chunks_mut::<ROWS>();
+    let (biases, _) = b.as_chunks::<ROWS>();
+    let (blocks, _) = w.as_chunks::<BLOCK>();
+    let (blocks, _) = blocks.as_chunks::<ROWS>();
+    for (g, (ys, bs)) in groups.iter_mut().zip(biases).enumerate() {
+        let Some(group) = blocks.get(g * n_full..(g + 1) * n_full) else {
+            return;
+        };
+        let mut acc = [_mm512_setzero_ps(); ROWS];
+        for (blk, xb) in group.iter().zip(x_blocks) {
+            let xv = f32x16(xb);
+            for r in 0..ROWS {
+                acc[r] = _mm512_fmadd_ps(f16x16(&blk[r]), xv, acc[r]);
+            }
+        }
+        let sums = sums8(acc);
+        for r in 0..ROWS {
+            ys[r] = sums[r] + bs[r];
+        }
+    }
 }
 
 /// `x` split for the bf16 kernel: per 32-element block, the even and the odd elements. Only the
