@@ -308,9 +308,9 @@ fn dense_f16_grouped(w: &[u16], b: &[f32], x: &[f32], y: &mut [f32]) {
 }
 
 /// `x` split for the bf16 kernel: per 32-element block, the even and the odd elements. Only the
-/// blocks in use are written, each by two `vpermt2ps`, in place: zeroing all 16 (4 KiB) and
-/// splitting element by element was a fixed cost of every bf16 layer (the A/B is in the runtime
-/// README, "On an AVX-512 CPU (Zen 4)").
+/// blocks in use are written, each by two `vpermt2ps`, in place, rather than all 16 (4 KiB)
+/// zeroed and then split element by element, as the AVX2 input is (no measurable change on
+/// Zen 4: the runtime README, "On an AVX-512 CPU (Zen 4)").
 #[repr(C, align(64))]
 struct EvenOdd {
     blocks: [MaybeUninit<[[f32; BLOCK]; 2]>; MAX_WIDTH / (2 * BLOCK)],
