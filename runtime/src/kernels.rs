@@ -9,7 +9,8 @@ use crate::blob::MAX_WIDTH;
 /// method's arguments. Defined before the kernel modules, which invoke it.
 #[cfg(any(target_arch = "x86_64", target_arch = "aarch64"))]
 macro_rules! token_kernels {
-    ($token:ident { $($(#[$doc:meta])* fn $m:ident($($a:ident: $t:ty),*) => $kernel:ident;)* }) => {
+    ($token:ident { $($(#[$doc:meta])* fn $m:ident($($a:ident: $t:ty),*) => $kernel:ident
+                     $(with self.$field:ident)?;)* }) => {
         impl $token {
             $(
                 $(#[$doc])*
@@ -18,7 +19,7 @@ macro_rules! token_kernels {
                     // SAFETY: only `detect` makes a token, after finding the features the
                     // kernels are compiled for (the invocation's SAFETY note names them).
                     unsafe {
-                        $kernel($($a),*)
+                        $kernel($($a,)* $(self.$field)?)
                     }
                 }
             )*
@@ -857,6 +858,8 @@ mod tests {
 
     /// Every kernel set this CPU runs: the generic one, and those of [`Kernels::ALL`] that
     /// detection finds.
+    /// The AVX2 set twice, its loops prefetching and not, whichever this CPU gets (the AVX2
+    /// token decides by CPU family).
     fn kernel_sets() -> std::vec::Vec<Option<Simd>> {
         Kernels::ALL
             .into_iter()
@@ -866,6 +869,14 @@ mod tests {
                     std::eprintln!("no {k:?} on this CPU: its kernels are not tested");
                 }
                 simd
+            })
+            .flat_map(|simd| match simd {
+                #[cfg(target_arch = "x86_64")]
+                Some(Simd::Avx2(k)) => std::vec![
+                    Some(Simd::Avx2(k.with_prefetch(false))),
+                    Some(Simd::Avx2(k.with_prefetch(true))),
+                ],
+                other => std::vec![other],
             })
             .collect()
     }

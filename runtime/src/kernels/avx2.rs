@@ -25,7 +25,12 @@ use crate::blob::MAX_WIDTH;
 /// Proof that this CPU runs AVX2, FMA and F16C code and the OS saves `ymm` registers; only
 /// [`Avx2::detect`] makes one.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub(crate) struct Avx2(());
+pub(crate) struct Avx2 {
+    /// Whether the grouped kernels' stream loops prefetch their weights ([`PREFETCH_AHEAD`]):
+    /// only on AMD family 17h (Zen 1 to Zen 2), where it made the steps faster; on Zen 4 it
+    /// made every float step slower (f32 by a third), and no other CPU has been measured.
+    prefetch: bool,
+}
 
 /// Rows per group: 4 rows x 2 registers = 8 FMA chains (latency 4, two per cycle on Zen 3 and
 /// Intel cores) and 8 of the 16 `ymm` registers.
@@ -42,8 +47,32 @@ impl Avx2 {
             return None;
         }
         let avx2 = __cpuid_count(7, 0).ebx & (1 << 5) != 0;
-        avx2.then_some(Avx2(()))
+        avx2.then_some(Avx2 {
+            prefetch: amd_family() == Some(0x17),
+        })
     }
+
+    /// The same token with prefetching forced, so that tests run both loops on any CPU.
+    #[cfg(test)]
+    pub(crate) fn with_prefetch(self, prefetch: bool) -> Avx2 {
+        Avx2 { prefetch }
+    }
+}
+
+/// The CPU family (base plus extended, as AMD numbers them: 17h is Zen 1 to 2, 19h Zen 3 to
+/// 4) of an AMD CPU, `None` for other vendors.
+fn amd_family() -> Option<u32> {
+    let vendor = __cpuid_count(0, 0);
+    // "AuthenticAMD" in ebx, edx, ecx.
+    let amd = (vendor.ebx, vendor.edx, vendor.ecx) == (0x6874_7541, 0x6974_6e65, 0x444d_4163);
+    let eax = __cpuid_count(1, 0).eax;
+    let base = (eax >> 8) & 0xf;
+    let family = if base == 0xf {
+        base + ((eax >> 20) & 0xff)
+    } else {
+        base
+    };
+    amd.then_some(family)
 }
 
 // SAFETY: the token exists only on CPUs with AVX2, FMA and F16C (`detect`).
@@ -54,16 +83,17 @@ token_kernels!(Avx2 {
     fn dense_f16(w: &[u16], b: &[f32], x: &[f32], y: &mut [f32]) => dense_f16;
     /// [`super::dense_bf16`] on AVX2.
     fn dense_bf16(w: &[u16], b: &[f32], x: &[f32], y: &mut [f32]) => dense_bf16;
-    /// [`Avx2::dense`] on the layout `Grouping::AVX2_FLOAT`: the same bits.
-    fn dense_grouped(w: &[f32], b: &[f32], x: &[f32], y: &mut [f32]) => dense_f32_grouped;
+    /// [`Avx2::dense`] on the layout `Grouping::AVX2_FLOAT`: the same bits (prefetching or
+    /// not as the token says, which changes no result).
+    fn dense_grouped(w: &[f32], b: &[f32], x: &[f32], y: &mut [f32]) => dense_f32_grouped with self.prefetch;
     /// [`Avx2::dense_f16`] on the layout `Grouping::AVX2_FLOAT`: the same bits.
-    fn dense_f16_grouped(w: &[u16], b: &[f32], x: &[f32], y: &mut [f32]) => dense_f16_grouped;
+    fn dense_f16_grouped(w: &[u16], b: &[f32], x: &[f32], y: &mut [f32]) => dense_f16_grouped with self.prefetch;
     /// [`Avx2::dense_bf16`] on the layout `Grouping::AVX2_FLOAT`: the same bits.
-    fn dense_bf16_grouped(w: &[u16], b: &[f32], x: &[f32], y: &mut [f32]) => dense_bf16_grouped;
+    fn dense_bf16_grouped(w: &[u16], b: &[f32], x: &[f32], y: &mut [f32]) => dense_bf16_grouped with self.prefetch;
     /// [`super::dense_i8`] on AVX2.
     fn dense_i8(q: &[i8], scale: &[f32], b: &[f32], x: &[f32], y: &mut [f32]) => dense_i8;
     /// [`Avx2::dense_i8`] on the layout `Grouping::AVX2_I8`: the same bits.
-    fn dense_i8_grouped(q: &[i8], scale: &[f32], b: &[f32], x: &[f32], y: &mut [f32]) => dense_i8_grouped;
+    fn dense_i8_grouped(q: &[i8], scale: &[f32], b: &[f32], x: &[f32], y: &mut [f32]) => dense_i8_grouped with self.prefetch;
 });
 
 /// A layer input in 16-value blocks as the float kernels read it, the last block zero-padded:
@@ -349,10 +379,11 @@ fn dense_bf16(w: &[u16], b: &[f32], x: &[f32], y: &mut [f32]) {
 const FLOAT_GROUP: usize = 6;
 /// Rows per group of `Grouping::AVX2_I8`.
 const INT_GROUP: usize = 8;
-/// How far ahead of its reads, in bytes, each stream loop prefetches its weights (every line
-/// of them, once). The hardware prefetchers stop at each 4 KiB page and the weights come from
-/// L3 every step; the figures are in the runtime README ("On an AVX2-only CPU"). A prefetch
-/// past the end of the weights is harmless: it never faults.
+/// How far ahead of its reads, in bytes, each prefetching stream loop prefetches its weights
+/// (every line of them, once; the token says on which CPUs: `Avx2::prefetch`). The hardware prefetchers stop at
+/// each 4 KiB page and the weights come from L3 every step; the figures are in the runtime
+/// README ("On an AVX2-only CPU"). A prefetch past the end of the weights is harmless: it
+/// never faults.
 const PREFETCH_AHEAD: usize = 1536;
 const _: () = {
     assert!(super::Grouping::AVX2_FLOAT.rows == FLOAT_GROUP);
@@ -416,7 +447,7 @@ fn dense_float_grouped<T: bytemuck::Pod + Default>(
 }
 
 #[target_feature(enable = "avx2,fma,f16c")]
-fn dense_f32_grouped(w: &[f32], b: &[f32], x: &[f32], y: &mut [f32]) {
+fn dense_f32_grouped(w: &[f32], b: &[f32], x: &[f32], y: &mut [f32], prefetch: bool) {
     let mut input = Input::empty();
     input.fill(x, false);
     dense_float_grouped(
@@ -426,12 +457,18 @@ fn dense_f32_grouped(w: &[f32], b: &[f32], x: &[f32], y: &mut [f32]) {
         x.len(),
         y,
         |blk| bytemuck::cast(*blk),
-        |o, w, n, x| stream_f32(o, w, n, x),
+        |o, w, n, x| {
+            if prefetch {
+                stream_f32(o, w, n, x)
+            } else {
+                stream_f32_plain(o, w, n, x)
+            }
+        },
     );
 }
 
 #[target_feature(enable = "avx2,fma,f16c")]
-fn dense_f16_grouped(w: &[u16], b: &[f32], x: &[f32], y: &mut [f32]) {
+fn dense_f16_grouped(w: &[u16], b: &[f32], x: &[f32], y: &mut [f32], prefetch: bool) {
     let mut input = Input::empty();
     input.fill(x, false);
     dense_float_grouped(
@@ -441,12 +478,18 @@ fn dense_f16_grouped(w: &[u16], b: &[f32], x: &[f32], y: &mut [f32]) {
         x.len(),
         y,
         |blk| f16_block(blk),
-        |o, w, n, x| stream_f16(o, w, n, x),
+        |o, w, n, x| {
+            if prefetch {
+                stream_f16(o, w, n, x)
+            } else {
+                stream_f16_plain(o, w, n, x)
+            }
+        },
     );
 }
 
 #[target_feature(enable = "avx2,fma,f16c")]
-fn dense_bf16_grouped(w: &[u16], b: &[f32], x: &[f32], y: &mut [f32]) {
+fn dense_bf16_grouped(w: &[u16], b: &[f32], x: &[f32], y: &mut [f32], prefetch: bool) {
     let mut input = Input::empty();
     input.fill(x, true);
     dense_float_grouped(
@@ -456,7 +499,13 @@ fn dense_bf16_grouped(w: &[u16], b: &[f32], x: &[f32], y: &mut [f32]) {
         x.len(),
         y,
         |blk| bf16_block(blk),
-        |o, w, n, x| stream_bf16(o, w, n, x),
+        |o, w, n, x| {
+            if prefetch {
+                stream_bf16(o, w, n, x)
+            } else {
+                stream_bf16_plain(o, w, n, x)
+            }
+        },
     );
 }
 
@@ -618,8 +667,8 @@ fn streamable_groups(len: usize, groups: usize, rows: usize, n: usize, full: usi
 /// the input block, `{t0}`/`{t1}` scratch, `{t1}` zero on entry (bf16 keeps it so, as the zero
 /// it unpacks against), `{mp}` the tail mask, `{ts}` the tail's bytes; `$extra` operands).
 macro_rules! stream_float {
-    ($(#[$doc:meta])* $name:ident($t:ty), $stride:literal, [$($line:literal)*], $row:ident,
-     $tail:ident $(, $extra:ident = $val:expr)*) => {
+    ($(#[$doc:meta])* $name:ident($t:ty), $pf:literal, $stride:literal, [$($line:literal)*],
+     $row:ident, $tail:ident $(, $extra:ident = $val:expr)*) => {
         $(#[$doc])*
         #[inline]
         #[target_feature(enable = "avx2,fma,f16c")]
@@ -669,7 +718,7 @@ macro_rules! stream_float {
                     "test {k}, {k}",
                     "jz 4f",
                     "3:",
-                    $(concat!("prefetcht0 [{wp} + {ahead} + 64*", $line, "]"),)*
+                    $(concat!($pf, " [{wp} + {ahead} + 64*", $line, "]"),)*
                     "vmovups {x0}, ymmword ptr [{xp}]",
                     "vmovups {x1}, ymmword ptr [{xp} + 32]",
                     $row!(a0, a1, 0),
@@ -841,17 +890,31 @@ macro_rules! bf16_tail {
     };
 }
 
+// Each loop twice: prefetching every weight line (`prefetcht0`), and plain, where the same
+// template line is an assembler comment (`#`), so both have the same operands.
 stream_float!(
-    /// [`stream_float`] for f32 weights.
-    stream_f32(f32), 384, [0 1 2 3 4 5], f32_row, f32_tail
+    /// [`stream_float`] for f32 weights, prefetching.
+    stream_f32(f32), "prefetcht0", 384, [0 1 2 3 4 5], f32_row, f32_tail
 );
 stream_float!(
-    /// [`stream_float`] for f16 weights.
-    stream_f16(u16), 192, [0 1 2], f16_row, f16_tail
+    /// [`stream_f32`] without the prefetches.
+    stream_f32_plain(f32), "#", 384, [0 1 2 3 4 5], f32_row, f32_tail
 );
 stream_float!(
-    /// [`stream_float`] for bf16 weights.
-    stream_bf16(u16), 192, [0 1 2], bf16_row, bf16_tail
+    /// [`stream_float`] for f16 weights, prefetching.
+    stream_f16(u16), "prefetcht0", 192, [0 1 2], f16_row, f16_tail
+);
+stream_float!(
+    /// [`stream_f16`] without the prefetches.
+    stream_f16_plain(u16), "#", 192, [0 1 2], f16_row, f16_tail
+);
+stream_float!(
+    /// [`stream_float`] for bf16 weights, prefetching.
+    stream_bf16(u16), "prefetcht0", 192, [0 1 2], bf16_row, bf16_tail
+);
+stream_float!(
+    /// [`stream_bf16`] without the prefetches.
+    stream_bf16_plain(u16), "#", 192, [0 1 2], bf16_row, bf16_tail
 );
 
 /// int8 row `r` of a block: its 16 weights sign-extended, multiply-added against the codes.
@@ -897,7 +960,7 @@ fn finish8(sums: [[i32; 4]; 2], x_scale: f32, scale: &[f32; 8], bias: &[f32; 8])
 /// through one loop over the whole matrix ([`stream_i8`]), the rest one group at a time in
 /// intrinsics; the rows after the last group are row-major.
 #[target_feature(enable = "avx2,fma,f16c")]
-fn dense_i8_grouped(q: &[i8], scale: &[f32], b: &[f32], x: &[f32], y: &mut [f32]) {
+fn dense_i8_grouped(q: &[i8], scale: &[f32], b: &[f32], x: &[f32], y: &mut [f32], prefetch: bool) {
     const R: usize = INT_GROUP;
     let mut xq = ActivationsI16::empty();
     xq.fill(x);
@@ -910,7 +973,11 @@ fn dense_i8_grouped(q: &[i8], scale: &[f32], b: &[f32], x: &[f32], y: &mut [f32]
     let grouped = groups.len() * R;
     let (scales, _) = scale.as_chunks::<R>();
     let (biases, _) = b.as_chunks::<R>();
-    let streamed = stream_i8(groups, q, n, used);
+    let streamed = if prefetch {
+        stream_i8(groups, q, n, used)
+    } else {
+        stream_i8_plain(groups, q, n, used)
+    };
     let mut all = groups.iter_mut().zip(scales).zip(biases).enumerate();
     for (_, ((ys, sc), bs)) in all.by_ref().take(streamed) {
         *ys = finish8(bytemuck::cast(*ys), xq.scale(), sc, bs);
@@ -938,17 +1005,13 @@ fn dense_i8_grouped(q: &[i8], scale: &[f32], b: &[f32], x: &[f32], y: &mut [f32]
     int_rows(&xq, rest, &scale[at..], &b[at..], &mut y[at..], codes);
 }
 
-/// The exact i32 sums of the first groups of an int8 matrix on `Grouping::AVX2_I8` (`n` inputs,
-/// `codes` its input's codes in blocks, the last zero-padded), for as many groups as
-/// [`streamable_groups`] allows: one `asm!` loop over them all (per block the codes loaded once,
-/// then per row `vpmovsxbw` of its 16 weights, `vpmaddwd` against the codes and `vpaddd`; per
-/// row tail the same on one 16-byte load running into the next rows' tails, which adds nothing
-/// since the codes past the input are zero), its eight sums reduced four at a time as
-/// [`int_sum4`] does and stored as the `i32` bits of `out[g]` (for [`finish8`]). Returns the
-/// number of groups done.
+/// Makes [`stream_i8`] and [`stream_i8_plain`], as `stream_float!` does its loops.
+macro_rules! stream_i8 {
+    ($(#[$doc:meta])* $name:ident, $pf:literal) => {
+$(#[$doc])*
 #[inline]
 #[target_feature(enable = "avx2,fma,f16c")]
-fn stream_i8(out: &mut [[f32; INT_GROUP]], w: &[i8], n: usize, codes: &[[i16; BLOCK]]) -> usize {
+fn $name(out: &mut [[f32; INT_GROUP]], w: &[i8], n: usize, codes: &[[i16; BLOCK]]) -> usize {
     let full = (n / BLOCK).min(codes.len());
     let tail = n - full * BLOCK;
     if tail > 0 && codes.len() <= full {
@@ -981,8 +1044,8 @@ fn stream_i8(out: &mut [[f32; INT_GROUP]], w: &[i8], n: usize, codes: &[[i16; BL
             "test {k}, {k}",
             "jz 4f",
             "3:",
-            "prefetcht0 [{wp} + {ahead}]",
-            "prefetcht0 [{wp} + {ahead} + 64]",
+            concat!($pf, " [{wp} + {ahead}]"),
+            concat!($pf, " [{wp} + {ahead} + 64]"),
             "vmovdqu {c}, ymmword ptr [{cp}]",
             i8_row!(a0, 0),
             i8_row!(a1, 1),
@@ -1049,3 +1112,22 @@ fn stream_i8(out: &mut [[f32; INT_GROUP]], w: &[i8], n: usize, codes: &[[i16; BL
     }
     groups
 }
+    };
+}
+
+stream_i8!(
+    /// The exact i32 sums of the first groups of an int8 matrix on `Grouping::AVX2_I8` (`n` inputs,
+    /// `codes` its input's codes in blocks, the last zero-padded), for as many groups as
+    /// [`streamable_groups`] allows: one `asm!` loop over them all (per block the codes loaded once,
+    /// then per row `vpmovsxbw` of its 16 weights, `vpmaddwd` against the codes and `vpaddd`; per
+    /// row tail the same on one 16-byte load running into the next rows' tails, which adds nothing
+    /// since the codes past the input are zero), its eight sums reduced four at a time as
+    /// [`int_sum4`] does and stored as the `i32` bits of `out[g]` (for [`finish8`]). Returns the
+    /// number of groups done.
+    /// Prefetching.
+    stream_i8, "prefetcht0"
+);
+stream_i8!(
+    /// [`stream_i8`] without the prefetches.
+    stream_i8_plain, "#"
+);
