@@ -857,9 +857,8 @@ mod tests {
     use crate::model::{Kernels, Matrix, Weights};
 
     /// Every kernel set this CPU runs: the generic one, and those of [`Kernels::ALL`] that
-    /// detection finds.
-    /// The AVX2 set twice, its loops prefetching and not, whichever this CPU gets (the AVX2
-    /// token decides by CPU family).
+    /// detection finds, the AVX2 set twice (its loops prefetching and not, whichever this CPU
+    /// gets: the token decides by CPU family).
     fn kernel_sets() -> std::vec::Vec<Option<Simd>> {
         Kernels::ALL
             .into_iter()

@@ -379,11 +379,11 @@ fn dense_bf16(w: &[u16], b: &[f32], x: &[f32], y: &mut [f32]) {
 const FLOAT_GROUP: usize = 6;
 /// Rows per group of `Grouping::AVX2_I8`.
 const INT_GROUP: usize = 8;
-/// How far ahead of its reads, in bytes, each prefetching stream loop prefetches its weights
-/// (every line of them, once; the token says on which CPUs: `Avx2::prefetch`). The hardware prefetchers stop at
-/// each 4 KiB page and the weights come from L3 every step; the figures are in the runtime
-/// README ("On an AVX2-only CPU"). A prefetch past the end of the weights is harmless: it
-/// never faults.
+/// How far ahead of its reads, in bytes, a prefetching stream loop prefetches its weights
+/// (every line of them, once; the token says on which CPUs: `Avx2::prefetch`). The hardware
+/// prefetchers stop at each 4 KiB page and the weights come from L3 every step; the figures
+/// are in the runtime README ("On an AVX2-only CPU"). A prefetch past the end of the weights
+/// is harmless: it never faults.
 const PREFETCH_AHEAD: usize = 1536;
 const _: () = {
     assert!(super::Grouping::AVX2_FLOAT.rows == FLOAT_GROUP);
@@ -457,13 +457,7 @@ fn dense_f32_grouped(w: &[f32], b: &[f32], x: &[f32], y: &mut [f32], prefetch: b
         x.len(),
         y,
         |blk| bytemuck::cast(*blk),
-        |o, w, n, x| {
-            if prefetch {
-                stream_f32(o, w, n, x)
-            } else {
-                stream_f32_plain(o, w, n, x)
-            }
-        },
+        |o, w, n, x| stream_f32(o, w, n, x, prefetch),
     );
 }
 
@@ -478,13 +472,7 @@ fn dense_f16_grouped(w: &[u16], b: &[f32], x: &[f32], y: &mut [f32], prefetch: b
         x.len(),
         y,
         |blk| f16_block(blk),
-        |o, w, n, x| {
-            if prefetch {
-                stream_f16(o, w, n, x)
-            } else {
-                stream_f16_plain(o, w, n, x)
-            }
-        },
+        |o, w, n, x| stream_f16(o, w, n, x, prefetch),
     );
 }
 
@@ -499,13 +487,7 @@ fn dense_bf16_grouped(w: &[u16], b: &[f32], x: &[f32], y: &mut [f32], prefetch: 
         x.len(),
         y,
         |blk| bf16_block(blk),
-        |o, w, n, x| {
-            if prefetch {
-                stream_bf16(o, w, n, x)
-            } else {
-                stream_bf16_plain(o, w, n, x)
-            }
-        },
+        |o, w, n, x| stream_bf16(o, w, n, x, prefetch),
     );
 }
 
@@ -665,11 +647,33 @@ fn streamable_groups(len: usize, groups: usize, rows: usize, n: usize, full: usi
 /// its block's first and second 8 lanes, or for bf16 the two registers [`bf16_block`] widens
 /// into) give one row's instructions as one template string (`{wp}` the weights, `{x0}`/`{x1}`
 /// the input block, `{t0}`/`{t1}` scratch, `{t1}` zero on entry (bf16 keeps it so, as the zero
-/// it unpacks against), `{mp}` the tail mask, `{ts}` the tail's bytes; `$extra` operands).
+/// it unpacks against), `{mp}` the tail mask, `{ts}` the tail's bytes). With `prefetch` the
+/// loop prefetches every weight line [`PREFETCH_AHEAD`] bytes ahead; the loop is built twice,
+/// the prefetch lines of the other an assembler comment (`#`), so both have the same operands.
 macro_rules! stream_float {
-    ($(#[$doc:meta])* $name:ident($t:ty), $pf:literal, $stride:literal, [$($line:literal)*],
-     $row:ident, $tail:ident $(, $extra:ident = $val:expr)*) => {
+    ($(#[$doc:meta])* $name:ident($t:ty), $stride:literal, [$($line:literal)*], $row:ident,
+     $tail:ident) => {
         $(#[$doc])*
+        #[inline]
+        #[target_feature(enable = "avx2,fma,f16c")]
+        fn $name(
+            out: &mut [[f32; FLOAT_GROUP]],
+            w: &[$t],
+            n: usize,
+            x: &[[f32; BLOCK]],
+            prefetch: bool,
+        ) -> usize {
+            stream_float!(@loop prefetching, "prefetcht0", $t, $stride, [$($line)*], $row, $tail);
+            stream_float!(@loop plain, "#", $t, $stride, [$($line)*], $row, $tail);
+            if prefetch {
+                prefetching(out, w, n, x)
+            } else {
+                plain(out, w, n, x)
+            }
+        }
+    };
+    (@loop $name:ident, $pf:literal, $t:ty, $stride:literal, [$($line:literal)*], $row:ident,
+     $tail:ident) => {
         #[inline]
         #[target_feature(enable = "avx2,fma,f16c")]
         fn $name(
@@ -791,7 +795,6 @@ macro_rules! stream_float {
                     op = inout(reg) out.as_mut_ptr() => _,
                     g = inout(reg) groups => _,
                     ahead = const PREFETCH_AHEAD,
-                    $($extra = in(reg) $val,)*
                     options(nostack),
                 );
             }
@@ -890,31 +893,17 @@ macro_rules! bf16_tail {
     };
 }
 
-// Each loop twice: prefetching every weight line (`prefetcht0`), and plain, where the same
-// template line is an assembler comment (`#`), so both have the same operands.
 stream_float!(
-    /// [`stream_float`] for f32 weights, prefetching.
-    stream_f32(f32), "prefetcht0", 384, [0 1 2 3 4 5], f32_row, f32_tail
+    /// [`stream_float`] for f32 weights.
+    stream_f32(f32), 384, [0 1 2 3 4 5], f32_row, f32_tail
 );
 stream_float!(
-    /// [`stream_f32`] without the prefetches.
-    stream_f32_plain(f32), "#", 384, [0 1 2 3 4 5], f32_row, f32_tail
+    /// [`stream_float`] for f16 weights.
+    stream_f16(u16), 192, [0 1 2], f16_row, f16_tail
 );
 stream_float!(
-    /// [`stream_float`] for f16 weights, prefetching.
-    stream_f16(u16), "prefetcht0", 192, [0 1 2], f16_row, f16_tail
-);
-stream_float!(
-    /// [`stream_f16`] without the prefetches.
-    stream_f16_plain(u16), "#", 192, [0 1 2], f16_row, f16_tail
-);
-stream_float!(
-    /// [`stream_float`] for bf16 weights, prefetching.
-    stream_bf16(u16), "prefetcht0", 192, [0 1 2], bf16_row, bf16_tail
-);
-stream_float!(
-    /// [`stream_bf16`] without the prefetches.
-    stream_bf16_plain(u16), "#", 192, [0 1 2], bf16_row, bf16_tail
+    /// [`stream_float`] for bf16 weights.
+    stream_bf16(u16), 192, [0 1 2], bf16_row, bf16_tail
 );
 
 /// int8 row `r` of a block: its 16 weights sign-extended, multiply-added against the codes.
@@ -973,11 +962,7 @@ fn dense_i8_grouped(q: &[i8], scale: &[f32], b: &[f32], x: &[f32], y: &mut [f32]
     let grouped = groups.len() * R;
     let (scales, _) = scale.as_chunks::<R>();
     let (biases, _) = b.as_chunks::<R>();
-    let streamed = if prefetch {
-        stream_i8(groups, q, n, used)
-    } else {
-        stream_i8_plain(groups, q, n, used)
-    };
+    let streamed = stream_i8(groups, q, n, used, prefetch);
     let mut all = groups.iter_mut().zip(scales).zip(biases).enumerate();
     for (_, ((ys, sc), bs)) in all.by_ref().take(streamed) {
         *ys = finish8(bytemuck::cast(*ys), xq.scale(), sc, bs);
@@ -1005,10 +990,10 @@ fn dense_i8_grouped(q: &[i8], scale: &[f32], b: &[f32], x: &[f32], y: &mut [f32]
     int_rows(&xq, rest, &scale[at..], &b[at..], &mut y[at..], codes);
 }
 
-/// Makes [`stream_i8`] and [`stream_i8_plain`], as `stream_float!` does its loops.
-macro_rules! stream_i8 {
-    ($(#[$doc:meta])* $name:ident, $pf:literal) => {
-$(#[$doc])*
+/// The loop of [`stream_i8`], with the prefetches (`$pf` `prefetcht0`) or without them (`#`),
+/// as `stream_float!` builds its loops.
+macro_rules! stream_i8_loop {
+    ($name:ident, $pf:literal) => {
 #[inline]
 #[target_feature(enable = "avx2,fma,f16c")]
 fn $name(out: &mut [[f32; INT_GROUP]], w: &[i8], n: usize, codes: &[[i16; BLOCK]]) -> usize {
@@ -1115,19 +1100,29 @@ fn $name(out: &mut [[f32; INT_GROUP]], w: &[i8], n: usize, codes: &[[i16; BLOCK]
     };
 }
 
-stream_i8!(
-    /// The exact i32 sums of the first groups of an int8 matrix on `Grouping::AVX2_I8` (`n` inputs,
-    /// `codes` its input's codes in blocks, the last zero-padded), for as many groups as
-    /// [`streamable_groups`] allows: one `asm!` loop over them all (per block the codes loaded once,
-    /// then per row `vpmovsxbw` of its 16 weights, `vpmaddwd` against the codes and `vpaddd`; per
-    /// row tail the same on one 16-byte load running into the next rows' tails, which adds nothing
-    /// since the codes past the input are zero), its eight sums reduced four at a time as
-    /// [`int_sum4`] does and stored as the `i32` bits of `out[g]` (for [`finish8`]). Returns the
-    /// number of groups done.
-    /// Prefetching.
-    stream_i8, "prefetcht0"
-);
-stream_i8!(
-    /// [`stream_i8`] without the prefetches.
-    stream_i8_plain, "#"
-);
+/// The exact i32 sums of the first groups of an int8 matrix on `Grouping::AVX2_I8` (`n` inputs,
+/// `codes` its input's codes in blocks, the last zero-padded), for as many groups as
+/// [`streamable_groups`] allows: one `asm!` loop over them all (per block the codes loaded once,
+/// then per row `vpmovsxbw` of its 16 weights, `vpmaddwd` against the codes and `vpaddd`; per
+/// row tail the same on one 16-byte load running into the next rows' tails, which adds nothing
+/// since the codes past the input are zero), its eight sums reduced four at a time as
+/// [`int_sum4`] does and stored as the `i32` bits of `out[g]` (for [`finish8`]). Returns the
+/// number of groups done.
+/// With `prefetch` the loop prefetches every weight line [`PREFETCH_AHEAD`] bytes ahead.
+#[inline]
+#[target_feature(enable = "avx2,fma,f16c")]
+fn stream_i8(
+    out: &mut [[f32; INT_GROUP]],
+    w: &[i8],
+    n: usize,
+    codes: &[[i16; BLOCK]],
+    prefetch: bool,
+) -> usize {
+    stream_i8_loop!(prefetching, "prefetcht0");
+    stream_i8_loop!(plain, "#");
+    if prefetch {
+        prefetching(out, w, n, codes)
+    } else {
+        plain(out, w, n, codes)
+    }
+}

@@ -284,20 +284,42 @@ fn dense_f16_grouped(w: &[u16], b: &[f32], x: &[f32], y: &mut [f32]) {
     const _: () = assert!(BLOCK == G.block && ROWS == G.rows && G.whole);
     debug_assert!(w.len() == x.len() * y.len() && G.fits(y.len(), x.len()));
     let (x_blocks, _) = x.as_chunks::<BLOCK>();
+    let (blocks, _) = w.as_chunks::<BLOCK>();
+    grouped_sums(
+        blocks.as_chunks::<ROWS>().0,
+        x_blocks,
+        b,
+        y,
+        f32x16,
+        |acc, blk, xv| _mm512_fmadd_ps(f16x16(blk), *xv, acc),
+    );
+}
+
+/// The group loop of the grouped kernels: per group of 8 rows (`blocks[k]` holds block `k` of
+/// each, `x_blocks.len()` per group), each row's sum `acc = fma(acc, block, load(x block))`
+/// block by block, the input block loaded once for the 8 rows, then [`sums8`] and the bias.
+#[inline]
+#[target_feature(enable = "avx512f,avx512bw")]
+fn grouped_sums<W, X, V>(
+    blocks: &[[W; ROWS]],
+    x_blocks: &[X],
+    b: &[f32],
+    y: &mut [f32],
+    load: impl Fn(&X) -> V,
+    fma: impl Fn(__m512, &W, &V) -> __m512,
+) {
     let n_full = x_blocks.len();
     let (groups, _) = y.as_chunks_mut::<ROWS>();
     let (biases, _) = b.as_chunks::<ROWS>();
-    let (blocks, _) = w.as_chunks::<BLOCK>();
-    let (blocks, _) = blocks.as_chunks::<ROWS>();
     for (g, (ys, bs)) in groups.iter_mut().zip(biases).enumerate() {
         let Some(group) = blocks.get(g * n_full..(g + 1) * n_full) else {
             return;
         };
         let mut acc = [_mm512_setzero_ps(); ROWS];
         for (blk, xb) in group.iter().zip(x_blocks) {
-            let xv = f32x16(xb);
+            let xv = load(xb);
             for r in 0..ROWS {
-                acc[r] = _mm512_fmadd_ps(f16x16(&blk[r]), xv, acc[r]);
+                acc[r] = fma(acc[r], &blk[r], &xv);
             }
         }
         let sums = sums8(acc);
@@ -465,28 +487,15 @@ fn dense_bf16_grouped(w: &[u16], b: &[f32], x: &[f32], y: &mut [f32]) {
     debug_assert!(w.len() == x.len() * y.len() && G.fits(y.len(), x.len()));
     let mut xs = EvenOdd::empty();
     xs.fill(x);
-    let x_blocks = xs.blocks();
-    let n_full = x_blocks.len();
-    let (groups, _) = y.as_chunks_mut::<ROWS>();
-    let (biases, _) = b.as_chunks::<ROWS>();
     let (blocks, _) = w.as_chunks::<PAIR>();
-    let (blocks, _) = blocks.as_chunks::<ROWS>();
-    for (g, (ys, bs)) in groups.iter_mut().zip(biases).enumerate() {
-        let Some(group) = blocks.get(g * n_full..(g + 1) * n_full) else {
-            return;
-        };
-        let mut acc = [_mm512_setzero_ps(); ROWS];
-        for (blk, [xe, xo]) in group.iter().zip(x_blocks) {
-            let (xe, xo) = (f32x16(xe), f32x16(xo));
-            for r in 0..ROWS {
-                acc[r] = bf16_block_fma(acc[r], blk[r], xe, xo);
-            }
-        }
-        let sums = sums8(acc);
-        for r in 0..ROWS {
-            ys[r] = sums[r] + bs[r];
-        }
-    }
+    grouped_sums(
+        blocks.as_chunks::<ROWS>().0,
+        xs.blocks(),
+        b,
+        y,
+        |[xe, xo]| (f32x16(xe), f32x16(xo)),
+        |acc, blk, &(xe, xo)| bf16_block_fma(acc, *blk, xe, xo),
+    );
 }
 
 /// The first `bytes.len()` (< 64) bytes of a block, zeros after them, in one masked load.
