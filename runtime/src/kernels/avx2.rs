@@ -27,7 +27,7 @@ use crate::blob::MAX_WIDTH;
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub(crate) struct Avx2 {
     /// Whether the grouped kernels' stream loops prefetch their weights ([`PREFETCH_AHEAD`]):
-    /// only on AMD family 17h (Zen 1 to Zen 2), where it made the steps faster; on Zen 4 it
+    /// on AMD Zen 1 to Zen 3 ([`prefetches`]), where it made the steps faster; on Zen 4 it
     /// made every float step slower (f32 by a third), and no other CPU has been measured.
     prefetch: bool,
 }
@@ -48,7 +48,7 @@ impl Avx2 {
         }
         let avx2 = __cpuid_count(7, 0).ebx & (1 << 5) != 0;
         avx2.then_some(Avx2 {
-            prefetch: amd_family() == Some(0x17),
+            prefetch: amd_family_model().is_some_and(|(family, model)| prefetches(family, model)),
         })
     }
 
@@ -59,20 +59,38 @@ impl Avx2 {
     }
 }
 
-/// The CPU family (base plus extended, as AMD numbers them: 17h is Zen 1 to 2, 19h Zen 3 to
-/// 4) of an AMD CPU, `None` for other vendors.
-fn amd_family() -> Option<u32> {
+/// The CPU family and model (each base plus extended, as AMD numbers them) of an AMD CPU,
+/// `None` for other vendors.
+fn amd_family_model() -> Option<(u32, u32)> {
     let vendor = __cpuid_count(0, 0);
     // "AuthenticAMD" in ebx, edx, ecx.
     let amd = (vendor.ebx, vendor.edx, vendor.ecx) == (0x6874_7541, 0x6974_6e65, 0x444d_4163);
-    let eax = __cpuid_count(1, 0).eax;
+    amd.then(|| family_model(__cpuid_count(1, 0).eax))
+}
+
+/// Family and model from cpuid leaf 1's eax: the extended fields count only when the base
+/// family is 0Fh (AMD's CPUID specification), as on every Zen.
+fn family_model(eax: u32) -> (u32, u32) {
     let base = (eax >> 8) & 0xf;
-    let family = if base == 0xf {
-        base + ((eax >> 20) & 0xff)
+    let model = (eax >> 4) & 0xf;
+    if base == 0xf {
+        (base + ((eax >> 20) & 0xff), model | ((eax >> 12) & 0xf0))
     } else {
-        base
-    };
-    amd.then_some(family)
+        (base, model)
+    }
+}
+
+/// Whether an AMD CPU of this family and model gets the prefetching stream loops: Zen 1 and 2
+/// (family 17h) and Zen 3 (family 19h, models 00h-0Fh and 20h-5Fh, the ranges Linux's
+/// `bsp_init_amd` in arch/x86/kernel/cpu/amd.c gives Zen 3; 10h-1Fh and 60h-AFh are Zen 4).
+/// Measured faster on Zen 2 (family 17h model 31h) and Zen 3 (19h model 01h), slower on Zen 4
+/// (19h model 11h); the runtime README has the figures.
+fn prefetches(family: u32, model: u32) -> bool {
+    match family {
+        0x17 => true,
+        0x19 => matches!(model, 0x00..=0x0f | 0x20..=0x5f),
+        _ => false,
+    }
 }
 
 // SAFETY: the token exists only on CPUs with AVX2, FMA and F16C (`detect`).
@@ -1124,5 +1142,42 @@ fn stream_i8(
         prefetching(out, w, n, codes)
     } else {
         plain(out, w, n, codes)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::{family_model, prefetches};
+
+    #[test]
+    fn family_and_model_decode_the_extended_fields() {
+        // Leaf 1 eax of the EPYCs this project has been timed on (family, model, stepping).
+        assert_eq!(family_model(0x0083_0F10), (0x17, 0x31)); // Zen 2, Rome
+        assert_eq!(family_model(0x00A0_0F11), (0x19, 0x01)); // Zen 3, Milan
+        assert_eq!(family_model(0x00A1_0F11), (0x19, 0x11)); // Zen 4, Genoa
+        // Below family 0Fh the extended fields are ignored.
+        assert_eq!(family_model(0x00FF_0635), (0x6, 0x3));
+    }
+
+    #[test]
+    fn prefetching_is_chosen_for_zen_1_to_3_only() {
+        for (family, model) in [
+            (0x17, 0x01),
+            (0x17, 0x31),
+            (0x19, 0x01),
+            (0x19, 0x21),
+            (0x19, 0x50),
+        ] {
+            assert!(prefetches(family, model), "{family:#x} {model:#x}");
+        }
+        for (family, model) in [
+            (0x19, 0x11),
+            (0x19, 0x61),
+            (0x19, 0xa0),
+            (0x1a, 0x02),
+            (0x15, 0x30),
+        ] {
+            assert!(!prefetches(family, model), "{family:#x} {model:#x}");
+        }
     }
 }
