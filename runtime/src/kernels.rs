@@ -858,7 +858,7 @@ mod tests {
 
     /// Every kernel set this CPU runs: the generic one, and those of [`Kernels::ALL`] that
     /// detection finds, the AVX2 set twice (its loops prefetching and not, whichever this CPU
-    /// gets: the token decides by CPU family).
+    /// gets: the token decides by CPU vendor, family and model).
     fn kernel_sets() -> std::vec::Vec<Option<Simd>> {
         Kernels::ALL
             .into_iter()

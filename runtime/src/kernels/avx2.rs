@@ -48,7 +48,8 @@ impl Avx2 {
         }
         let avx2 = __cpuid_count(7, 0).ebx & (1 << 5) != 0;
         avx2.then_some(Avx2 {
-            prefetch: amd_family_model().is_some_and(|(family, model)| prefetches(family, model)),
+            prefetch: super::cpu::amd_family_model()
+                .is_some_and(|(family, model)| prefetches(family, model)),
         })
     }
 
@@ -56,27 +57,6 @@ impl Avx2 {
     #[cfg(test)]
     pub(crate) fn with_prefetch(self, prefetch: bool) -> Avx2 {
         Avx2 { prefetch }
-    }
-}
-
-/// The CPU family and model (each base plus extended, as AMD numbers them) of an AMD CPU,
-/// `None` for other vendors.
-fn amd_family_model() -> Option<(u32, u32)> {
-    let vendor = __cpuid_count(0, 0);
-    // "AuthenticAMD" in ebx, edx, ecx.
-    let amd = (vendor.ebx, vendor.edx, vendor.ecx) == (0x6874_7541, 0x6974_6e65, 0x444d_4163);
-    amd.then(|| family_model(__cpuid_count(1, 0).eax))
-}
-
-/// Family and model from cpuid leaf 1's eax: the extended fields count only when the base
-/// family is 0Fh (AMD's CPUID specification), as on every Zen.
-fn family_model(eax: u32) -> (u32, u32) {
-    let base = (eax >> 8) & 0xf;
-    let model = (eax >> 4) & 0xf;
-    if base == 0xf {
-        (base + ((eax >> 20) & 0xff), model | ((eax >> 12) & 0xf0))
-    } else {
-        (base, model)
     }
 }
 
@@ -1147,17 +1127,7 @@ fn stream_i8(
 
 #[cfg(test)]
 mod tests {
-    use super::{family_model, prefetches};
-
-    #[test]
-    fn family_and_model_decode_the_extended_fields() {
-        // Leaf 1 eax of the EPYCs this project has been timed on (family, model, stepping).
-        assert_eq!(family_model(0x0083_0F10), (0x17, 0x31)); // Zen 2, Rome
-        assert_eq!(family_model(0x00A0_0F11), (0x19, 0x01)); // Zen 3, Milan
-        assert_eq!(family_model(0x00A1_0F11), (0x19, 0x11)); // Zen 4, Genoa
-        // Below family 0Fh the extended fields are ignored.
-        assert_eq!(family_model(0x00FF_0635), (0x6, 0x3));
-    }
+    use super::prefetches;
 
     #[test]
     fn prefetching_is_chosen_for_zen_1_to_3_only() {
