@@ -34,8 +34,11 @@ scripts/setup-mujoco.sh
 step "format"
 cargo fmt --all -- --check
 
-step "build (release profile; also the C static library the C example test links)"
-cargo build --release --workspace --locked
+step "build (release profile, every target; also the C static library the C example test links)"
+# Every target, so that the dev-dependencies' features (criterion's and proptest's on half,
+# either, regex, ...) are unified into this build as `cargo test` unifies them: without them
+# the test step built burn and its dependencies a second time.
+cargo build --release --workspace --locked --all-targets
 
 step "test (release profile)"
 cargo test --release --workspace --locked --no-fail-fast
