@@ -35,9 +35,9 @@ step "format"
 cargo fmt --all -- --check
 
 step "build (release profile, every target; also the C static library the C example test links)"
-# Every target, so that the dev-dependencies' features (criterion's and proptest's on half,
-# either, regex, ...) are unified into this build as `cargo test` unifies them: without them
-# the test step built burn and its dependencies a second time.
+# Every target, so that the dev-dependencies' features (half's defaults from the runtime's and
+# exporter's tests, criterion's on either and regex, ...) are unified into this build as
+# `cargo test` unifies them: without them the test step built burn and its dependencies again.
 cargo build --release --workspace --locked --all-targets
 
 step "test (release profile)"
