@@ -1,8 +1,17 @@
 //! Records the source revision the trainer is built from (`git describe`), so checkpoints name
 //! the code that trained them rather than whatever the working tree holds when a run starts.
 fn main() {
+    // `--no-optional-locks`: `describe --dirty` refreshes the index and, unless told not to,
+    // writes it back whenever some file's stat data is stale (as right after a clone); that
+    // changed `.git/index`, watched below, so the next cargo command rebuilt the trainer.
     let rev = std::process::Command::new("git")
-        .args(["describe", "--always", "--dirty", "--tags"])
+        .args([
+            "--no-optional-locks",
+            "describe",
+            "--always",
+            "--dirty",
+            "--tags",
+        ])
         .output()
         .ok()
         .filter(|o| o.status.success())
