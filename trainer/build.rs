@@ -1,23 +1,38 @@
-//! Records the source revision the trainer is built from (`git describe`), so checkpoints name
-//! the code that trained them rather than whatever the working tree holds when a run starts.
-fn main() {
-    // `--no-optional-locks`: `describe --dirty` refreshes the index and, unless told not to,
-    // writes it back whenever some file's stat data is stale (as right after a clone); that
-    // changed `.git/index`, watched below, so the next cargo command rebuilt the trainer.
-    let rev = std::process::Command::new("git")
-        .args([
-            "--no-optional-locks",
-            "describe",
-            "--always",
-            "--dirty",
-            "--tags",
-        ])
+//! Records the source revision the trainer is built from (`git describe`, `-dirty` when tracked
+//! files differ from it), so checkpoints name the code that trained them rather than whatever
+//! the working tree holds when a run starts.
+use std::process::Command;
+
+/// The trimmed standard output of a successful `git` command.
+fn git(args: &[&str]) -> Option<String> {
+    Command::new("git")
+        .args(args)
         .output()
         .ok()
         .filter(|o| o.status.success())
         .and_then(|o| String::from_utf8(o.stdout).ok())
         .map(|s| s.trim().to_string())
+}
+
+fn main() {
+    let rev = git(&["describe", "--always", "--tags"])
         .filter(|s| !s.is_empty())
+        .map(|rev| {
+            // Not `describe --dirty`: it refreshes the index and writes it back whenever some
+            // file's stat data is stale (as right after a clone), which changed `.git/index`,
+            // watched below, so that the next cargo command rebuilt the trainer. `status` under
+            // `--no-optional-locks` compares without writing.
+            let changes = git(&[
+                "--no-optional-locks",
+                "status",
+                "--porcelain",
+                "--untracked-files=no",
+            ]);
+            match changes {
+                Some(c) if !c.is_empty() => format!("{rev}-dirty"),
+                _ => rev,
+            }
+        })
         .unwrap_or_else(|| {
             format!(
                 "lavl-trainer {}",
