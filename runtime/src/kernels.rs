@@ -423,6 +423,12 @@ pub(crate) struct Grouping {
     /// Whether the layout takes only whole groups and whole blocks (no row-major rest, no
     /// tails).
     pub(crate) whole: bool,
+    /// int8 only: whether a group's rows are stored in pairs, byte by byte (rows `2p` and
+    /// `2p + 1` of a block as 16 little-endian 16-bit words, the even row's byte low, its
+    /// tails likewise), the even rows' bytes offset by 128 ([`Grouping::store_i8`]). A kernel
+    /// then takes two rows' weights from one load: a word times a code is `256 * hi + lo + 128`
+    /// times it, and shifting the word right by 8 gives `hi` alone.
+    pub(crate) pairs: bool,
 }
 
 impl Grouping {
@@ -432,6 +438,7 @@ impl Grouping {
         rows: 8,
         block: 32,
         whole: true,
+        pairs: false,
     };
     /// The AVX-512 f16 kernel's layout: 8 rows, 16-value (32-byte) blocks, whole groups and
     /// blocks only.
@@ -439,6 +446,7 @@ impl Grouping {
         rows: 8,
         block: BLOCK,
         whole: true,
+        pairs: false,
     };
     /// The AVX2 float kernels' layout (f32, f16, bf16): 6 rows of 16-value blocks, whose two
     /// 8-lane sums each, the input's two registers and two for the widened weights take all 16
@@ -447,12 +455,14 @@ impl Grouping {
         rows: 6,
         block: BLOCK,
         whole: false,
+        pairs: false,
     };
-    /// The AVX2 int8 kernel's layout: 8 rows of 16-weight blocks.
+    /// The AVX2 int8 kernel's layout: 8 rows of 16-weight blocks, in pairs.
     pub(crate) const AVX2_I8: Grouping = Grouping {
         rows: 8,
         block: BLOCK,
         whole: false,
+        pairs: true,
     };
 
     /// Whether an `out x n` matrix can be stored this way: at least one group, and whole
@@ -468,12 +478,44 @@ impl Grouping {
         out / self.rows * self.rows
     }
 
+    /// Row `o`'s int8 weight `q` as an `out`-row matrix in this layout stores it: with
+    /// [`Grouping::pairs`], offset by 128 (its sign bit flipped, so `-128..=127` becomes
+    /// `0..=255` read unsigned) in the even rows of the groups, as is elsewhere.
+    pub(crate) fn store_i8(self, o: usize, out: usize, q: i8) -> i8 {
+        if self.pairs && o < self.grouped_rows(out) && o.is_multiple_of(2) {
+            q ^ i8::MIN
+        } else {
+            q
+        }
+    }
+
+    /// The weight that [`Grouping::store_i8`] stored as `stored` (the offset is its own
+    /// inverse).
+    pub(crate) fn load_i8(self, o: usize, out: usize, stored: i8) -> i8 {
+        self.store_i8(o, out, stored)
+    }
+
     /// Where row-major element `(o, i)` of an `out x n` matrix is stored.
     pub(crate) fn index(self, o: usize, i: usize, n: usize, out: usize) -> usize {
         if o >= self.grouped_rows(out) {
             return o * n + i;
         }
         let (g, r) = (o / self.rows, o % self.rows);
+        if self.pairs {
+            // The pair's words are a matrix of half as many rows in the unpaired layout.
+            let words = Grouping {
+                rows: self.rows / 2,
+                pairs: false,
+                ..self
+            };
+            let word = words.index(
+                g * words.rows + r / 2,
+                i,
+                n,
+                out / 2 / words.rows * words.rows,
+            );
+            return 2 * word + r % 2;
+        }
         let whole = n / self.block * self.block;
         let group = g * self.rows * n;
         if i < whole {
@@ -943,6 +985,8 @@ mod tests {
             (Grouping::AVX2_FLOAT, 14, 42),
             (Grouping::AVX2_I8, 9, 32),
             (Grouping::AVX2_I8, 9, 7),
+            (Grouping::AVX2_I8, 17, 20),
+            (Grouping::AVX2_I8, 16, 1),
         ] {
             let mut seen = std::vec![false; out * n];
             for o in 0..out {
@@ -972,6 +1016,31 @@ mod tests {
         assert_eq!(g.index(6, 0, n, 14), 6 * 42);
         assert_eq!(g.index(12, 5, n, 14), 12 * 42 + 5);
         assert!(g.fits(512, 512) && g.fits(10, 512) && g.fits(512, 58) && !g.fits(5, 512));
+        // 9 x 20 in 8-row groups of 16, in pairs: the words of rows 0 and 1 (byte 2j row 0's
+        // weight j, byte 2j + 1 row 1's), then rows 2 and 3, ...; after the block the pairs'
+        // 4-word tails; row 8 row-major after the group.
+        let (g, n) = (Grouping::AVX2_I8, 20);
+        assert_eq!(g.index(0, 0, n, 9), 0);
+        assert_eq!(g.index(1, 0, n, 9), 1);
+        assert_eq!(g.index(0, 1, n, 9), 2);
+        assert_eq!(g.index(1, 15, n, 9), 31);
+        assert_eq!(g.index(2, 0, n, 9), 32);
+        assert_eq!(g.index(7, 15, n, 9), 8 * 16 - 1);
+        assert_eq!(g.index(0, 16, n, 9), 8 * 16);
+        assert_eq!(g.index(1, 17, n, 9), 8 * 16 + 3);
+        assert_eq!(g.index(2, 16, n, 9), 8 * 16 + 8);
+        assert_eq!(g.index(7, 19, n, 9), 8 * 20 - 1);
+        assert_eq!(g.index(8, 3, n, 9), 8 * 20 + 3);
+        // The even rows of the groups offset by 128, the odd rows and the rest not.
+        assert_eq!(g.store_i8(0, 9, -128), 0);
+        assert_eq!(g.store_i8(6, 9, 127), -1);
+        assert_eq!(g.store_i8(6, 9, 0), i8::MIN);
+        assert_eq!(g.store_i8(1, 9, -5), -5);
+        assert_eq!(g.store_i8(8, 9, -5), -5);
+        assert_eq!(Grouping::AVX2_FLOAT.store_i8(0, 9, -5), -5);
+        for v in i8::MIN..=i8::MAX {
+            assert_eq!(g.load_i8(4, 9, g.store_i8(4, 9, v)), v);
+        }
         let g = Grouping::AVX512_BF16;
         assert!(g.fits(8, 32) && g.fits(512, 512));
         assert!(!g.fits(10, 512) && !g.fits(512, 58) && !g.fits(0, 32));
@@ -1019,6 +1088,15 @@ mod tests {
             }
         }
         v
+    }
+
+    /// int8 rows `q` (`out x n`, row-major) as `load_into` stores them in the layout `g`:
+    /// [`grouped`], each weight as [`Grouping::store_i8`] stores it.
+    fn grouped_i8(g: Grouping, q: &[i8], out: usize) -> std::vec::Vec<i8> {
+        let n = q.len() / out;
+        let stored: std::vec::Vec<i8> =
+            (0..q.len()).map(|k| g.store_i8(k / n, out, q[k])).collect();
+        grouped(g, &stored, out)
     }
 
     #[test]
@@ -1081,7 +1159,7 @@ mod tests {
                 grouped(g, &w, out),
                 grouped(g, &f16, out),
                 grouped(g, &bf16, out),
-                grouped(g, &q, out),
+                grouped_i8(g, &q, out),
             );
             let layout = Layout::Grouped(g);
             for k in kernel_sets() {
@@ -1254,6 +1332,52 @@ mod tests {
                         (v as f64 - want).abs() <= 1e-6 * want.abs(),
                         "{k:?}: {v} vs {want}"
                     );
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn int8_row_pairs_give_the_row_major_bits_at_the_extremes() {
+        // The grouped AVX2 layout reads two rows per word and takes 256 times the odd row's
+        // sum and an offset off the even row's, modulo 2^32: at the widest layer, with weights
+        // at both ends of the loader's range and codes at +-qmax, those word sums wrap, and
+        // every row must still come out with the row-major bits. 16 rows: two groups (with a
+        // tail, the last one not streamed); 17: a row-major rest too; 510 inputs: 31 blocks and
+        // a 14-weight tail.
+        let b = [0.25f32; 17];
+        let scale: std::vec::Vec<f32> = (0..17).map(|o| 0.5 + o as f32 / 64.0).collect();
+        let g = Grouping::AVX2_I8;
+        for (out, n) in [(16, MAX_WIDTH), (17, MAX_WIDTH), (16, 510), (17, 510)] {
+            let (b, scale) = (&b[..out], &scale[..out]);
+            let patterns: [fn(usize, usize) -> i8; 4] = [
+                |_, _| -128,
+                |o, _| if o % 2 == 0 { 127 } else { -128 },
+                |o, _| if o % 2 == 0 { -128 } else { 127 },
+                |o, i| [-128, 127, -127, 0, 1][(o * 7 + i * 3) % 5],
+            ];
+            for pattern in patterns {
+                let q: std::vec::Vec<i8> = (0..out * n).map(|k| pattern(k / n, k % n)).collect();
+                let stored = grouped_i8(g, &q, out);
+                for x in [
+                    std::vec![1.0f32; n],
+                    std::vec![-1.0f32; n],
+                    (0..n)
+                        .map(|i| if i % 2 == 0 { 1.0 } else { -1.0 })
+                        .collect(),
+                ] {
+                    for k in kernel_sets() {
+                        let (mut want, mut got) = ([0.0f32; 17], [0.0f32; 17]);
+                        let rows = Weights::I8 { q: &q, scale };
+                        rows.dense(k, b, &x, &mut want[..out]);
+                        Matrix {
+                            values: Weights::I8 { q: &stored, scale },
+                            layout: Layout::Grouped(g),
+                        }
+                        .dense(k, b, &x, &mut got[..out]);
+                        let bits = |v: [f32; 17]| v.map(f32::to_bits);
+                        assert_eq!(bits(got), bits(want), "{k:?}: {out} x {n}");
+                    }
                 }
             }
         }

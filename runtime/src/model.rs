@@ -229,7 +229,7 @@ fn dense_row_by_row(
             Weights::F16(w) => Weights::F16(&gather(w, g, o, n, out)[..n]).dense(simd, bo, x, yo),
             Weights::Bf16(w) => Weights::Bf16(&gather(w, g, o, n, out)[..n]).dense(simd, bo, x, yo),
             Weights::I8 { q, scale } => Weights::I8 {
-                q: &gather(q, g, o, n, out)[..n],
+                q: &gather(q, g, o, n, out).map(|v| g.load_i8(o, out, v))[..n],
                 scale: &scale[o..o + 1],
             }
             .dense(simd, bo, x, yo),
@@ -543,6 +543,9 @@ impl<'a> Model<'a> {
                     let from = m.start + size * (o * m.n + i);
                     let to = m.start + size * g.index(o, i, m.n, m.out);
                     bytes[to..to + size].copy_from_slice(&raw.data[from..from + size]);
+                    if m.dtype == DType::I8 {
+                        bytes[to] = g.store_i8(o, m.out, bytes[to] as i8) as u8;
+                    }
                 }
             }
         }

@@ -11,8 +11,10 @@
 //! - f16: per row `vcvtph2ps` of 8 weights from memory, then `vfmadd231ps`, twice;
 //! - bf16: per row `vpunpcklwd` and `vpunpckhwd` of 16 weights from memory against a zero
 //!   register, each then `vfmadd231ps`;
-//! - i8: per row `vpmovsxbw` of 16 weights from memory, `vpmaddwd` against the 16-bit codes,
-//!   `vpaddd`;
+//! - i8: per pair of rows one load of 16 words (two rows' bytes), `vpmaddwd` of them against
+//!   the 16-bit codes, `vpsraw` by 8, `vpmaddwd` again, each product `vpaddd`ed;
+//! - and, for comparison, i8 as the loop widened it before: per row `vpmovsxbw` of 16 weights
+//!   from memory, `vpmaddwd`, `vpaddd`;
 //! - and, for comparison, f16 widened by integer shifts and masks instead of `vcvtph2ps`, half
 //!   of the rows one way and half the other, and bf16 by the shift and mask the kernels used
 //!   before (one load, `vpslld` for the even values, `vpand` with a mask in memory for the odd).
@@ -216,8 +218,8 @@ macro_rules! bf16_row {
     };
 }
 
-/// int8: `vpmovsxbw` of 16 weights, `vpmaddwd` against the codes (`ymm14`), `vpaddd` into the
-/// row's accumulator.
+/// int8 as the loop widened it before the row pairs: `vpmovsxbw` of 16 weights, `vpmaddwd`
+/// against the codes (`ymm14`), `vpaddd` into the row's accumulator.
 macro_rules! i8_row {
     ($a:ident, $r:literal) => {
         concat!(
@@ -229,6 +231,31 @@ macro_rules! i8_row {
             stringify!($a),
             ", ",
             stringify!($a),
+            ", ymm0"
+        )
+    };
+}
+
+/// int8 row pair: its 16 words loaded, `vpmaddwd` against the codes (`ymm14`) into the even
+/// row's accumulator, shifted right by 8, `vpmaddwd` into the odd row's.
+macro_rules! i8_pair {
+    ($lo:ident, $hi:ident, $r:literal) => {
+        concat!(
+            "vmovdqu ymm0, ymmword ptr [{p} + 32*",
+            $r,
+            "]\n",
+            "vpmaddwd ymm1, ymm0, ymm14\n",
+            "vpaddd ",
+            stringify!($lo),
+            ", ",
+            stringify!($lo),
+            ", ymm1\n",
+            "vpsraw ymm0, ymm0, 8\n",
+            "vpmaddwd ymm0, ymm0, ymm14\n",
+            "vpaddd ",
+            stringify!($hi),
+            ", ",
+            stringify!($hi),
             ", ymm0"
         )
     };
@@ -291,6 +318,14 @@ float_mix!(
 // One block of an 8-row group as `stream_i8` runs it. 128 weights per iteration.
 mix!(
     i8_mix,
+    i8_pair(ymm4, ymm5, 0),
+    i8_pair(ymm6, ymm7, 1),
+    i8_pair(ymm8, ymm9, 2),
+    i8_pair(ymm10, ymm11, 3),
+);
+// The same block as the loop ran it before the row pairs.
+mix!(
+    i8_widening_mix,
     i8_row(ymm4, 0),
     i8_row(ymm5, 1),
     i8_row(ymm6, 2),
@@ -371,7 +406,7 @@ fn run(args: &Args) -> Result<()> {
         args.random
     );
     println!("| --- | --- | --- | --- | --- | --- | --- |");
-    let mixes: [Mix; 7] = [
+    let mixes: [Mix; 8] = [
         ("f32", DType::F32, f32_mix, 96),
         ("f16", DType::F16, f16_mix, 96),
         ("f16, by shifts (not used)", DType::F16, f16_shift_mix, 96),
@@ -389,6 +424,12 @@ fn run(args: &Args) -> Result<()> {
             96,
         ),
         ("i8", DType::I8, i8_mix, 128),
+        (
+            "i8, each row by vpmovsxbw (before)",
+            DType::I8,
+            i8_widening_mix,
+            128,
+        ),
     ];
     for (name, dtype, mix, per_iteration) in mixes {
         let mut subject = Subject::random(&args.random, dtype, None)?;

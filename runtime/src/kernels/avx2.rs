@@ -5,7 +5,8 @@
 //! baseline x86_64 runs them too. Every float row is summed in two 8-lane registers (its 16-value
 //! blocks, then a zero-padded tail block), four rows at a time so that each block of `x` is loaded
 //! once for all four and eight independent FMA chains are in flight. int8 rows widen their
-//! weights to 16 bits (`vpmovsxbw`) and multiply-add them against the 16-bit activation codes
+//! weights to 16 bits (`vpmovsxbw`; on the grouped layout two rows' bytes are read as one
+//! 16-bit word, [`dense_i8_grouped`]) and multiply-add them against the 16-bit activation codes
 //! (`vpmaddwd`): an exact i32 sum, so the same bits as every other kernel set.
 
 use core::arch::x86_64::{
@@ -14,7 +15,7 @@ use core::arch::x86_64::{
     _mm256_castsi256_ps, _mm256_castsi256_si128, _mm256_cvtepi8_epi16, _mm256_cvtph_ps,
     _mm256_extractf128_ps, _mm256_extracti128_si256, _mm256_fmadd_ps, _mm256_hadd_epi32,
     _mm256_hadd_ps, _mm256_madd_epi16, _mm256_permute2f128_ps, _mm256_setzero_ps,
-    _mm256_setzero_si256, _mm256_unpackhi_epi16, _mm256_unpacklo_epi16,
+    _mm256_setzero_si256, _mm256_srai_epi16, _mm256_unpackhi_epi16, _mm256_unpacklo_epi16,
 };
 
 use core::mem::MaybeUninit;
@@ -904,26 +905,34 @@ stream_float!(
     stream_bf16(u16), 192, [0 1 2], bf16_row, bf16_tail
 );
 
-/// int8 row `r` of a block: its 16 weights sign-extended, multiply-added against the codes.
+/// int8 row pair `p` of a block ([`Grouping::pairs`](super::Grouping)): its 16 words loaded
+/// once, multiply-added against the codes as they are (the even row's sum, plus 256 times the
+/// odd row's and the offset's) and shifted right by 8 (the odd row's bytes, sign-extended).
 #[rustfmt::skip]
-macro_rules! i8_row {
-    ($a:ident, $r:literal) => {
+macro_rules! i8_pair {
+    ($lo:ident, $hi:ident, $p:literal) => {
         concat!(
-            "vpmovsxbw {t}, xmmword ptr [{wp} + 16*", $r, "]\n",
+            "vmovdqu {t}, ymmword ptr [{wp} + 32*", $p, "]\n",
+            "vpmaddwd {u}, {t}, {c}\n",
+            "vpaddd {", stringify!($lo), "}, {", stringify!($lo), "}, {u}\n",
+            "vpsraw {t}, {t}, 8\n",
             "vpmaddwd {t}, {t}, {c}\n",
-            "vpaddd {", stringify!($a), "}, {", stringify!($a), "}, {t}"
+            "vpaddd {", stringify!($hi), "}, {", stringify!($hi), "}, {t}"
         )
     };
 }
 
-/// int8 row tail: as [`i8_row`] on the 16 bytes at the row's tail.
+/// int8 row pair tail: as [`i8_pair`] on the 16 words at the pair's tail.
 #[rustfmt::skip]
-macro_rules! i8_tail {
-    ($a:ident) => {
+macro_rules! i8_pair_tail {
+    ($lo:ident, $hi:ident) => {
         concat!(
-            "vpmovsxbw {t}, xmmword ptr [{wp}]\n",
+            "vmovdqu {t}, ymmword ptr [{wp}]\n",
+            "vpmaddwd {u}, {t}, {c}\n",
+            "vpaddd {", stringify!($lo), "}, {", stringify!($lo), "}, {u}\n",
+            "vpsraw {t}, {t}, 8\n",
             "vpmaddwd {t}, {t}, {c}\n",
-            "vpaddd {", stringify!($a), "}, {", stringify!($a), "}, {t}\n",
+            "vpaddd {", stringify!($hi), "}, {", stringify!($hi), "}, {t}\n",
             "add {wp}, {ts}"
         )
     };
@@ -941,11 +950,14 @@ fn finish8(sums: [[i32; 4]; 2], x_scale: f32, scale: &[f32; 8], bias: &[f32; 8])
 }
 
 /// [`dense_i8`] on the layout `Grouping::AVX2_I8`: per group of 8 rows, its blocks in storage
-/// order, then its rows' tails, each widened and multiply-added as [`int_sums`] does; exact, so
-/// the same bits. The groups whose tail reads stay inside `q` (all but the last few, at most,
-/// of a matrix with no rows after its groups) go
-/// through one loop over the whole matrix ([`stream_i8`]), the rest one group at a time in
-/// intrinsics; the rows after the last group are row-major.
+/// order, then its pairs' tails, each pair of rows from one load of its words ([`i8_pair`]):
+/// per 16 words one `vpmaddwd` of the words as they are and one of the words shifted right by
+/// 8, each then added (where widening each row by `vpmovsxbw` took three vector micro-ops per
+/// 16 weights, this takes two and a half; `arithmetic_floor` times both). Then [`unpair`] and
+/// [`finish8`]. The sums are exact, so the same bits. The groups whose tail reads stay inside
+/// `q` (all but the last few, at most, of a matrix with no rows after its groups) go through
+/// one loop over the whole matrix ([`stream_i8`]), the rest one group at a time in intrinsics
+/// ([`int_pair_sums`]); the rows after the last group are row-major.
 #[target_feature(enable = "avx2,fma,f16c")]
 fn dense_i8_grouped(q: &[i8], scale: &[f32], b: &[f32], x: &[f32], y: &mut [f32], prefetch: bool) {
     const R: usize = INT_GROUP;
@@ -956,6 +968,7 @@ fn dense_i8_grouped(q: &[i8], scale: &[f32], b: &[f32], x: &[f32], y: &mut [f32]
     let full = (n / BLOCK).min(codes.len());
     let tail = n - full * BLOCK;
     let used = &codes[..n.div_ceil(BLOCK).min(codes.len())];
+    let offset = pair_offset(used);
     let (groups, _) = y.as_chunks_mut::<R>();
     let grouped = groups.len() * R;
     let (scales, _) = scale.as_chunks::<R>();
@@ -963,29 +976,88 @@ fn dense_i8_grouped(q: &[i8], scale: &[f32], b: &[f32], x: &[f32], y: &mut [f32]
     let streamed = stream_i8(groups, q, n, used, prefetch);
     let mut all = groups.iter_mut().zip(scales).zip(biases).enumerate();
     for (_, ((ys, sc), bs)) in all.by_ref().take(streamed) {
-        *ys = finish8(bytemuck::cast(*ys), xq.scale(), sc, bs);
+        *ys = finish8(unpair(bytemuck::cast(*ys), offset), xq.scale(), sc, bs);
     }
     for (g, ((ys, sc), bs)) in all {
-        let values = q.get(g * R * n..).unwrap_or(&[]);
-        let (blocks, _) = values.as_chunks::<BLOCK>();
-        let (blocks, _) = blocks.as_chunks::<R>();
-        let blocks = &blocks[..full.min(blocks.len())];
-        let tails = values.get(R * full * BLOCK..).unwrap_or(&[]);
-        let acc = int_block_sums::<R>(
-            blocks.len(),
-            |r, k| &blocks[k][r],
-            |r| tail_block(tails.get(r * tail..).unwrap_or(&[]), tail),
-            tail > 0,
-            codes,
-        );
+        let group: &[u8] = bytemuck::cast_slice(q.get(g * R * n..).unwrap_or(&[]));
+        let acc = int_pair_sums(group, full, tail, codes);
         let [lo, hi] = [
             int_sum4([acc[0], acc[1], acc[2], acc[3]]),
             int_sum4([acc[4], acc[5], acc[6], acc[7]]),
         ];
-        *ys = finish8(bytemuck::cast([lo, hi]), xq.scale(), sc, bs);
+        *ys = finish8(unpair(bytemuck::cast([lo, hi]), offset), xq.scale(), sc, bs);
     }
     let (rest, at) = (q.get(grouped * n..).unwrap_or(&[]), grouped);
     int_rows(&xq, rest, &scale[at..], &b[at..], &mut y[at..], codes);
+}
+
+/// The offset that [`unpair`] takes off each even row's sum: 128 times the sum of the codes
+/// (wrapping, as the sums it corrects).
+#[inline]
+fn pair_offset(codes: &[[i16; BLOCK]]) -> i32 {
+    let sum = codes
+        .iter()
+        .flatten()
+        .fold(0i32, |s, &c| s.wrapping_add(i32::from(c)));
+    sum.wrapping_mul(128)
+}
+
+/// The sums of a group's eight rows from its pairs' sums ([`i8_pair`]): an even row's word sum
+/// is its own sum plus 256 times the odd row's plus `offset`, modulo 2^32 (no `vpmaddwd`
+/// pair overflows: a word is at least -32768 and a code at most 32767 in size), so subtracting
+/// those leaves its sum exactly, since that fits in an i32.
+#[inline]
+fn unpair(mut sums: [i32; INT_GROUP], offset: i32) -> [[i32; 4]; 2] {
+    for p in 0..INT_GROUP / 2 {
+        let odd = sums[2 * p + 1];
+        sums[2 * p] = sums[2 * p]
+            .wrapping_sub(odd.wrapping_mul(256))
+            .wrapping_sub(offset);
+    }
+    bytemuck::cast(sums)
+}
+
+/// The 8-lane pair sums ([`i8_pair`]) of one group on `Grouping::AVX2_I8` (`group` its bytes
+/// and whatever follows; `full` whole blocks and a `tail` per row), in intrinsics, for the
+/// groups that [`stream_i8`] leaves: accumulator `2p` the words of pair `p` as they are,
+/// `2p + 1` shifted right by 8; a pair's tail words zero-padded ([`tail_block`]).
+#[inline]
+#[target_feature(enable = "avx2,fma,f16c")]
+fn int_pair_sums(
+    group: &[u8],
+    full: usize,
+    tail: usize,
+    codes: &[[i16; BLOCK]],
+) -> [__m256i; INT_GROUP] {
+    const PAIRS: usize = INT_GROUP / 2;
+    let words: &[[u8; 2]] = group.as_chunks::<2>().0;
+    let (blocks, _) = words.as_chunks::<BLOCK>();
+    let (blocks, _) = blocks.as_chunks::<PAIRS>();
+    let blocks = &blocks[..full.min(blocks.len())];
+    let tails = words.get(PAIRS * full * BLOCK..).unwrap_or(&[]);
+    let mut acc = [_mm256_setzero_si256(); INT_GROUP];
+    let add = |acc: &mut [__m256i; INT_GROUP], p: usize, words: [[u8; 2]; BLOCK], cv| {
+        let w: __m256i = bytemuck::cast(words);
+        acc[2 * p] = _mm256_add_epi32(acc[2 * p], _mm256_madd_epi16(w, cv));
+        let hi = _mm256_srai_epi16::<8>(w);
+        acc[2 * p + 1] = _mm256_add_epi32(acc[2 * p + 1], _mm256_madd_epi16(hi, cv));
+    };
+    for (block, cb) in blocks.iter().zip(codes) {
+        let cv: __m256i = bytemuck::cast(*cb);
+        for (p, words) in block.iter().enumerate() {
+            add(&mut acc, p, *words, cv);
+        }
+    }
+    if tail > 0
+        && let Some(cb) = codes.get(full)
+    {
+        let cv: __m256i = bytemuck::cast(*cb);
+        for p in 0..PAIRS {
+            let words = tail_block(tails.get(p * tail..).unwrap_or(&[]), tail);
+            add(&mut acc, p, words, cv);
+        }
+    }
+    acc
 }
 
 /// The loop of [`stream_i8`], with the prefetches (`$pf` `prefetcht0`) or without them (`#`),
@@ -1000,14 +1072,15 @@ fn $name(out: &mut [[f32; INT_GROUP]], w: &[i8], n: usize, codes: &[[i16; BLOCK]
     if tail > 0 && codes.len() <= full {
         return 0;
     }
-    let groups = streamable_groups(w.len(), out.len(), INT_GROUP, n, full);
+    // In words: 4 rows (pairs) of `n`.
+    let groups = streamable_groups(w.len() / 2, out.len(), INT_GROUP / 2, n, full);
     if groups == 0 || n > MAX_WIDTH {
         return 0;
     }
     #[allow(unsafe_code)]
-    // SAFETY: group `g` reads `w` from `g * 8 * n` on: its `full` blocks of 8 x 16 bytes, then
-    // (with a tail) 16 bytes at each of its 8 tails; `streamable_groups` checked that every
-    // read of the first `groups` groups stays inside `w`. Of `codes` it reads `full` blocks
+    // SAFETY: group `g` reads `w` from `g * 8 * n` on: its `full` blocks of 4 x 32 bytes, then
+    // (with a tail) 32 bytes at each of its 4 pairs' tails; `streamable_groups`, on the words,
+    // checked that every read of the first `groups` groups stays inside `w`. Of `codes` it reads `full` blocks
     // and, with a tail, one more (checked above); of `out` it writes 32 bytes per group, and
     // `groups <= out.len()`. It writes only those, its register operands and the flags.
     // Compiled for, and only called on, AVX2 + FMA + F16C CPUs.
@@ -1030,14 +1103,10 @@ fn $name(out: &mut [[f32; INT_GROUP]], w: &[i8], n: usize, codes: &[[i16; BLOCK]
             concat!($pf, " [{wp} + {ahead}]"),
             concat!($pf, " [{wp} + {ahead} + 64]"),
             "vmovdqu {c}, ymmword ptr [{cp}]",
-            i8_row!(a0, 0),
-            i8_row!(a1, 1),
-            i8_row!(a2, 2),
-            i8_row!(a3, 3),
-            i8_row!(a4, 4),
-            i8_row!(a5, 5),
-            i8_row!(a6, 6),
-            i8_row!(a7, 7),
+            i8_pair!(a0, a1, 0),
+            i8_pair!(a2, a3, 1),
+            i8_pair!(a4, a5, 2),
+            i8_pair!(a6, a7, 3),
             "add {wp}, 128",
             "add {cp}, 32",
             "dec {k}",
@@ -1046,14 +1115,10 @@ fn $name(out: &mut [[f32; INT_GROUP]], w: &[i8], n: usize, codes: &[[i16; BLOCK]
             "test {ts}, {ts}",
             "jz 5f",
             "vmovdqu {c}, ymmword ptr [{cp}]",
-            i8_tail!(a0),
-            i8_tail!(a1),
-            i8_tail!(a2),
-            i8_tail!(a3),
-            i8_tail!(a4),
-            i8_tail!(a5),
-            i8_tail!(a6),
-            i8_tail!(a7),
+            i8_pair_tail!(a0, a1),
+            i8_pair_tail!(a2, a3),
+            i8_pair_tail!(a4, a5),
+            i8_pair_tail!(a6, a7),
             "5:",
             // int_sum4 on rows 0-3 and on 4-7: two levels of horizontal adds, the halves added.
             "vphaddd {a0}, {a0}, {a1}",
@@ -1081,12 +1146,13 @@ fn $name(out: &mut [[f32; INT_GROUP]], w: &[i8], n: usize, codes: &[[i16; BLOCK]
             a7 = out(ymm_reg) _,
             c = out(ymm_reg) _,
             t = out(ymm_reg) _,
+            u = out(ymm_reg) _,
             wp = inout(reg) w.as_ptr() => _,
             cp = out(reg) _,
             c0 = in(reg) codes.as_ptr(),
             k = out(reg) _,
             full = in(reg) full,
-            ts = in(reg) tail,
+            ts = in(reg) 2 * tail,
             op = inout(reg) out.as_mut_ptr() => _,
             g = inout(reg) groups => _,
             ahead = const PREFETCH_AHEAD,
@@ -1098,14 +1164,14 @@ fn $name(out: &mut [[f32; INT_GROUP]], w: &[i8], n: usize, codes: &[[i16; BLOCK]
     };
 }
 
-/// The exact i32 sums of the first groups of an int8 matrix on `Grouping::AVX2_I8` (`n` inputs,
-/// `codes` its input's codes in blocks, the last zero-padded), for as many groups as
-/// [`streamable_groups`] allows: one `asm!` loop over them all (per block the codes loaded once,
-/// then per row `vpmovsxbw` of its 16 weights, `vpmaddwd` against the codes and `vpaddd`; per
-/// row tail the same on one 16-byte load running into the next rows' tails, which adds nothing
+/// The exact i32 pair sums ([`unpair`] makes them the rows' sums) of the first groups of an
+/// int8 matrix on `Grouping::AVX2_I8` (`n` inputs, `codes` its input's codes in blocks, the
+/// last zero-padded), for as many groups as [`streamable_groups`] allows: one `asm!` loop over
+/// them all (per block the codes loaded once, then per pair of rows [`i8_pair`]; per pair
+/// tail the same on one 32-byte load running into the next pairs' tails, which adds nothing
 /// since the codes past the input are zero), its eight sums reduced four at a time as
-/// [`int_sum4`] does and stored as the `i32` bits of `out[g]` (for [`finish8`]). Returns the
-/// number of groups done.
+/// [`int_sum4`] does and stored as the `i32` bits of `out[g]`. Returns the number of groups
+/// done.
 /// With `prefetch` the loop prefetches every weight line [`PREFETCH_AHEAD`] bytes ahead.
 #[inline]
 #[target_feature(enable = "avx2,fma,f16c")]
