@@ -423,13 +423,23 @@ pub(crate) struct Grouping {
     /// Whether the layout takes only whole groups and whole blocks (no row-major rest, no
     /// tails).
     pub(crate) whole: bool,
-    /// int8 only: whether a group's rows are stored in pairs, byte by byte (rows `2p` and
-    /// `2p + 1` of a block as 16 little-endian 16-bit words, the even row's byte low, its
-    /// tails likewise), the even rows' bytes offset by 128 ([`Grouping::store_i8`]). A kernel
-    /// then takes two rows' weights from one load: a word times a code is `256 * hi + lo + 128`
-    /// times it, and shifting the word right by 8 gives `hi` alone.
+    /// int8 only: whether the group is stored in row pairs across vector lanes instead of
+    /// blocks (`rows` a multiple of 16, `block` 2): for each pair of inputs `2q, 2q + 1`, the
+    /// group's rows in slabs of 16 (32 bytes each), lane `i` (4 bytes) of slab `k` holding rows
+    /// `16k + 2p` and `16k + 2p + 1`, `p` = [`LANE_PAIR`]`[i]`, as two little-endian 16-bit
+    /// words, one per input, each word's low byte the even row's weight offset by 128
+    /// ([`Grouping::store_i8`]) and its high byte the odd row's; an odd `n`'s last input
+    /// after the pairs, in slabs of 16 bytes, one word per lane. A kernel then takes 32
+    /// weights of 16 rows from one load, multiplies them against one broadcast pair of codes
+    /// (a word times a code is `256 * hi + lo + 128` times it, and the word shifted right by 8
+    /// is `hi`), and ends with each row's sum in its own lane: no horizontal reduction.
     pub(crate) pairs: bool,
 }
+
+/// The row pair (of 8 in a 16-row slab) that each 32-bit lane of a [`Grouping::pairs`] slab
+/// holds: the order in which interleaving the even rows' lanes with the odd rows'
+/// (`vpunpckldq`, then `vpunpckhdq`) gives the slab's 16 rows in order.
+pub(crate) const LANE_PAIR: [usize; 8] = [0, 1, 4, 5, 2, 3, 6, 7];
 
 impl Grouping {
     /// The AVX-512 bf16 kernel's layout: 8 rows, 32-value (64-byte) blocks, whole groups and
@@ -457,10 +467,11 @@ impl Grouping {
         whole: false,
         pairs: false,
     };
-    /// The AVX2 int8 kernel's layout: 8 rows of 16-weight blocks, in pairs.
+    /// The AVX2 int8 kernel's layout: 64 rows in pairs across lanes (4 slabs of 16 rows),
+    /// two inputs at a time.
     pub(crate) const AVX2_I8: Grouping = Grouping {
-        rows: 8,
-        block: BLOCK,
+        rows: 64,
+        block: 2,
         whole: false,
         pairs: true,
     };
@@ -501,23 +512,20 @@ impl Grouping {
             return o * n + i;
         }
         let (g, r) = (o / self.rows, o % self.rows);
+        let group = g * self.rows * n;
         if self.pairs {
-            // The pair's words are a matrix of half as many rows in the unpaired layout.
-            let words = Grouping {
-                rows: self.rows / 2,
-                pairs: false,
-                ..self
+            let (slab, lane) = (r / 16, LANE_PAIR[r % 16 / 2]);
+            // LANE_PAIR is its own inverse: the lane of pair `p` is `LANE_PAIR[p]`.
+            let byte = r % 2;
+            let pairs = n / 2;
+            return if i < 2 * pairs {
+                let (q, h) = (i / 2, i % 2);
+                group + q * 2 * self.rows + slab * 32 + lane * 4 + h * 2 + byte
+            } else {
+                group + pairs * 2 * self.rows + slab * 16 + lane * 2 + byte
             };
-            let word = words.index(
-                g * words.rows + r / 2,
-                i,
-                n,
-                out / 2 / words.rows * words.rows,
-            );
-            return 2 * word + r % 2;
         }
         let whole = n / self.block * self.block;
-        let group = g * self.rows * n;
         if i < whole {
             let (k, j) = (i / self.block, i % self.block);
             group + (k * self.rows + r) * self.block + j
@@ -983,10 +991,10 @@ mod tests {
             (Grouping::AVX512_F16, 16, 48),
             (Grouping::AVX2_FLOAT, 14, 48),
             (Grouping::AVX2_FLOAT, 14, 42),
-            (Grouping::AVX2_I8, 9, 32),
-            (Grouping::AVX2_I8, 9, 7),
-            (Grouping::AVX2_I8, 17, 20),
-            (Grouping::AVX2_I8, 16, 1),
+            (Grouping::AVX2_I8, 65, 20),
+            (Grouping::AVX2_I8, 64, 7),
+            (Grouping::AVX2_I8, 131, 1),
+            (Grouping::AVX2_I8, 64, 512),
         ] {
             let mut seen = std::vec![false; out * n];
             for o in 0..out {
@@ -1016,30 +1024,36 @@ mod tests {
         assert_eq!(g.index(6, 0, n, 14), 6 * 42);
         assert_eq!(g.index(12, 5, n, 14), 12 * 42 + 5);
         assert!(g.fits(512, 512) && g.fits(10, 512) && g.fits(512, 58) && !g.fits(5, 512));
-        // 9 x 20 in 8-row groups of 16, in pairs: the words of rows 0 and 1 (byte 2j row 0's
-        // weight j, byte 2j + 1 row 1's), then rows 2 and 3, ...; after the block the pairs'
-        // 4-word tails; row 8 row-major after the group.
-        let (g, n) = (Grouping::AVX2_I8, 20);
-        assert_eq!(g.index(0, 0, n, 9), 0);
-        assert_eq!(g.index(1, 0, n, 9), 1);
-        assert_eq!(g.index(0, 1, n, 9), 2);
-        assert_eq!(g.index(1, 15, n, 9), 31);
-        assert_eq!(g.index(2, 0, n, 9), 32);
-        assert_eq!(g.index(7, 15, n, 9), 8 * 16 - 1);
-        assert_eq!(g.index(0, 16, n, 9), 8 * 16);
-        assert_eq!(g.index(1, 17, n, 9), 8 * 16 + 3);
-        assert_eq!(g.index(2, 16, n, 9), 8 * 16 + 8);
-        assert_eq!(g.index(7, 19, n, 9), 8 * 20 - 1);
-        assert_eq!(g.index(8, 3, n, 9), 8 * 20 + 3);
+        // 65 x 5 in 64-row groups in pairs across lanes: per input pair 4 slabs of 16 rows,
+        // lane i of a slab rows 2p and 2p + 1 (p = LANE_PAIR[i]), one word per input, the
+        // even row's byte first; the odd fifth input after the pairs, a word per lane; row 64
+        // row-major after the group.
+        let (g, n) = (Grouping::AVX2_I8, 5);
+        assert_eq!(g.index(0, 0, n, 65), 0);
+        assert_eq!(g.index(1, 0, n, 65), 1);
+        assert_eq!(g.index(0, 1, n, 65), 2);
+        assert_eq!(g.index(1, 1, n, 65), 3);
+        assert_eq!(g.index(2, 0, n, 65), 4);
+        assert_eq!(g.index(4, 0, n, 65), 16);
+        assert_eq!(g.index(8, 0, n, 65), 8);
+        assert_eq!(g.index(16, 0, n, 65), 32);
+        assert_eq!(g.index(63, 1, n, 65), 127);
+        assert_eq!(g.index(0, 2, n, 65), 128);
+        assert_eq!(g.index(0, 4, n, 65), 256);
+        assert_eq!(g.index(1, 4, n, 65), 257);
+        assert_eq!(g.index(2, 4, n, 65), 258);
+        assert_eq!(g.index(63, 4, n, 65), 64 * 5 - 1);
+        assert_eq!(g.index(64, 3, n, 65), 64 * 5 + 3);
+        assert!(g.fits(64, 1) && g.fits(512, 39) && !g.fits(63, 512) && !g.fits(10, 512));
         // The even rows of the groups offset by 128, the odd rows and the rest not.
-        assert_eq!(g.store_i8(0, 9, -128), 0);
-        assert_eq!(g.store_i8(6, 9, 127), -1);
-        assert_eq!(g.store_i8(6, 9, 0), i8::MIN);
-        assert_eq!(g.store_i8(1, 9, -5), -5);
-        assert_eq!(g.store_i8(8, 9, -5), -5);
+        assert_eq!(g.store_i8(0, 65, -128), 0);
+        assert_eq!(g.store_i8(62, 65, 127), -1);
+        assert_eq!(g.store_i8(6, 65, 0), i8::MIN);
+        assert_eq!(g.store_i8(1, 65, -5), -5);
+        assert_eq!(g.store_i8(64, 65, -5), -5);
         assert_eq!(Grouping::AVX2_FLOAT.store_i8(0, 9, -5), -5);
         for v in i8::MIN..=i8::MAX {
-            assert_eq!(g.load_i8(4, 9, g.store_i8(4, 9, v)), v);
+            assert_eq!(g.load_i8(4, 65, g.store_i8(4, 65, v)), v);
         }
         let g = Grouping::AVX512_BF16;
         assert!(g.fits(8, 32) && g.fits(512, 512));
@@ -1169,9 +1183,9 @@ mod tests {
                     (Weights::Bf16(&bf16), Weights::Bf16(&gbf16)),
                     (Weights::I8 { q: &q, scale: &scale }, Weights::I8 { q: &gq, scale: &scale }),
                 ] {
-                    let (mut want, mut got) = ([0.0f32; 27], [0.0f32; 27]);
-                    rows.dense(k, &b, &x, &mut want[..out]);
-                    Matrix { values: stored, layout }.dense(k, &b, &x, &mut got[..out]);
+                    let (mut want, mut got) = (std::vec![0.0f32; out], std::vec![0.0f32; out]);
+                    rows.dense(k, &b, &x, &mut want);
+                    Matrix { values: stored, layout }.dense(k, &b, &x, &mut got);
                     for o in 0..out {
                         prop_assert_eq!(got[o].to_bits(), want[o].to_bits(), "{:?} {:?} {:?} row {}", g, k, rows, o);
                     }
@@ -1342,13 +1356,13 @@ mod tests {
         // The grouped AVX2 layout reads two rows per word and takes 256 times the odd row's
         // sum and an offset off the even row's, modulo 2^32: at the widest layer, with weights
         // at both ends of the loader's range and codes at +-qmax, those word sums wrap, and
-        // every row must still come out with the row-major bits. 16 rows: two groups (with a
-        // tail, the last one not streamed); 17: a row-major rest too; 510 inputs: 31 blocks and
-        // a 14-weight tail.
-        let b = [0.25f32; 17];
-        let scale: std::vec::Vec<f32> = (0..17).map(|o| 0.5 + o as f32 / 64.0).collect();
+        // every row must still come out with the row-major bits. 128 rows: two groups; 131: a
+        // row-major rest too; 511 inputs: an odd last input.
+        const OUT: usize = 131;
+        let b = [0.25f32; OUT];
+        let scale: std::vec::Vec<f32> = (0..OUT).map(|o| 0.5 + o as f32 / 256.0).collect();
         let g = Grouping::AVX2_I8;
-        for (out, n) in [(16, MAX_WIDTH), (17, MAX_WIDTH), (16, 510), (17, 510)] {
+        for (out, n) in [(128, MAX_WIDTH), (131, MAX_WIDTH), (128, 511), (131, 510)] {
             let (b, scale) = (&b[..out], &scale[..out]);
             let patterns: [fn(usize, usize) -> i8; 4] = [
                 |_, _| -128,
@@ -1367,7 +1381,7 @@ mod tests {
                         .collect(),
                 ] {
                     for k in kernel_sets() {
-                        let (mut want, mut got) = ([0.0f32; 17], [0.0f32; 17]);
+                        let (mut want, mut got) = ([0.0f32; OUT], [0.0f32; OUT]);
                         let rows = Weights::I8 { q: &q, scale };
                         rows.dense(k, b, &x, &mut want[..out]);
                         Matrix {
@@ -1375,11 +1389,47 @@ mod tests {
                             layout: Layout::Grouped(g),
                         }
                         .dense(k, b, &x, &mut got[..out]);
-                        let bits = |v: [f32; 17]| v.map(f32::to_bits);
+                        let bits = |v: [f32; OUT]| v.map(f32::to_bits);
                         assert_eq!(bits(got), bits(want), "{k:?}: {out} x {n}");
                     }
                 }
             }
+        }
+    }
+
+    #[test]
+    fn int8_groups_the_avx2_loop_refuses_are_gathered_row_by_row() {
+        // Storage one byte short of the layout (which `load_into` never makes): the AVX2 loop
+        // takes no group, each row is gathered back with the missing byte as 0, and the rows
+        // come out as those of a row-major matrix with that weight 0.
+        let (out, n) = (64, 5);
+        let q: std::vec::Vec<i8> = (0..out * n).map(|k| (k * 37 % 255) as i8).collect();
+        let (scale, b) = ([0.01f32; 64], [0.5f32; 64]);
+        let x = [0.3f32, -1.0, 2.0, 0.7, -0.2];
+        let g = Grouping::AVX2_I8;
+        let stored = grouped_i8(g, &q, out);
+        let last = (0..out * n).find(|&k| g.index(k / n, k % n, n, out) == out * n - 1);
+        let mut zeroed = q.clone();
+        zeroed[last.unwrap()] = 0;
+        let avx2 = kernel_sets()
+            .into_iter()
+            .filter(|k| matches!(k, Some(Simd::Avx2(_))));
+        for k in avx2 {
+            let (mut want, mut got) = ([0.0f32; 64], [0.0f32; 64]);
+            Weights::I8 {
+                q: &zeroed,
+                scale: &scale,
+            }
+            .dense(k, &b, &x, &mut want);
+            Matrix {
+                values: Weights::I8 {
+                    q: &stored[..out * n - 1],
+                    scale: &scale,
+                },
+                layout: Layout::Grouped(g),
+            }
+            .dense(k, &b, &x, &mut got);
+            assert_eq!(got.map(f32::to_bits), want.map(f32::to_bits), "{k:?}");
         }
     }
 

@@ -490,9 +490,9 @@ impl<'a> Model<'a> {
     ///
     /// The copy is not byte for byte where [`Kernels::best`] has a grouped layout for a dtype:
     /// those matrices are stored in the order its kernels read them (AVX-512: bf16 in 8-row
-    /// groups of 32-value blocks, f16 in 8-row groups of 16-value blocks; AVX2: f32, f16 and bf16 in 6-row groups and int8 in 8-row
-    /// groups of 16-value blocks; [`Model::grouped_matrices`] counts them), with the same
-    /// results bit for bit.
+    /// groups of 32-value blocks, f16 in 8-row groups of 16-value blocks; AVX2: f32, f16 and bf16 in 6-row groups of 16-value
+    /// blocks, int8 in 64-row groups of row pairs across lanes; [`Model::grouped_matrices`]
+    /// counts them), with the same results bit for bit.
     pub fn load_into(blob: &[u8], storage: &'a mut [f32]) -> Result<Model<'a>, LoadError> {
         Self::load_into_for(blob, storage, Kernels::best())
     }

@@ -364,11 +364,13 @@ fn grouping_arch(dtype: lavl_runtime::blob::DType) -> lavl_runtime::random::Rand
 /// Matrices of [`grouping_arch`] stored grouped for the layouts of `kernels`: 2 per actor and
 /// for rep (96 -> 64, 64 -> 64) and 3 per value network (+ 64 -> 16) in AVX-512's whole 8-row
 /// groups (bf16 only); AVX2 adds every network's first layer and the high actor's and rep's
-/// 10-row outputs (every dtype).
+/// 10-row outputs (the float dtypes), or for int8, in 64-row groups, takes the three layers of
+/// 96 and 64 rows of each of the five networks.
 fn grouped_in_arch(kernels: Kernels, dtype: lavl_runtime::blob::DType) -> usize {
     use lavl_runtime::blob::DType;
     match (kernels, dtype) {
         (Kernels::Avx512, DType::F16 | DType::BF16) => 2 + 2 + 2 + 3 + 3,
+        (Kernels::Avx2, DType::I8) => 3 * 5,
         (Kernels::Avx2, _) => 4 + 3 + 4 + 4 + 4,
         (Kernels::AvxVnni, DType::F32 | DType::F16 | DType::BF16) => 4 + 3 + 4 + 4 + 4,
         _ => 0,

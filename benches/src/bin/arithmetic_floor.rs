@@ -11,8 +11,9 @@
 //! - f16: per row `vcvtph2ps` of 8 weights from memory, then `vfmadd231ps`, twice;
 //! - bf16: per row `vpunpcklwd` and `vpunpckhwd` of 16 weights from memory against a zero
 //!   register, each then `vfmadd231ps`;
-//! - i8: per pair of rows one load of 16 words (two rows' bytes), `vpmaddwd` of them against
-//!   the 16-bit codes, `vpsraw` by 8, `vpmaddwd` again, each product `vpaddd`ed;
+//! - i8: per pair of inputs the two codes broadcast (`vpbroadcastd`), then per 16-row slab
+//!   one load of 16 words (two rows' bytes each, the rows across the lanes), `vpmaddwd` of
+//!   them against the codes, `vpsraw` by 8, `vpmaddwd` again, each product `vpaddd`ed;
 //! - and, for comparison, i8 as the loop widened it before: per row `vpmovsxbw` of 16 weights
 //!   from memory, `vpmaddwd`, `vpaddd`;
 //! - and, for comparison, f16 widened by integer shifts and masks instead of `vcvtph2ps`, half
@@ -236,8 +237,8 @@ macro_rules! i8_row {
     };
 }
 
-/// int8 row pair: its 16 words loaded, `vpmaddwd` against the codes (`ymm14`) into the even
-/// row's accumulator, shifted right by 8, `vpmaddwd` into the odd row's.
+/// int8 slab: its 16 words loaded, `vpmaddwd` against the codes (`ymm14`) into the even
+/// rows' lanes, shifted right by 8, `vpmaddwd` into the odd rows'.
 macro_rules! i8_pair {
     ($lo:ident, $hi:ident, $r:literal) => {
         concat!(
@@ -258,6 +259,13 @@ macro_rules! i8_pair {
             stringify!($hi),
             ", ymm0"
         )
+    };
+}
+
+/// int8: the input pair's two codes broadcast to every lane (`ymm14`).
+macro_rules! i8_broadcast {
+    () => {
+        "vpbroadcastd ymm14, dword ptr [{p} + 256]"
     };
 }
 
@@ -315,15 +323,16 @@ float_mix!(
     bf16_shift_row,
     bf16_shift_row
 );
-// One block of an 8-row group as `stream_i8` runs it. 128 weights per iteration.
+// One input pair of a 64-row group as `stream_i8` runs it. 128 weights per iteration.
 mix!(
     i8_mix,
+    i8_broadcast(),
     i8_pair(ymm4, ymm5, 0),
     i8_pair(ymm6, ymm7, 1),
     i8_pair(ymm8, ymm9, 2),
     i8_pair(ymm10, ymm11, 3),
 );
-// The same block as the loop ran it before the row pairs.
+// A block of an 8-row group as the loop ran it before the row pairs.
 mix!(
     i8_widening_mix,
     i8_row(ymm4, 0),

@@ -6,7 +6,7 @@
 //! blocks, then a zero-padded tail block), four rows at a time so that each block of `x` is loaded
 //! once for all four and eight independent FMA chains are in flight. int8 rows widen their
 //! weights to 16 bits (`vpmovsxbw`; on the grouped layout two rows' bytes are read as one
-//! 16-bit word, [`dense_i8_grouped`]) and multiply-add them against the 16-bit activation codes
+//! 16-bit word and 16 rows share a register, [`dense_i8_grouped`]) and multiply-add them against the 16-bit activation codes
 //! (`vpmaddwd`): an exact i32 sum, so the same bits as every other kernel set.
 
 use core::arch::x86_64::{
@@ -15,7 +15,7 @@ use core::arch::x86_64::{
     _mm256_castsi256_ps, _mm256_castsi256_si128, _mm256_cvtepi8_epi16, _mm256_cvtph_ps,
     _mm256_extractf128_ps, _mm256_extracti128_si256, _mm256_fmadd_ps, _mm256_hadd_epi32,
     _mm256_hadd_ps, _mm256_madd_epi16, _mm256_permute2f128_ps, _mm256_setzero_ps,
-    _mm256_setzero_si256, _mm256_srai_epi16, _mm256_unpackhi_epi16, _mm256_unpacklo_epi16,
+    _mm256_setzero_si256, _mm256_unpackhi_epi16, _mm256_unpacklo_epi16,
 };
 
 use core::mem::MaybeUninit;
@@ -376,8 +376,9 @@ fn dense_bf16(w: &[u16], b: &[f32], x: &[f32], y: &mut [f32]) {
 
 /// Rows per group of `Grouping::AVX2_FLOAT`.
 const FLOAT_GROUP: usize = 6;
-/// Rows per group of `Grouping::AVX2_I8`.
-const INT_GROUP: usize = 8;
+/// Rows per group of `Grouping::AVX2_I8`: 4 slabs of 16, whose even and odd rows' lanes take 8
+/// `ymm` registers.
+const INT_GROUP: usize = 64;
 /// How far ahead of its reads, in bytes, a prefetching stream loop prefetches its weights
 /// (every line of them, once; the token says on which CPUs: `Avx2::prefetch`). The hardware
 /// prefetchers stop at each 4 KiB page and the weights come from L3 every step; the figures
@@ -388,7 +389,7 @@ const _: () = {
     assert!(super::Grouping::AVX2_FLOAT.rows == FLOAT_GROUP);
     assert!(super::Grouping::AVX2_FLOAT.block == BLOCK);
     assert!(super::Grouping::AVX2_I8.rows == INT_GROUP);
-    assert!(super::Grouping::AVX2_I8.block == BLOCK);
+    assert!(super::Grouping::AVX2_I8.block == 2 && super::Grouping::AVX2_I8.pairs);
     // `Input::fill` writes `ceil(len / BLOCK)` blocks: there must be room for the tail block.
     assert!(MAX_WIDTH.is_multiple_of(BLOCK));
 };
@@ -905,14 +906,16 @@ stream_float!(
     stream_bf16(u16), 192, [0 1 2], bf16_row, bf16_tail
 );
 
-/// int8 row pair `p` of a block ([`Grouping::pairs`](super::Grouping)): its 16 words loaded
-/// once, multiply-added against the codes as they are (the even row's sum, plus 256 times the
-/// odd row's and the offset's) and shifted right by 8 (the odd row's bytes, sign-extended).
+/// int8 slab `k` of a pair of inputs ([`Grouping::pairs`](super::Grouping)): its 16 rows'
+/// 32 weights loaded once (`$load`, with `{{k}}` the slab's number), multiply-added against
+/// the two broadcast codes as they are (the even rows' sums, plus 256 times the odd rows' and
+/// the offset's) and shifted right by 8 (the odd rows' bytes, sign-extended), into the slab's
+/// even-row lanes `$lo` and odd-row lanes `$hi`.
 #[rustfmt::skip]
-macro_rules! i8_pair {
-    ($lo:ident, $hi:ident, $p:literal) => {
+macro_rules! i8_slab {
+    ($lo:ident, $hi:ident, $load:literal) => {
         concat!(
-            "vmovdqu {t}, ymmword ptr [{wp} + 32*", $p, "]\n",
+            $load, "\n",
             "vpmaddwd {u}, {t}, {c}\n",
             "vpaddd {", stringify!($lo), "}, {", stringify!($lo), "}, {u}\n",
             "vpsraw {t}, {t}, 8\n",
@@ -922,42 +925,34 @@ macro_rules! i8_pair {
     };
 }
 
-/// int8 row pair tail: as [`i8_pair`] on the 16 words at the pair's tail.
+/// A slab's 16 row sums from its lanes: the odd rows' sums times 256 and the offset `{off}`
+/// taken off the even rows' lanes, modulo 2^32 (no `vpmaddwd` pair overflows: a word is at
+/// least -32768 and a code at most 32767 in size), which leaves each even row's sum exactly,
+/// since it fits in an i32; then even and odd lanes interleaved (`LANE_PAIR` puts the rows in
+/// order) and stored as rows `16k..16k + 16` of the group.
 #[rustfmt::skip]
-macro_rules! i8_pair_tail {
-    ($lo:ident, $hi:ident) => {
+macro_rules! i8_slab_out {
+    ($lo:ident, $hi:ident, $k:literal) => {
         concat!(
-            "vmovdqu {t}, ymmword ptr [{wp}]\n",
-            "vpmaddwd {u}, {t}, {c}\n",
-            "vpaddd {", stringify!($lo), "}, {", stringify!($lo), "}, {u}\n",
-            "vpsraw {t}, {t}, 8\n",
-            "vpmaddwd {t}, {t}, {c}\n",
-            "vpaddd {", stringify!($hi), "}, {", stringify!($hi), "}, {t}\n",
-            "add {wp}, {ts}"
+            "vpslld {t}, {", stringify!($hi), "}, 8\n",
+            "vpsubd {", stringify!($lo), "}, {", stringify!($lo), "}, {t}\n",
+            "vpsubd {", stringify!($lo), "}, {", stringify!($lo), "}, {off}\n",
+            "vpunpckldq {t}, {", stringify!($lo), "}, {", stringify!($hi), "}\n",
+            "vpunpckhdq {u}, {", stringify!($lo), "}, {", stringify!($hi), "}\n",
+            "vmovdqu ymmword ptr [{op} + 64*", $k, "], {t}\n",
+            "vmovdqu ymmword ptr [{op} + 64*", $k, " + 32], {u}"
         )
     };
 }
 
-/// [`finish4`] on the eight rows of an int8 group.
-#[inline]
-#[target_feature(enable = "avx2,fma,f16c")]
-fn finish8(sums: [[i32; 4]; 2], x_scale: f32, scale: &[f32; 8], bias: &[f32; 8]) -> [f32; 8] {
-    let (s, b) = (scale.as_chunks::<4>().0, bias.as_chunks::<4>().0);
-    bytemuck::cast([
-        finish4(sums[0], x_scale, &s[0], &b[0]),
-        finish4(sums[1], x_scale, &s[1], &b[1]),
-    ])
-}
-
-/// [`dense_i8`] on the layout `Grouping::AVX2_I8`: per group of 8 rows, its blocks in storage
-/// order, then its pairs' tails, each pair of rows from one load of its words ([`i8_pair`]):
-/// per 16 words one `vpmaddwd` of the words as they are and one of the words shifted right by
-/// 8, each then added (where widening each row by `vpmovsxbw` took three vector micro-ops per
-/// 16 weights, this takes two and a half; `arithmetic_floor` times both). Then [`unpair`] and
-/// [`finish8`]. The sums are exact, so the same bits. The groups whose tail reads stay inside
-/// `q` (all but the last few, at most, of a matrix with no rows after its groups) go through
-/// one loop over the whole matrix ([`stream_i8`]), the rest one group at a time in intrinsics
-/// ([`int_pair_sums`]); the rows after the last group are row-major.
+/// [`dense_i8`] on the layout `Grouping::AVX2_I8`: per group of 64 rows, per pair of inputs,
+/// the two codes broadcast once and per 16-row slab one load of its 32 weights ([`i8_slab`]):
+/// two `vpmaddwd` (of the words as they are and shifted right by 8) and two adds, five vector
+/// micro-ops per 32 weights where widening each row by `vpmovsxbw` took six, and every row's
+/// sum in its own lane, so no horizontal reduction (`arithmetic_floor` times the loops). Then
+/// [`i8_slab_out`]'s correction and [`finish4`]. The sums are exact, so the same bits. All
+/// groups go through one loop over the whole matrix ([`stream_i8`]); the rows after the last
+/// group are row-major.
 #[target_feature(enable = "avx2,fma,f16c")]
 fn dense_i8_grouped(q: &[i8], scale: &[f32], b: &[f32], x: &[f32], y: &mut [f32], prefetch: bool) {
     const R: usize = INT_GROUP;
@@ -965,34 +960,40 @@ fn dense_i8_grouped(q: &[i8], scale: &[f32], b: &[f32], x: &[f32], y: &mut [f32]
     xq.fill(x);
     let n = xq.len();
     let codes = xq.padded_codes();
-    let full = (n / BLOCK).min(codes.len());
-    let tail = n - full * BLOCK;
     let used = &codes[..n.div_ceil(BLOCK).min(codes.len())];
-    let offset = pair_offset(used);
+    let out = y.len();
     let (groups, _) = y.as_chunks_mut::<R>();
     let grouped = groups.len() * R;
+    let streamed = stream_i8(groups, q, n, used, pair_offset(used), prefetch);
     let (scales, _) = scale.as_chunks::<R>();
     let (biases, _) = b.as_chunks::<R>();
-    let streamed = stream_i8(groups, q, n, used, prefetch);
     let mut all = groups.iter_mut().zip(scales).zip(biases).enumerate();
     for (_, ((ys, sc), bs)) in all.by_ref().take(streamed) {
-        *ys = finish8(unpair(bytemuck::cast(*ys), offset), xq.scale(), sc, bs);
+        let (ys, _) = ys.as_chunks_mut::<4>();
+        let (sc, bs) = (sc.as_chunks::<4>().0, bs.as_chunks::<4>().0);
+        for ((y4, s4), b4) in ys.iter_mut().zip(sc).zip(bs) {
+            *y4 = finish4(bytemuck::cast(*y4), xq.scale(), s4, b4);
+        }
     }
-    for (g, ((ys, sc), bs)) in all {
-        let group: &[u8] = bytemuck::cast_slice(q.get(g * R * n..).unwrap_or(&[]));
-        let acc = int_pair_sums(group, full, tail, codes);
-        let [lo, hi] = [
-            int_sum4([acc[0], acc[1], acc[2], acc[3]]),
-            int_sum4([acc[4], acc[5], acc[6], acc[7]]),
-        ];
-        *ys = finish8(unpair(bytemuck::cast([lo, hi]), offset), xq.scale(), sc, bs);
+    // Groups the loop refused (storage shorter than the layout, which `load_into` never
+    // makes): each row gathered back to row-major order.
+    let g = super::Grouping::AVX2_I8;
+    for (k, ((ys, sc), bs)) in all {
+        for (r, yo) in ys.iter_mut().enumerate() {
+            let o = k * R + r;
+            let mut row = [0i8; MAX_WIDTH];
+            for (i, v) in row.iter_mut().enumerate().take(n) {
+                *v = g.load_i8(o, out, q.get(g.index(o, i, n, out)).copied().unwrap_or(0));
+            }
+            *yo = xq.finish(int_sums::<1>([&row[..n]], n, codes)[0], sc[r], bs[r]);
+        }
     }
     let (rest, at) = (q.get(grouped * n..).unwrap_or(&[]), grouped);
     int_rows(&xq, rest, &scale[at..], &b[at..], &mut y[at..], codes);
 }
 
-/// The offset that [`unpair`] takes off each even row's sum: 128 times the sum of the codes
-/// (wrapping, as the sums it corrects).
+/// The offset that [`i8_slab_out`] takes off each even row's sum: 128 times the sum of the
+/// codes (wrapping, as the sums it corrects).
 #[inline]
 fn pair_offset(codes: &[[i16; BLOCK]]) -> i32 {
     let sum = codes
@@ -1002,90 +1003,35 @@ fn pair_offset(codes: &[[i16; BLOCK]]) -> i32 {
     sum.wrapping_mul(128)
 }
 
-/// The sums of a group's eight rows from its pairs' sums ([`i8_pair`]): an even row's word sum
-/// is its own sum plus 256 times the odd row's plus `offset`, modulo 2^32 (no `vpmaddwd`
-/// pair overflows: a word is at least -32768 and a code at most 32767 in size), so subtracting
-/// those leaves its sum exactly, since that fits in an i32.
-#[inline]
-fn unpair(mut sums: [i32; INT_GROUP], offset: i32) -> [[i32; 4]; 2] {
-    for p in 0..INT_GROUP / 2 {
-        let odd = sums[2 * p + 1];
-        sums[2 * p] = sums[2 * p]
-            .wrapping_sub(odd.wrapping_mul(256))
-            .wrapping_sub(offset);
-    }
-    bytemuck::cast(sums)
-}
-
-/// The 8-lane pair sums ([`i8_pair`]) of one group on `Grouping::AVX2_I8` (`group` its bytes
-/// and whatever follows; `full` whole blocks and a `tail` per row), in intrinsics, for the
-/// groups that [`stream_i8`] leaves: accumulator `2p` the words of pair `p` as they are,
-/// `2p + 1` shifted right by 8; a pair's tail words zero-padded ([`tail_block`]).
-#[inline]
-#[target_feature(enable = "avx2,fma,f16c")]
-fn int_pair_sums(
-    group: &[u8],
-    full: usize,
-    tail: usize,
-    codes: &[[i16; BLOCK]],
-) -> [__m256i; INT_GROUP] {
-    const PAIRS: usize = INT_GROUP / 2;
-    let words: &[[u8; 2]] = group.as_chunks::<2>().0;
-    let (blocks, _) = words.as_chunks::<BLOCK>();
-    let (blocks, _) = blocks.as_chunks::<PAIRS>();
-    let blocks = &blocks[..full.min(blocks.len())];
-    let tails = words.get(PAIRS * full * BLOCK..).unwrap_or(&[]);
-    let mut acc = [_mm256_setzero_si256(); INT_GROUP];
-    let add = |acc: &mut [__m256i; INT_GROUP], p: usize, words: [[u8; 2]; BLOCK], cv| {
-        let w: __m256i = bytemuck::cast(words);
-        acc[2 * p] = _mm256_add_epi32(acc[2 * p], _mm256_madd_epi16(w, cv));
-        let hi = _mm256_srai_epi16::<8>(w);
-        acc[2 * p + 1] = _mm256_add_epi32(acc[2 * p + 1], _mm256_madd_epi16(hi, cv));
-    };
-    for (block, cb) in blocks.iter().zip(codes) {
-        let cv: __m256i = bytemuck::cast(*cb);
-        for (p, words) in block.iter().enumerate() {
-            add(&mut acc, p, *words, cv);
-        }
-    }
-    if tail > 0
-        && let Some(cb) = codes.get(full)
-    {
-        let cv: __m256i = bytemuck::cast(*cb);
-        for p in 0..PAIRS {
-            let words = tail_block(tails.get(p * tail..).unwrap_or(&[]), tail);
-            add(&mut acc, p, words, cv);
-        }
-    }
-    acc
-}
-
 /// The loop of [`stream_i8`], with the prefetches (`$pf` `prefetcht0`) or without them (`#`),
 /// as `stream_float!` builds its loops.
 macro_rules! stream_i8_loop {
     ($name:ident, $pf:literal) => {
 #[inline]
 #[target_feature(enable = "avx2,fma,f16c")]
-fn $name(out: &mut [[f32; INT_GROUP]], w: &[i8], n: usize, codes: &[[i16; BLOCK]]) -> usize {
-    let full = (n / BLOCK).min(codes.len());
-    let tail = n - full * BLOCK;
-    if tail > 0 && codes.len() <= full {
-        return 0;
-    }
-    // In words: 4 rows (pairs) of `n`.
-    let groups = streamable_groups(w.len() / 2, out.len(), INT_GROUP / 2, n, full);
-    if groups == 0 || n > MAX_WIDTH {
+fn $name(
+    out: &mut [[f32; INT_GROUP]],
+    w: &[i8],
+    n: usize,
+    codes: &[[i16; BLOCK]],
+    offset: i32,
+) -> usize {
+    let groups = out.len().min(w.len() / (INT_GROUP * n.max(1)));
+    // The odd input's codes are read as a pair with the zero code after it.
+    if groups == 0 || n > MAX_WIDTH || codes.len() * BLOCK < n.next_multiple_of(2) {
         return 0;
     }
     #[allow(unsafe_code)]
-    // SAFETY: group `g` reads `w` from `g * 8 * n` on: its `full` blocks of 4 x 32 bytes, then
-    // (with a tail) 32 bytes at each of its 4 pairs' tails; `streamable_groups`, on the words,
-    // checked that every read of the first `groups` groups stays inside `w`. Of `codes` it reads `full` blocks
-    // and, with a tail, one more (checked above); of `out` it writes 32 bytes per group, and
-    // `groups <= out.len()`. It writes only those, its register operands and the flags.
-    // Compiled for, and only called on, AVX2 + FMA + F16C CPUs.
+    // SAFETY: group `g` reads exactly its `64 * n` bytes of `w`, from `g * 64 * n` on (`n / 2`
+    // input pairs of 4 x 32 bytes, then for an odd `n` 4 x 16 bytes), and `groups * 64 * n <=
+    // w.len()`. Of `codes` it reads `2 * n.next_multiple_of(2)` bytes from the start (checked
+    // above); of `out` it writes 256 bytes per group, and `groups <= out.len()`. It writes
+    // only those, its register operands and the flags. Compiled for, and only called on,
+    // AVX2 + FMA + F16C CPUs.
     unsafe {
         core::arch::asm!(
+            "vmovd {off:x}, {offset:e}",
+            "vpbroadcastd {off}, {off:x}",
             "2:",
             "vpxor {a0:x}, {a0:x}, {a0:x}",
             "vpxor {a1:x}, {a1:x}, {a1:x}",
@@ -1096,44 +1042,38 @@ fn $name(out: &mut [[f32; INT_GROUP]], w: &[i8], n: usize, codes: &[[i16; BLOCK]
             "vpxor {a6:x}, {a6:x}, {a6:x}",
             "vpxor {a7:x}, {a7:x}, {a7:x}",
             "mov {cp}, {c0}",
-            "mov {k}, {full}",
+            "mov {k}, {pairs}",
             "test {k}, {k}",
             "jz 4f",
             "3:",
             concat!($pf, " [{wp} + {ahead}]"),
             concat!($pf, " [{wp} + {ahead} + 64]"),
-            "vmovdqu {c}, ymmword ptr [{cp}]",
-            i8_pair!(a0, a1, 0),
-            i8_pair!(a2, a3, 1),
-            i8_pair!(a4, a5, 2),
-            i8_pair!(a6, a7, 3),
+            "vpbroadcastd {c}, dword ptr [{cp}]",
+            i8_slab!(a0, a1, "vmovdqu {t}, ymmword ptr [{wp}]"),
+            i8_slab!(a2, a3, "vmovdqu {t}, ymmword ptr [{wp} + 32]"),
+            i8_slab!(a4, a5, "vmovdqu {t}, ymmword ptr [{wp} + 64]"),
+            i8_slab!(a6, a7, "vmovdqu {t}, ymmword ptr [{wp} + 96]"),
             "add {wp}, 128",
-            "add {cp}, 32",
+            "add {cp}, 4",
             "dec {k}",
             "jnz 3b",
             "4:",
-            "test {ts}, {ts}",
+            "test {odd}, {odd}",
             "jz 5f",
-            "vmovdqu {c}, ymmword ptr [{cp}]",
-            i8_pair_tail!(a0, a1),
-            i8_pair_tail!(a2, a3),
-            i8_pair_tail!(a4, a5),
-            i8_pair_tail!(a6, a7),
+            // The last input and the zero code after it; each lane's word zero-extended, so
+            // the lane's second product is 0 x 0.
+            "vpbroadcastd {c}, dword ptr [{cp}]",
+            i8_slab!(a0, a1, "vpmovzxwd {t}, xmmword ptr [{wp}]"),
+            i8_slab!(a2, a3, "vpmovzxwd {t}, xmmword ptr [{wp} + 16]"),
+            i8_slab!(a4, a5, "vpmovzxwd {t}, xmmword ptr [{wp} + 32]"),
+            i8_slab!(a6, a7, "vpmovzxwd {t}, xmmword ptr [{wp} + 48]"),
+            "add {wp}, 64",
             "5:",
-            // int_sum4 on rows 0-3 and on 4-7: two levels of horizontal adds, the halves added.
-            "vphaddd {a0}, {a0}, {a1}",
-            "vphaddd {a2}, {a2}, {a3}",
-            "vphaddd {a0}, {a0}, {a2}",
-            "vextracti128 {t:x}, {a0}, 1",
-            "vpaddd {a0:x}, {a0:x}, {t:x}",
-            "vmovdqu xmmword ptr [{op}], {a0:x}",
-            "vphaddd {a4}, {a4}, {a5}",
-            "vphaddd {a6}, {a6}, {a7}",
-            "vphaddd {a4}, {a4}, {a6}",
-            "vextracti128 {t:x}, {a4}, 1",
-            "vpaddd {a4:x}, {a4:x}, {t:x}",
-            "vmovdqu xmmword ptr [{op} + 16], {a4:x}",
-            "add {op}, 32",
+            i8_slab_out!(a0, a1, 0),
+            i8_slab_out!(a2, a3, 1),
+            i8_slab_out!(a4, a5, 2),
+            i8_slab_out!(a6, a7, 3),
+            "add {op}, 256",
             "dec {g}",
             "jnz 2b",
             a0 = out(ymm_reg) _,
@@ -1147,12 +1087,14 @@ fn $name(out: &mut [[f32; INT_GROUP]], w: &[i8], n: usize, codes: &[[i16; BLOCK]
             c = out(ymm_reg) _,
             t = out(ymm_reg) _,
             u = out(ymm_reg) _,
+            off = out(ymm_reg) _,
             wp = inout(reg) w.as_ptr() => _,
             cp = out(reg) _,
             c0 = in(reg) codes.as_ptr(),
             k = out(reg) _,
-            full = in(reg) full,
-            ts = in(reg) 2 * tail,
+            pairs = in(reg) n / 2,
+            odd = in(reg) n % 2,
+            offset = in(reg) offset,
             op = inout(reg) out.as_mut_ptr() => _,
             g = inout(reg) groups => _,
             ahead = const PREFETCH_AHEAD,
@@ -1164,15 +1106,13 @@ fn $name(out: &mut [[f32; INT_GROUP]], w: &[i8], n: usize, codes: &[[i16; BLOCK]
     };
 }
 
-/// The exact i32 pair sums ([`unpair`] makes them the rows' sums) of the first groups of an
-/// int8 matrix on `Grouping::AVX2_I8` (`n` inputs, `codes` its input's codes in blocks, the
-/// last zero-padded), for as many groups as [`streamable_groups`] allows: one `asm!` loop over
-/// them all (per block the codes loaded once, then per pair of rows [`i8_pair`]; per pair
-/// tail the same on one 32-byte load running into the next pairs' tails, which adds nothing
-/// since the codes past the input are zero), its eight sums reduced four at a time as
-/// [`int_sum4`] does and stored as the `i32` bits of `out[g]`. Returns the number of groups
-/// done.
-/// With `prefetch` the loop prefetches every weight line [`PREFETCH_AHEAD`] bytes ahead.
+/// The exact i32 sums of the first groups of an int8 matrix on `Grouping::AVX2_I8` (`n`
+/// inputs, `codes` its input's codes in blocks, the last zero-padded; `offset` from
+/// [`pair_offset`]), stored as the `i32` bits of `out[g]`, rows in order: one `asm!` loop over
+/// all the groups that `w` holds (per input pair the two codes broadcast, then per slab
+/// [`i8_slab`]; for an odd `n` the last input the same on its words zero-extended to lanes),
+/// then per slab [`i8_slab_out`]. Returns the number of groups done. With `prefetch` the loop
+/// prefetches every weight line [`PREFETCH_AHEAD`] bytes ahead.
 #[inline]
 #[target_feature(enable = "avx2,fma,f16c")]
 fn stream_i8(
@@ -1180,14 +1120,15 @@ fn stream_i8(
     w: &[i8],
     n: usize,
     codes: &[[i16; BLOCK]],
+    offset: i32,
     prefetch: bool,
 ) -> usize {
     stream_i8_loop!(prefetching, "prefetcht0");
     stream_i8_loop!(plain, "#");
     if prefetch {
-        prefetching(out, w, n, codes)
+        prefetching(out, w, n, codes, offset)
     } else {
-        plain(out, w, n, codes)
+        plain(out, w, n, codes, offset)
     }
 }
 
