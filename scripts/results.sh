@@ -196,7 +196,9 @@ build_if_missing() { # VAR package binary
     if [[ -z ${!var:-} ]]; then
         if [[ ! -x $BIN/$exe ]]; then
             log "building $pkg"
-            run cargo build --release -p "$pkg"
+            # sim-harness links MuJoCo: on a fresh clone its library is not there yet.
+            [[ $pkg == sim-harness ]] && run scripts/setup-mujoco.sh
+            run cargo build --release --locked -p "$pkg"
         fi
         printf -v "$var" '%s' "$(realpath "$BIN/$exe")"
     fi
