@@ -925,6 +925,11 @@ mod tests {
                     Some(Simd::Avx2(k.with_prefetch(false))),
                     Some(Simd::Avx2(k.with_prefetch(true))),
                 ],
+                #[cfg(target_arch = "x86_64")]
+                Some(Simd::AvxVnni(k)) => std::vec![
+                    Some(Simd::AvxVnni(k.with_prefetch(false))),
+                    Some(Simd::AvxVnni(k.with_prefetch(true))),
+                ],
                 other => std::vec![other],
             })
             .collect()
@@ -1413,7 +1418,7 @@ mod tests {
         zeroed[last.unwrap()] = 0;
         let avx2 = kernel_sets()
             .into_iter()
-            .filter(|k| matches!(k, Some(Simd::Avx2(_))));
+            .filter(|k| matches!(k, Some(Simd::Avx2(_) | Simd::AvxVnni(_))));
         for k in avx2 {
             let (mut want, mut got) = ([0.0f32; 64], [0.0f32; 64]);
             Weights::I8 {

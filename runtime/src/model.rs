@@ -171,6 +171,9 @@ impl<'a> Matrix<'a> {
             (Some(Simd::Avx512(k)), Weights::F16(w)) if g == Grouping::AVX512_F16 => {
                 k.dense_f16_grouped(w, b, x, y)
             }
+            (Some(Simd::AvxVnni(k)), Weights::I8 { q, scale }) if g == Grouping::AVX2_I8 => {
+                k.dense_i8_grouped(q, scale, b, x, y)
+            }
             (
                 Some(Simd::AvxVnni(k)),
                 w @ (Weights::F32(_) | Weights::F16(_) | Weights::Bf16(_)),
@@ -322,7 +325,7 @@ impl Kernels {
             (Kernels::Avx2 | Kernels::AvxVnni, DType::F32 | DType::F16 | DType::BF16) => {
                 Some(Grouping::AVX2_FLOAT)
             }
-            (Kernels::Avx2, DType::I8) => Some(Grouping::AVX2_I8),
+            (Kernels::Avx2 | Kernels::AvxVnni, DType::I8) => Some(Grouping::AVX2_I8),
             _ => None,
         }
     }

@@ -59,6 +59,11 @@ impl Avx2 {
     pub(crate) fn with_prefetch(self, prefetch: bool) -> Avx2 {
         Avx2 { prefetch }
     }
+
+    /// Whether the grouped kernels' stream loops prefetch (the AVX-VNNI int8 loop too).
+    pub(super) fn prefetch(self) -> bool {
+        self.prefetch
+    }
 }
 
 /// Whether an AMD CPU of this family and model gets the prefetching stream loops: Zen 1 and 2
@@ -925,6 +930,21 @@ macro_rules! i8_slab {
     };
 }
 
+/// [`i8_slab`] on AVX-VNNI: each `vpmaddwd` and the add after it fused into one `vpdpwssd`
+/// (the same wrapping i32 sums), three vector micro-ops per 32 weights besides the load where
+/// [`i8_slab`] takes five. `{vex}` for the reason `avx_vnni::dpbusd` gives.
+#[rustfmt::skip]
+macro_rules! i8_slab_vnni {
+    ($lo:ident, $hi:ident, $load:literal) => {
+        concat!(
+            $load, "\n",
+            "{{vex}} vpdpwssd {", stringify!($lo), "}, {t}, {c}\n",
+            "vpsraw {t}, {t}, 8\n",
+            "{{vex}} vpdpwssd {", stringify!($hi), "}, {t}, {c}"
+        )
+    };
+}
+
 /// A slab's 16 row sums from its lanes: the odd rows' sums times 256 and the offset `{off}`
 /// taken off the even rows' lanes, modulo 2^32 (no `vpmaddwd` pair overflows: a word is at
 /// least -32768 and a code at most 32767 in size), which leaves each even row's sum exactly,
@@ -945,16 +965,14 @@ macro_rules! i8_slab_out {
     };
 }
 
-/// [`dense_i8`] on the layout `Grouping::AVX2_I8`: per group of 64 rows, per pair of inputs,
-/// the two codes broadcast once and per 16-row slab one load of its 32 weights ([`i8_slab`]):
-/// two `vpmaddwd` (of the words as they are and shifted right by 8) and two adds, five vector
-/// micro-ops per 32 weights where widening each row by `vpmovsxbw` took six, and every row's
-/// sum in its own lane, so no horizontal reduction (`arithmetic_floor` times the loops). Then
-/// [`i8_slab_out`]'s correction and [`finish4`]. The sums are exact, so the same bits. All
-/// groups go through one loop over the whole matrix ([`stream_i8`]); the rows after the last
-/// group are row-major.
-#[target_feature(enable = "avx2,fma,f16c")]
-fn dense_i8_grouped(q: &[i8], scale: &[f32], b: &[f32], x: &[f32], y: &mut [f32], prefetch: bool) {
+/// Makes the int8 grouped kernel, calling the stream loop `$stream`: a macro rather than a
+/// generic so that each copy is compiled for its own target features (the AVX-VNNI one for
+/// `avxvnni` too, which the AVX2 token does not prove).
+macro_rules! dense_i8_grouped_fn {
+    ($(#[$doc:meta])* $vis:vis $name:ident, $features:literal, $stream:ident) => {
+$(#[$doc])*
+#[target_feature(enable = $features)]
+$vis fn $name(q: &[i8], scale: &[f32], b: &[f32], x: &[f32], y: &mut [f32], prefetch: bool) {
     const R: usize = INT_GROUP;
     let mut xq = ActivationsI16::empty();
     xq.fill(x);
@@ -964,7 +982,7 @@ fn dense_i8_grouped(q: &[i8], scale: &[f32], b: &[f32], x: &[f32], y: &mut [f32]
     let out = y.len();
     let (groups, _) = y.as_chunks_mut::<R>();
     let grouped = groups.len() * R;
-    let streamed = stream_i8(groups, q, n, used, pair_offset(used), prefetch);
+    let streamed = $stream(groups, q, n, used, pair_offset(used), prefetch);
     let (scales, _) = scale.as_chunks::<R>();
     let (biases, _) = b.as_chunks::<R>();
     let mut all = groups.iter_mut().zip(scales).zip(biases).enumerate();
@@ -991,6 +1009,25 @@ fn dense_i8_grouped(q: &[i8], scale: &[f32], b: &[f32], x: &[f32], y: &mut [f32]
     let (rest, at) = (q.get(grouped * n..).unwrap_or(&[]), grouped);
     int_rows(&xq, rest, &scale[at..], &b[at..], &mut y[at..], codes);
 }
+    };
+}
+
+dense_i8_grouped_fn!(
+    /// [`dense_i8`] on the layout `Grouping::AVX2_I8`: per group of 64 rows, per pair of inputs,
+    /// the two codes broadcast once and per 16-row slab one load of its 32 weights ([`i8_slab`]):
+    /// two `vpmaddwd` (of the words as they are and shifted right by 8) and two adds, five vector
+    /// micro-ops per 32 weights where widening each row by `vpmovsxbw` took six, and every row's
+    /// sum in its own lane, so no horizontal reduction (`arithmetic_floor` times the loops). Then
+    /// [`i8_slab_out`]'s correction and [`finish4`]. The sums are exact, so the same bits. All
+    /// groups go through one loop over the whole matrix ([`stream_i8`]); the rows after the last
+    /// group are row-major.
+    dense_i8_grouped, "avx2,fma,f16c", stream_i8
+);
+dense_i8_grouped_fn!(
+    /// [`dense_i8_grouped`] with the AVX-VNNI loop ([`i8_slab_vnni`]): the same sums, so
+    /// the same bits; `AvxVnni::dense_i8_grouped` calls it.
+    pub(super) dense_i8_grouped_vnni, "avx2,fma,f16c,avxvnni", stream_i8_vnni
+);
 
 /// The offset that [`i8_slab_out`] takes off each even row's sum: 128 times the sum of the
 /// codes (wrapping, as the sums it corrects).
@@ -1006,9 +1043,9 @@ fn pair_offset(codes: &[[i16; BLOCK]]) -> i32 {
 /// The loop of [`stream_i8`], with the prefetches (`$pf` `prefetcht0`) or without them (`#`),
 /// as `stream_float!` builds its loops.
 macro_rules! stream_i8_loop {
-    ($name:ident, $pf:literal) => {
+    ($name:ident, $pf:literal, $slab:ident, $features:literal) => {
 #[inline]
-#[target_feature(enable = "avx2,fma,f16c")]
+#[target_feature(enable = $features)]
 fn $name(
     out: &mut [[f32; INT_GROUP]],
     w: &[i8],
@@ -1049,10 +1086,10 @@ fn $name(
             concat!($pf, " [{wp} + {ahead}]"),
             concat!($pf, " [{wp} + {ahead} + 64]"),
             "vpbroadcastd {c}, dword ptr [{cp}]",
-            i8_slab!(a0, a1, "vmovdqu {t}, ymmword ptr [{wp}]"),
-            i8_slab!(a2, a3, "vmovdqu {t}, ymmword ptr [{wp} + 32]"),
-            i8_slab!(a4, a5, "vmovdqu {t}, ymmword ptr [{wp} + 64]"),
-            i8_slab!(a6, a7, "vmovdqu {t}, ymmword ptr [{wp} + 96]"),
+            $slab!(a0, a1, "vmovdqu {t}, ymmword ptr [{wp}]"),
+            $slab!(a2, a3, "vmovdqu {t}, ymmword ptr [{wp} + 32]"),
+            $slab!(a4, a5, "vmovdqu {t}, ymmword ptr [{wp} + 64]"),
+            $slab!(a6, a7, "vmovdqu {t}, ymmword ptr [{wp} + 96]"),
             "add {wp}, 128",
             "add {cp}, 4",
             "dec {k}",
@@ -1063,10 +1100,10 @@ fn $name(
             // The last input and the zero code after it; each lane's word zero-extended, so
             // the lane's second product is 0 x 0.
             "vpbroadcastd {c}, dword ptr [{cp}]",
-            i8_slab!(a0, a1, "vpmovzxwd {t}, xmmword ptr [{wp}]"),
-            i8_slab!(a2, a3, "vpmovzxwd {t}, xmmword ptr [{wp} + 16]"),
-            i8_slab!(a4, a5, "vpmovzxwd {t}, xmmword ptr [{wp} + 32]"),
-            i8_slab!(a6, a7, "vpmovzxwd {t}, xmmword ptr [{wp} + 48]"),
+            $slab!(a0, a1, "vpmovzxwd {t}, xmmword ptr [{wp}]"),
+            $slab!(a2, a3, "vpmovzxwd {t}, xmmword ptr [{wp} + 16]"),
+            $slab!(a4, a5, "vpmovzxwd {t}, xmmword ptr [{wp} + 32]"),
+            $slab!(a6, a7, "vpmovzxwd {t}, xmmword ptr [{wp} + 48]"),
             "add {wp}, 64",
             "5:",
             i8_slab_out!(a0, a1, 0),
@@ -1123,8 +1160,33 @@ fn stream_i8(
     offset: i32,
     prefetch: bool,
 ) -> usize {
-    stream_i8_loop!(prefetching, "prefetcht0");
-    stream_i8_loop!(plain, "#");
+    stream_i8_loop!(prefetching, "prefetcht0", i8_slab, "avx2,fma,f16c");
+    stream_i8_loop!(plain, "#", i8_slab, "avx2,fma,f16c");
+    if prefetch {
+        prefetching(out, w, n, codes, offset)
+    } else {
+        plain(out, w, n, codes, offset)
+    }
+}
+
+/// [`stream_i8`] with [`i8_slab_vnni`] for [`i8_slab`].
+#[inline]
+#[target_feature(enable = "avx2,fma,f16c,avxvnni")]
+fn stream_i8_vnni(
+    out: &mut [[f32; INT_GROUP]],
+    w: &[i8],
+    n: usize,
+    codes: &[[i16; BLOCK]],
+    offset: i32,
+    prefetch: bool,
+) -> usize {
+    stream_i8_loop!(
+        prefetching,
+        "prefetcht0",
+        i8_slab_vnni,
+        "avx2,fma,f16c,avxvnni"
+    );
+    stream_i8_loop!(plain, "#", i8_slab_vnni, "avx2,fma,f16c,avxvnni");
     if prefetch {
         prefetching(out, w, n, codes, offset)
     } else {

@@ -1,11 +1,14 @@
-//! The int8 kernel on AVX-VNNI (`vpdpbusd` on 256-bit registers, VEX-encoded), chosen at run
-//! time on x86_64 CPUs that have it but not AVX-512 (Intel's client cores since Alder Lake,
-//! its E-core Xeons). The other dtypes run on the AVX2 kernels (`super::avx2`), which every
-//! AVX-VNNI CPU has.
+//! The int8 kernels on AVX-VNNI (VEX-encoded, 256-bit registers), chosen at run time on x86_64
+//! CPUs that have it but not AVX-512 (Intel's client cores since Alder Lake, its E-core Xeons).
+//! The other dtypes run on the AVX2 kernels (`super::avx2`), which every AVX-VNNI CPU has.
 //!
-//! The same arithmetic as the AVX-512 VNNI kernel (see `int_sums` there): activation codes split
-//! into bytes (`super::bytes`), exact wrapping i32 sums, and the portable kernel's
-//! [`int8_output`], so the same bits as every other kernel set.
+//! On the blob's row-major layout (`Model::from_bytes`): `vpdpbusd`, the same arithmetic as
+//! the AVX-512 VNNI kernel (see `int_sums` there), activation codes split into bytes
+//! (`super::bytes`). On the grouped layout that `Model::load_into` gives int8 matrices here
+//! (`Grouping::AVX2_I8`, the AVX2 set's): the AVX2 grouped kernel with each `vpmaddwd` and its
+//! add fused into a `vpdpwssd` (`super::avx2`), about twice as fast as the row-major kernel
+//! on the Zen 5 of the runtime README. Both exact wrapping i32 sums, then the portable
+//! kernel's [`int8_output`], so the same bits as every other kernel set.
 
 use core::arch::x86_64::{
     __cpuid_count, __m256i, _mm_add_epi32, _mm_cvtsi128_si32, _mm_shuffle_epi32, _mm256_add_epi32,
@@ -14,6 +17,7 @@ use core::arch::x86_64::{
 };
 
 use super::Avx2;
+use super::avx2::dense_i8_grouped_vnni;
 use super::bytes::ActivationBytes;
 use super::int8_output;
 
@@ -39,6 +43,30 @@ impl AvxVnni {
     /// The AVX2 kernels, for the dtypes other than int8.
     pub(crate) fn avx2(self) -> Avx2 {
         self.0
+    }
+
+    /// The same token with the AVX2 token's prefetching forced ([`Avx2::with_prefetch`]).
+    #[cfg(test)]
+    pub(crate) fn with_prefetch(self, prefetch: bool) -> AvxVnni {
+        AvxVnni(self.0.with_prefetch(prefetch))
+    }
+
+    /// [`super::dense_i8`] on the layout `Grouping::AVX2_I8`, the AVX2 kernel's
+    /// (`Avx2::dense_i8_grouped`) with each `vpmaddwd` and its add fused into a `vpdpwssd`:
+    /// the same sums, so the same bits.
+    pub(crate) fn dense_i8_grouped(
+        self,
+        q: &[i8],
+        scale: &[f32],
+        b: &[f32],
+        x: &[f32],
+        y: &mut [f32],
+    ) {
+        #[allow(unsafe_code)]
+        // SAFETY: the token exists only on CPUs with AVX2, FMA, F16C and AVX-VNNI (`detect`).
+        unsafe {
+            dense_i8_grouped_vnni(q, scale, b, x, y, self.0.prefetch())
+        }
     }
 }
 
