@@ -907,8 +907,8 @@ mod tests {
     use crate::model::{Kernels, Matrix, Weights};
 
     /// Every kernel set this CPU runs: the generic one, and those of [`Kernels::ALL`] that
-    /// detection finds, the AVX2 set twice (its loops prefetching and not, whichever this CPU
-    /// gets: the token decides by CPU vendor, family and model).
+    /// detection finds, the AVX2 and AVX-VNNI sets twice (their grouped loops prefetching and
+    /// not, whichever this CPU gets: the token decides by CPU vendor, family and model).
     fn kernel_sets() -> std::vec::Vec<Option<Simd>> {
         Kernels::ALL
             .into_iter()

@@ -1143,16 +1143,14 @@ fn $name(
     };
 }
 
-/// The exact i32 sums of the first groups of an int8 matrix on `Grouping::AVX2_I8` (`n`
-/// inputs, `codes` its input's codes in blocks, the last zero-padded; `offset` from
-/// [`pair_offset`]), stored as the `i32` bits of `out[g]`, rows in order: one `asm!` loop over
-/// all the groups that `w` holds (per input pair the two codes broadcast, then per slab
-/// [`i8_slab`]; for an odd `n` the last input the same on its words zero-extended to lanes),
-/// then per slab [`i8_slab_out`]. Returns the number of groups done. With `prefetch` the loop
-/// prefetches every weight line [`PREFETCH_AHEAD`] bytes ahead.
+/// Makes a stream function: [`stream_i8_loop`]'s two loops (prefetching and not) with the slab
+/// macro `$slab`, compiled for `$features`, and the choice between them.
+macro_rules! stream_i8_fn {
+    ($(#[$doc:meta])* $name:ident, $slab:ident, $features:literal) => {
+$(#[$doc])*
 #[inline]
-#[target_feature(enable = "avx2,fma,f16c")]
-fn stream_i8(
+#[target_feature(enable = $features)]
+fn $name(
     out: &mut [[f32; INT_GROUP]],
     w: &[i8],
     n: usize,
@@ -1160,39 +1158,31 @@ fn stream_i8(
     offset: i32,
     prefetch: bool,
 ) -> usize {
-    stream_i8_loop!(prefetching, "prefetcht0", i8_slab, "avx2,fma,f16c");
-    stream_i8_loop!(plain, "#", i8_slab, "avx2,fma,f16c");
+    stream_i8_loop!(prefetching, "prefetcht0", $slab, $features);
+    stream_i8_loop!(plain, "#", $slab, $features);
     if prefetch {
         prefetching(out, w, n, codes, offset)
     } else {
         plain(out, w, n, codes, offset)
     }
+}
+    };
 }
 
-/// [`stream_i8`] with [`i8_slab_vnni`] for [`i8_slab`].
-#[inline]
-#[target_feature(enable = "avx2,fma,f16c,avxvnni")]
-fn stream_i8_vnni(
-    out: &mut [[f32; INT_GROUP]],
-    w: &[i8],
-    n: usize,
-    codes: &[[i16; BLOCK]],
-    offset: i32,
-    prefetch: bool,
-) -> usize {
-    stream_i8_loop!(
-        prefetching,
-        "prefetcht0",
-        i8_slab_vnni,
-        "avx2,fma,f16c,avxvnni"
-    );
-    stream_i8_loop!(plain, "#", i8_slab_vnni, "avx2,fma,f16c,avxvnni");
-    if prefetch {
-        prefetching(out, w, n, codes, offset)
-    } else {
-        plain(out, w, n, codes, offset)
-    }
-}
+stream_i8_fn!(
+    /// The exact i32 sums of the first groups of an int8 matrix on `Grouping::AVX2_I8` (`n`
+    /// inputs, `codes` its input's codes in blocks, the last zero-padded; `offset` from
+    /// [`pair_offset`]), stored as the `i32` bits of `out[g]`, rows in order: one `asm!` loop over
+    /// all the groups that `w` holds (per input pair the two codes broadcast, then per slab
+    /// [`i8_slab`]; for an odd `n` the last input the same on its words zero-extended to lanes),
+    /// then per slab [`i8_slab_out`]. Returns the number of groups done. With `prefetch` the loop
+    /// prefetches every weight line [`PREFETCH_AHEAD`] bytes ahead.
+    stream_i8, i8_slab, "avx2,fma,f16c"
+);
+stream_i8_fn!(
+    /// [`stream_i8`] with [`i8_slab_vnni`] for [`i8_slab`].
+    stream_i8_vnni, i8_slab_vnni, "avx2,fma,f16c,avxvnni"
+);
 
 #[cfg(test)]
 mod tests {

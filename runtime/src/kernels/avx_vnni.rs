@@ -6,8 +6,8 @@
 //! the AVX-512 VNNI kernel (see `int_sums` there), activation codes split into bytes
 //! (`super::bytes`). On the grouped layout that `Model::load_into` gives int8 matrices here
 //! (`Grouping::AVX2_I8`, the AVX2 set's): the AVX2 grouped kernel with each `vpmaddwd` and its
-//! add fused into a `vpdpwssd` (`super::avx2`), about twice as fast as the row-major kernel
-//! on the Zen 5 of the runtime README. Both exact wrapping i32 sums, then the portable
+//! add fused into a `vpdpwssd` (`super::avx2`), the faster of the two (the runtime README's
+//! Zen 5 section). Both exact wrapping i32 sums, then the portable
 //! kernel's [`int8_output`], so the same bits as every other kernel set.
 
 use core::arch::x86_64::{
